@@ -1,0 +1,1 @@
+"""GTSAM factors built from the frontends' measurements."""

@@ -1,0 +1,150 @@
+"""Pose conventions in one place (DESIGN §3).
+
+Poses are 4×4 homogeneous float64 arrays named ``a_T_b`` (the pose of frame b in frame a), or
+``gtsam.Pose3`` in the factor and fusion layers. Every conversion between representations lives here:
+ur-rtde's ``[x, y, z, rx, ry, rz]`` axis-angle vectors, ``wxyz`` quaternions and Pose3. gtsam is imported
+lazily so that frontends stay free of it at import time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+_ORTHO_TOL = 1e-6
+
+
+def check_matrix4(T, name: str = "pose") -> np.ndarray:
+    """Return T as a float64 4×4 rigid transform, or raise ValueError naming what is wrong."""
+    arr = np.asarray(T, dtype=np.float64)
+    if arr.shape != (4, 4):
+        raise ValueError(f"{name}: expected a 4x4 matrix, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains non-finite values: {arr.tolist()}")
+    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {arr[3].tolist()}")
+    R = arr[:3, :3]
+    err = np.abs(R.T @ R - np.eye(3)).max()
+    if err > _ORTHO_TOL or np.linalg.det(R) < 0:
+        raise ValueError(f"{name}: rotation block is not a rotation (orthogonality error {err:.3g})")
+    return arr
+
+
+def _check_vector(v, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(v, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected {n} values, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains non-finite values: {arr.tolist()}")
+    return arr
+
+
+def make_pose(R=None, t=None) -> np.ndarray:
+    """Build a 4×4 pose from a 3×3 rotation and a translation (either may be omitted)."""
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = np.asarray(R, dtype=np.float64)
+    if t is not None:
+        T[:3, 3] = _check_vector(t, 3, "translation")
+    return T
+
+
+def inverse(T) -> np.ndarray:
+    """Inverse of a rigid transform, exact for the rotation block."""
+    T = np.asarray(T, dtype=np.float64)
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def rotvec_to_matrix(rotvec) -> np.ndarray:
+    return Rotation.from_rotvec(_check_vector(rotvec, 3, "rotation vector")).as_matrix()
+
+
+def matrix_to_rotvec(R) -> np.ndarray:
+    return Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_rotvec()
+
+
+def from_rtde(pose6) -> np.ndarray:
+    """ur-rtde ``[x, y, z, rx, ry, rz]`` (m, axis-angle rad) → 4×4 ``base_T_tcp``."""
+    v = _check_vector(pose6, 6, "ur-rtde pose")
+    return make_pose(rotvec_to_matrix(v[3:]), v[:3])
+
+
+def to_rtde(T) -> list[float]:
+    """4×4 → ur-rtde ``[x, y, z, rx, ry, rz]``; the rotation vector has angle in [0, π]."""
+    T = check_matrix4(T, "pose for ur-rtde")
+    return [*T[:3, 3].tolist(), *matrix_to_rotvec(T[:3, :3]).tolist()]
+
+
+def from_quat_wxyz(q_wxyz, t=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Quaternion ``(w, x, y, z)`` plus translation → 4×4. The quaternion is normalized."""
+    q = _check_vector(q_wxyz, 4, "quaternion wxyz")
+    norm = np.linalg.norm(q)
+    if norm < 1e-12:
+        raise ValueError(f"quaternion wxyz: zero norm {q.tolist()}")
+    w, x, y, z = q / norm
+    return make_pose(Rotation.from_quat([x, y, z, w]).as_matrix(), t)
+
+
+def to_quat_wxyz(T) -> np.ndarray:
+    """4×4 → quaternion ``(w, x, y, z)`` with w ≥ 0 (one sign, so round trips are canonical)."""
+    T = check_matrix4(T, "pose for quaternion")
+    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+    q = np.array([w, x, y, z])
+    return -q if q[0] < 0 else q
+
+
+def to_pose3(T):
+    """4×4 → ``gtsam.Pose3``."""
+    import gtsam
+
+    return gtsam.Pose3(check_matrix4(T, "pose for Pose3"))
+
+
+def from_pose3(P) -> np.ndarray:
+    """``gtsam.Pose3`` → 4×4."""
+    return np.asarray(P.matrix(), dtype=np.float64)
+
+
+def pose_error(a_T_b, a_T_c) -> tuple[float, float]:
+    """(translation distance in m, rotation angle in rad) between two poses of the same frame."""
+    A = np.asarray(a_T_b, dtype=np.float64)
+    B = np.asarray(a_T_c, dtype=np.float64)
+    dt = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
+    dR = A[:3, :3].T @ B[:3, :3]
+    ang = float(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
+    return dt, ang
+
+
+def skew(v) -> np.ndarray:
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def adjoint(T) -> np.ndarray:
+    """6×6 adjoint of T in GTSAM's [ω, v] tangent order: Ad = [[R, 0], [t^ R, R]]."""
+    T = np.asarray(T, dtype=np.float64)
+    R, t = T[:3, :3], T[:3, 3]
+    Ad = np.zeros((6, 6))
+    Ad[:3, :3] = R
+    Ad[3:, 3:] = R
+    Ad[3:, :3] = skew(t) @ R
+    return Ad
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """``world_T_cam`` for an OpenCV optical frame (x right, y down, z forward) at eye looking at target."""
+    eye = _check_vector(eye, 3, "eye")
+    target = _check_vector(target, 3, "target")
+    z = target - eye
+    z /= np.linalg.norm(z)
+    up = np.asarray(up, dtype=np.float64)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:  # looking along up: pick any perpendicular
+        x = np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return make_pose(np.column_stack([x, y, z]), eye)

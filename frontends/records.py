@@ -1,0 +1,124 @@
+"""The one record set that every source (sim, MCAP replay, robot) produces (DESIGN §2).
+
+Images are RGB uint8. Depth is uint16 millimetres with 0 meaning invalid, exactly as it is logged, so a
+log round trip is lossless. Poses are 4×4 float64 arrays; stamps are integer nanoseconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+
+
+def _check_stamp(stamp_ns) -> int:
+    if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, (int, np.integer)):
+        raise InputError(f"stamp_ns must be an integer number of nanoseconds, got {stamp_ns!r}")
+    if stamp_ns < 0:
+        raise InputError(f"stamp_ns must be non-negative, got {stamp_ns}")
+    return int(stamp_ns)
+
+
+def _check_rgb(img, what: str) -> np.ndarray:
+    arr = np.asarray(img)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8 or arr.size == 0:
+        raise InputError(f"{what}: expected an HxWx3 uint8 RGB image, got {arr.dtype} {arr.shape}")
+    return arr
+
+
+def _check_pose(T, what: str) -> np.ndarray:
+    arr = np.asarray(T, dtype=np.float64)
+    if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
+        raise InputError(f"{what}: expected a finite 4x4 pose, got shape {arr.shape}")
+    return arr
+
+
+@dataclass
+class CameraFrame:
+    stamp_ns: int
+    camera_id: str
+    rgb: np.ndarray                      # HxWx3 uint8
+    depth_mm: np.ndarray | None = None   # HxW uint16, 0 = invalid
+
+    def __post_init__(self):
+        self.stamp_ns = _check_stamp(self.stamp_ns)
+        self.rgb = _check_rgb(self.rgb, f"camera {self.camera_id} frame")
+        if self.depth_mm is not None:
+            d = np.asarray(self.depth_mm)
+            if d.dtype != np.uint16 or d.shape != self.rgb.shape[:2]:
+                raise InputError(
+                    f"camera {self.camera_id} depth: expected uint16 {self.rgb.shape[:2]}, got {d.dtype} {d.shape}"
+                )
+            self.depth_mm = d
+
+    @property
+    def depth_m(self) -> np.ndarray | None:
+        """Depth in metres as float32, NaN where invalid."""
+        if self.depth_mm is None:
+            return None
+        d = self.depth_mm.astype(np.float32) / 1000.0
+        d[self.depth_mm == 0] = np.nan
+        return d
+
+
+@dataclass
+class GelSightFrame:
+    stamp_ns: int
+    image: np.ndarray                    # HxWx3 uint8 RGB, the raw tactile image
+    sensor_id: str = "gelsight"
+
+    def __post_init__(self):
+        self.stamp_ns = _check_stamp(self.stamp_ns)
+        self.image = _check_rgb(self.image, "GelSight frame")
+
+
+@dataclass
+class RobotState:
+    stamp_ns: int
+    world_T_hand: np.ndarray             # 4x4, forward kinematics (the TCP pose the controller reports)
+    joints_rad: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    def __post_init__(self):
+        self.stamp_ns = _check_stamp(self.stamp_ns)
+        self.world_T_hand = _check_pose(self.world_T_hand, "robot state world_T_hand")
+        q = np.asarray(self.joints_rad, dtype=np.float64)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise InputError(f"robot state joints_rad: expected 6 finite values, got {q.shape}")
+        self.joints_rad = q
+
+
+@dataclass
+class GroundTruth:
+    """Sim only: what really happened at ``stamp_ns``."""
+
+    stamp_ns: int
+    world_T_obj: np.ndarray
+    world_T_hand: np.ndarray             # the true hand pose, including wrist play
+    in_contact: bool = False
+
+    def __post_init__(self):
+        self.stamp_ns = _check_stamp(self.stamp_ns)
+        self.world_T_obj = _check_pose(self.world_T_obj, "ground truth world_T_obj")
+        self.world_T_hand = _check_pose(self.world_T_hand, "ground truth world_T_hand")
+        self.in_contact = bool(self.in_contact)
+
+
+@dataclass
+class GelSightTruth:
+    """Sim only: the true contact geometry behind a GelSight frame, in the gel image grid."""
+
+    stamp_ns: int
+    depth_mm: np.ndarray                 # HxW float32, gel indentation depth (0 outside contact)
+    normals: np.ndarray                  # HxWx3 float32, unit normals in the gel frame
+    mask: np.ndarray                     # HxW bool, in contact
+
+    def __post_init__(self):
+        self.stamp_ns = _check_stamp(self.stamp_ns)
+        h, w = np.asarray(self.depth_mm).shape[:2]
+        if np.asarray(self.normals).shape != (h, w, 3) or np.asarray(self.mask).shape != (h, w):
+            raise InputError("GelSight truth: depth, normals and mask must share one HxW grid")
+
+
+Record = CameraFrame | GelSightFrame | RobotState | GroundTruth | GelSightTruth

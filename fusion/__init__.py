@@ -1,0 +1,1 @@
+"""The application: estimator, servo, sessions, logs, drivers and the CLI."""

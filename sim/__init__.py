@@ -1,0 +1,1 @@
+"""The synthetic world: objects, scene, motion with wrist play, camera and GelSight synthesis."""
