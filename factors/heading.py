@@ -1,0 +1,101 @@
+"""Heading factor: the point of expansion as a bearing constraint on two keyframes (DESIGN §6.2).
+
+For a POE measured on camera c between keyframes a and b:
+- measured bearing d = normalize(K⁻¹ [u, v, 1]);
+- predicted bearing = normalize(R_world_cam,aᵀ (t_world_cam,b − t_world_cam,a)), with world_T_cam = X · hand_T_cam;
+- residual = Bᵀ · predicted, where B (3×2) spans the tangent plane at d, so it is zero at truth.
+The pixel covariance is carried into that tangent plane by the Jacobian of the bearing, so the factor
+whitens with the frontend's own 2×2 uncertainty. It constrains the camera orientation that kinematics
+cannot see (the play). A custom factor with analytic Jacobians, checked in the tests.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from vtloc.frontends.errors import MeasurementError
+from vtloc.frontends.measurements import check_matrix
+from vtloc.frontends.poses import skew
+
+from .custom import guarded_custom_factor
+from .noise import gaussian_from_covariance
+
+# Below this predicted camera travel (m) the bearing is undefined; the norm is regularized instead.
+_MIN_TRAVEL_M = 1e-9
+
+
+def tangent_basis(d: np.ndarray) -> np.ndarray:
+    """3×2 orthonormal basis of the plane perpendicular to unit vector d."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    b1 = np.cross(d, helper)
+    b1 /= np.linalg.norm(b1)
+    return np.column_stack([b1, np.cross(d, b1)])
+
+
+def bearing_from_pixel(K: np.ndarray, poe_px, cov_px2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(unit bearing d, tangent basis B, 2×2 covariance of the residual Bᵀ·bearing) for a pixel and its cov."""
+    K = np.asarray(K, dtype=np.float64)
+    poe = check_matrix("heading poe_px", poe_px, (2,))
+    cov = check_matrix("heading cov_px2", cov_px2, (2, 2), psd=True, allow_singular=False)
+    w = np.linalg.solve(K, np.array([poe[0], poe[1], 1.0]))
+    norm = np.linalg.norm(w)
+    d = w / norm
+    B = tangent_basis(d)
+    dd_dw = (np.eye(3) - np.outer(d, d)) / norm
+    J = B.T @ dd_dw @ np.linalg.inv(K)[:, :2]  # 2×2: pixel → tangent residual
+    return d, B, J @ cov @ J.T
+
+
+def heading_error(
+    X_a: gtsam.Pose3,
+    X_b: gtsam.Pose3,
+    hand_T_cam_a: np.ndarray,
+    hand_T_cam_b: np.ndarray,
+    B: np.ndarray,
+    want_jacobians: bool,
+):
+    """Residual Bᵀ·normalize(p) with p = camera-a-frame travel to camera b, and Jacobians wrt X_a, X_b."""
+    Ra, ta = X_a.rotation().matrix(), X_a.translation()
+    Rb, tb = X_b.rotation().matrix(), X_b.translation()
+    RMa, tMa = hand_T_cam_a[:3, :3], hand_T_cam_a[:3, 3]
+    tMb = hand_T_cam_b[:3, 3]
+    # q: camera b's origin in hand frame a; p: the same in camera frame a.
+    q = Ra.T @ (tb + Rb @ tMb - ta)
+    p = RMa.T @ (q - tMa)
+    norm = np.sqrt(p @ p + _MIN_TRAVEL_M**2)
+    n = p / norm
+    e = B.T @ n
+    if not want_jacobians:
+        return e, None
+    dr_dp = B.T @ (np.eye(3) - np.outer(n, n)) / norm @ RMa.T  # 2×3, acting on dq
+    RaRb = Ra.T @ Rb
+    dq_a = np.hstack([skew(q), -np.eye(3)])
+    dq_b = np.hstack([-RaRb @ skew(tMb), RaRb])
+    return e, [dr_dp @ dq_a, dr_dp @ dq_b]
+
+
+def heading_factor(
+    key_a: int,
+    key_b: int,
+    K: np.ndarray,
+    hand_T_cam_a: np.ndarray,
+    hand_T_cam_b: np.ndarray,
+    poe_px,
+    cov_px2,
+    robust_wrap=None,
+) -> gtsam.CustomFactor:
+    """Bearing factor on (X_a, X_b). ``hand_T_cam_*`` may differ when a frame is offset from its keyframe."""
+    if key_a == key_b:
+        raise MeasurementError(f"heading: both frames map to the same keyframe {key_a}")
+    _, B, cov_t = bearing_from_pixel(K, poe_px, cov_px2)
+    noise = gaussian_from_covariance(cov_t, "heading tangent covariance")
+    if robust_wrap is not None:
+        noise = robust_wrap(noise)
+    Ma = np.asarray(hand_T_cam_a, dtype=np.float64)
+    Mb = np.asarray(hand_T_cam_b, dtype=np.float64)
+
+    def error_fn(poses, want_jacobians):
+        return heading_error(poses[0], poses[1], Ma, Mb, B, want_jacobians)
+
+    return guarded_custom_factor("heading", noise, [key_a, key_b], error_fn)

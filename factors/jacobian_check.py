@@ -1,0 +1,41 @@
+"""Check any Pose3 factor's Jacobians against ``gtsam.utils.numerical_derivative`` (DESIGN §6.5).
+
+Used by the tests of every factor, and handy when writing a new one: it compares the whitened Jacobians
+GTSAM actually receives (from ``linearize``) with central differences of the whitened error.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+from gtsam.utils.numerical_derivative import numericalDerivative11
+
+
+def whitened_error(factor: gtsam.NoiseModelFactor, values: gtsam.Values) -> np.ndarray:
+    return np.asarray(factor.whitenedError(values), dtype=np.float64)
+
+
+def analytic_jacobians(factor: gtsam.NoiseModelFactor, values: gtsam.Values) -> list[np.ndarray]:
+    """Whitened Jacobians per key, as GTSAM linearizes the factor (robust kernels excluded)."""
+    A = np.asarray(factor.linearize(values).jacobian()[0], dtype=np.float64)
+    return [A[:, 6 * i : 6 * (i + 1)] for i in range(len(factor.keys()))]
+
+
+def numerical_jacobians(factor: gtsam.NoiseModelFactor, values: gtsam.Values, delta: float = 1e-5) -> list[np.ndarray]:
+    out = []
+    for key in factor.keys():
+        def h(pose: gtsam.Pose3, key=key) -> np.ndarray:
+            probe = gtsam.Values(values)
+            probe.update(key, pose)
+            return whitened_error(factor, probe)
+
+        out.append(numericalDerivative11(h, values.atPose3(key), delta))
+    return out
+
+
+def max_relative_jacobian_error(factor: gtsam.NoiseModelFactor, values: gtsam.Values) -> float:
+    """max over keys of ‖J_analytic − J_numeric‖ / max(‖J_numeric‖, 1e-12) (Frobenius norms)."""
+    worst = 0.0
+    for Ja, Jn in zip(analytic_jacobians(factor, values), numerical_jacobians(factor, values)):
+        worst = max(worst, float(np.linalg.norm(Ja - Jn) / max(np.linalg.norm(Jn), 1e-12)))
+    return worst
