@@ -45,3 +45,7 @@ class SafetyError(RobotError):
 
 class EstimatorError(VtlocError):
     """The estimator was used wrongly (not for degenerate data, which it reports instead)."""
+
+
+class ProtectiveStopError(RobotError):
+    """The controller reports a protective stop."""

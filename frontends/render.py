@@ -26,7 +26,7 @@ def pyrender():
     """Import pyrender with EGL selected and the numpy-2 shim applied."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     if not hasattr(np, "infty"):
-        np.infty = np.inf  # pyrender 0.1.45 still uses the alias numpy 2 removed
+        np.infty = np.inf  # noqa: NPY201 -- pyrender 0.1.45 still uses the alias numpy 2 removed
     import pyrender as _pyrender
 
     _disable_msaa(_pyrender)

@@ -18,7 +18,7 @@ def test_camera_frame_checks_image_and_depth():
         CameraFrame(10, "rgbd", rgb, np.zeros((3, 6), np.uint16))
     with pytest.raises(InputError, match="stamp_ns"):
         CameraFrame(1.5, "rgbd", rgb)
-    with pytest.raises(InputError, match="empty|HxWx3"):
+    with pytest.raises(InputError, match=r"empty|HxWx3"):
         GelSightFrame(0, np.zeros((0, 0, 3), np.uint8))
 
 
@@ -49,7 +49,7 @@ def test_cam_pose_rejects_nan_and_asymmetric_covariance():
     nan_pose[1, 3] = np.nan
     with pytest.raises(MeasurementError, match="non-finite"):
         CamPose(0, "rgbd", nan_pose, cov, 1.0, 0.9, True, "improved")
-    with pytest.raises(MeasurementError, match="positive semi-definite|singular"):
+    with pytest.raises(MeasurementError, match=r"positive semi-definite|singular"):
         CamPose(0, "rgbd", np.eye(4), -cov, 1.0, 0.9, True, "improved")
 
 

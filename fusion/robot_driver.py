@@ -1,0 +1,149 @@
+"""The UR driver: ur-rtde in, RobotState records out, safe motion commands (DESIGN §8.3).
+
+This is the only module that imports ``rtde_*``. Pose conversion goes through ``frontends.poses`` alone.
+ur-rtde keeps returning the last values after its receive thread dies, so the driver watches the
+controller timestamp itself and raises ``ConnectionLostError`` when it stops advancing.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from vtloc.frontends import poses
+from vtloc.frontends.errors import ConnectionLostError, ProtectiveStopError, RobotError
+from vtloc.frontends.records import RobotState
+from vtloc.frontends.rig import SafetyConfig
+
+from . import safety
+
+log = logging.getLogger(__name__)
+
+RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_q", "actual_TCP_force", "safety_status_bits",
+                     "runtime_state"]
+PROTECTIVE_STOP_BIT = 1 << 2
+EMERGENCY_STOP_BITS = (1 << 7) | (1 << 8)
+
+
+class RobotDriver:
+    """Reads robot states and sends checked motion commands; ``dry_run`` never commands anything."""
+
+    def __init__(self, host: str, limits: SafetyConfig, *, dry_run: bool = False, frequency_hz: float = 125.0,
+                 stale_after_s: float = 0.5):
+        import rtde_receive  # optional at import time: only the online session needs the client
+
+        self.host = host
+        self.limits = limits
+        self.dry_run = dry_run
+        self.stale_after_s = stale_after_s
+        try:
+            self._recv = rtde_receive.RTDEReceiveInterface(host, frequency_hz, RECEIVE_VARIABLES)
+        except RuntimeError as exc:
+            raise ConnectionLostError(f"cannot connect to the robot at {host}: {exc}") from exc
+        self._ctrl = None
+        if not dry_run:
+            import rtde_control
+
+            try:
+                self._ctrl = rtde_control.RTDEControlInterface(host)
+            except RuntimeError as exc:
+                self._recv.disconnect()
+                raise ConnectionLostError(f"cannot open robot control at {host}: {exc}") from exc
+        self._last_stamp = None
+        self._last_change = time.monotonic()
+
+    # ----- reading ---------------------------------------------------------------------------------------
+    def check_connection(self) -> None:
+        """Raise if the stream is stale, the connection is gone or the controller is protective-stopped."""
+        if not self._recv.isConnected():
+            raise ConnectionLostError(f"lost the RTDE connection to the robot at {self.host}")
+        stamp = self._recv.getTimestamp()
+        now = time.monotonic()
+        if stamp != self._last_stamp:
+            self._last_stamp, self._last_change = stamp, now
+        elif now - self._last_change > self.stale_after_s:
+            raise ConnectionLostError(
+                f"robot data from {self.host} is stale: controller time stuck at {stamp:.3f} s for "
+                f"{now - self._last_change:.2f} s"
+            )
+        bits = int(self._recv.getSafetyStatusBits())
+        if bits & PROTECTIVE_STOP_BIT:
+            raise ProtectiveStopError(f"the robot at {self.host} reports a protective stop (safety bits {bits:#x})")
+        if bits & EMERGENCY_STOP_BITS:
+            raise ProtectiveStopError(f"the robot at {self.host} reports an emergency stop (safety bits {bits:#x})")
+
+    def read_state(self) -> RobotState:
+        """The current FK pose and joints, stamped on arrival with the host clock (ns)."""
+        self.check_connection()
+        stamp_ns = time.time_ns()
+        pose6 = self._recv.getActualTCPPose()
+        q = self._recv.getActualQ()
+        return RobotState(stamp_ns, poses.from_rtde(pose6), np.asarray(q, dtype=np.float64))
+
+    def tcp_force(self) -> np.ndarray:
+        return np.asarray(self._recv.getActualTCPForce(), dtype=np.float64)
+
+    # ----- commanding ------------------------------------------------------------------------------------
+    def _control(self):
+        if self._ctrl is None:
+            raise RobotError("no motion commands in a dry run")
+        if not self._ctrl.isConnected():
+            raise ConnectionLostError(f"lost the control connection to the robot at {self.host}")
+        return self._ctrl
+
+    def move_linear(self, world_T_hand: np.ndarray, speed_mps: float, accel_mps2: float,
+                    asynchronous: bool = True) -> None:
+        """moveL to a checked target; nothing is sent when a limit is broken, or in a dry run."""
+        safety.check_target(world_T_hand, self.limits)
+        safety.check_motion(speed_mps, accel_mps2, self.limits)
+        self.check_connection()
+        if self.dry_run:
+            log.debug("dry run: moveL to %s not sent", poses.to_rtde(world_T_hand))
+            return
+        if not self._control().moveL(poses.to_rtde(world_T_hand), speed_mps, accel_mps2, asynchronous):
+            raise RobotError(f"the robot at {self.host} refused moveL")
+
+    def servo(self, world_T_hand: np.ndarray, speed_mps: float, accel_mps2: float, time_s: float,
+              lookahead_s: float = 0.1, gain: float = 300.0) -> None:
+        """servoL toward a checked target (realtime: call at the control rate)."""
+        safety.check_target(world_T_hand, self.limits)
+        safety.check_motion(speed_mps, accel_mps2, self.limits)
+        self.check_connection()
+        if self.dry_run:
+            return
+        self._control().servoL(poses.to_rtde(world_T_hand), speed_mps, accel_mps2, time_s, lookahead_s, gain)
+
+    def is_moving(self) -> bool:
+        if self._ctrl is None:
+            return False
+        progress = self._ctrl.getAsyncOperationProgress()
+        return progress >= 0
+
+    def stop(self, decel_mps2: float = 1.0) -> None:
+        """stopL, best effort: called on every way out, so it never raises."""
+        if self._ctrl is None:
+            return
+        try:
+            if self._ctrl.isConnected():
+                self._ctrl.stopL(decel_mps2)
+        except Exception:
+            log.exception("stopL to %s failed", self.host)
+
+    def close(self) -> None:
+        self.stop()
+        for iface in (self._ctrl, self._recv):
+            if iface is None:
+                continue
+            try:
+                iface.disconnect()
+            except Exception:
+                log.debug("disconnect failed", exc_info=True)
+        self._ctrl = None
+
+    def __enter__(self) -> RobotDriver:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
