@@ -12,6 +12,7 @@ import numpy as np
 import trimesh
 
 from .objects_relief import (
+    MM,
     axis_samples,
     box_mask,
     disc_mask,
@@ -150,6 +151,7 @@ def build_metal_pin(relief: bool = True, fine: bool = True) -> trimesh.Trimesh:
 BOLT_AF, BOLT_HEAD_LEN = 10.0, 4.0
 BOLT_LENGTH, BOLT_MAJOR_R = 18.0, 3.0
 BOLT_PITCH, BOLT_THREAD_DEPTH = 1.0, 0.48
+BOLT_CENTRE_SHIFT_MM = -(BOLT_LENGTH - BOLT_HEAD_LEN) / 2   # built from the head's underside; centred after
 
 
 def _hex_radius(TH, apothem):
@@ -176,4 +178,6 @@ def build_m6_bolt(relief: bool = True, fine: bool = True) -> trimesh.Trimesh:
     step = 0.04 if (fine and relief) else 0.5
     xs = axis_samples(-BOLT_HEAD_LEN, BOLT_LENGTH, 1.0, ((0.0, BOLT_LENGTH, step),), breaks)
     # the hex corners sit at 30° + k·60°: the Θ grid must contain them
-    return revolved_solid(xs, 120 if fine else 36, _bolt_radius(relief), axis_z=BOLT_AF / 2)
+    bolt = revolved_solid(xs, 120 if fine else 36, _bolt_radius(relief), axis_z=BOLT_AF / 2)
+    bolt.apply_translation([BOLT_CENTRE_SHIFT_MM * MM, 0.0, 0.0])
+    return bolt

@@ -126,12 +126,13 @@ def build_folding_knife(relief: bool = True, fine: bool = True) -> trimesh.Trime
 
 # ---------------------------------------------------------------------------------------------------
 # Glue gun, lying on its side: 152 × 106 × 34 mm. Barrel along x, handle toward -y, a trigger and a
-# nozzle. Its flat flanks are featureless on purpose (flat contacts); a ridged rocker switch on the
-# handle is the one textured patch.
+# nozzle; built around the barrel, then shifted by GUN_CENTRE_SHIFT_MM. Its flat flanks are featureless
+# on purpose (flat contacts); a ridged rocker switch on the handle is the one textured patch.
 
 GUN_SWITCH = (-51.0, -43.0, -17.0, -7.0)      # x0, x1, y0, y1 on the handle's flat flank
 GUN_SWITCH_RISE, GUN_SWITCH_RIDGES = 0.35, (0.8, 0.12)
 GUN_HANDLE_X, GUN_HANDLE_HALF = -47.0, 15.0
+GUN_CENTRE_SHIFT_MM = (4.0, 17.0)   # moves the bounding box's xy centre to the origin (obj frame)
 
 
 def _gun_handle_height(relief: bool):
@@ -172,4 +173,6 @@ def build_glue_gun(relief: bool = True, fine: bool = True) -> trimesh.Trimesh:
     nx = np.linspace(48.0, 72.0, 13)
     nozzle = revolved_solid(nx, 32 if fine else 16, lambda X, T: 7.0 - 5.0 * (X - 48.0) / 24.0, axis_z=17.0)
     nozzle.apply_translation([0.0, 18.0 * MM, 0.0])
-    return combine(barrel, handle, trigger, nozzle)
+    gun = combine(barrel, handle, trigger, nozzle)
+    gun.apply_translation(np.array([*GUN_CENTRE_SHIFT_MM, 0.0]) * MM)
+    return gun

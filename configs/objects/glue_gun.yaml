@@ -3,7 +3,7 @@
 name: glue_gun
 source: procedural:glue_gun
 bbox_m: [0.152, 0.106, 0.034]
-contact_point_m: [-0.047, -0.012, 0.03]   # the switch
+contact_point_m: [-0.043, 0.005, 0.03]   # the switch
 contact_normal: [0.0, 0.0, 1.0]
 symmetry: none
 description: >-
@@ -11,16 +11,16 @@ description: >-
 contacts:
   - name: switch
     kind: textured
-    point_m: [-0.047, -0.012, 0.03]
+    point_m: [-0.043, 0.005, 0.03]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.47
   - name: barrel_flank
     kind: flat
-    point_m: [0.01, 0.018, 0.034]
+    point_m: [0.014, 0.035, 0.034]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.0
   - name: handle_flank
     kind: flat
-    point_m: [-0.047, -0.045, 0.03]
+    point_m: [-0.043, -0.028, 0.03]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.0

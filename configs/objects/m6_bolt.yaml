@@ -3,7 +3,7 @@
 name: m6_bolt
 source: procedural:m6_bolt
 bbox_m: [0.022, 0.011547, 0.01]
-contact_point_m: [0.009, 0.0, 0.00776]   # the thread
+contact_point_m: [0.002, 0.0, 0.00776]   # the thread
 contact_normal: [0.0, 0.0, 1.0]
 symmetry: none
 description: >-
@@ -11,13 +11,13 @@ description: >-
 contacts:
   - name: thread
     kind: repetitive
-    point_m: [0.009, 0.0, 0.00776]
+    point_m: [0.002, 0.0, 0.00776]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.48
     period_mm: 1.0
     period_dir: [1.0, 0.0, 0.0]
   - name: head_flat
     kind: flat
-    point_m: [-0.002, 0.0, 0.01]
+    point_m: [-0.009, 0.0, 0.01]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.0
