@@ -9,6 +9,7 @@ as JSON, whose floats round-trip bit for bit; the protobuf poses beside them are
 from __future__ import annotations
 
 import json
+import struct
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any, NamedTuple
@@ -343,6 +344,37 @@ def raw_image_array(msg: RawImage) -> np.ndarray:
     return np.ascontiguousarray(arr.astype(dtype.newbyteorder("="), copy=False))
 
 
+MAX_IMAGE_PIXELS = 64_000_000    # a compressed image claiming more is treated as corrupt, not decoded
+
+
+def _claimed_size(buf: bytes) -> tuple[int, int] | None:
+    """(height, width) from a JPEG's SOF or a PNG's IHDR header, or None when it cannot tell.
+
+    Checked before decoding so that a damaged header cannot make the decoder allocate gigabytes.
+    """
+    if buf[:8] == b"\x89PNG\r\n\x1a\n" and len(buf) >= 24:
+        w, h = struct.unpack(">II", buf[16:24])
+        return h, w
+    if buf[:2] != b"\xff\xd8":
+        return None
+    pos = 2
+    while pos + 4 <= len(buf):
+        if buf[pos] != 0xFF:
+            return None
+        marker = buf[pos + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:   # markers without a length
+            pos += 2
+            continue
+        (length,) = struct.unpack(">H", buf[pos + 2:pos + 4])
+        if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+            if pos + 9 > len(buf):
+                return None
+            h, w = struct.unpack(">HH", buf[pos + 5:pos + 9])
+            return h, w
+        pos += 2 + length
+    return None
+
+
 def _decode_color(schema_name: str, data: bytes, log_time: int) -> tuple[int, np.ndarray]:
     msg = _parse_proto(schema_name, data, ("foxglove.CompressedImage", "foxglove.RawImage"))
     stamp = _stamp_ns(msg, log_time)
@@ -350,6 +382,9 @@ def _decode_color(schema_name: str, data: bytes, log_time: int) -> tuple[int, np
         if msg.encoding not in ("rgb8", "bgr8", "8UC3"):
             raise BadMessageError(f"color image has encoding {msg.encoding!r}, not rgb8 or bgr8")
         return stamp, raw_image_array(msg)
+    size = _claimed_size(msg.data)
+    if size is not None and (size[0] * size[1] > MAX_IMAGE_PIXELS or min(size) == 0):
+        raise BadMessageError(f"compressed image header claims {size[1]}x{size[0]} pixels")
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
     if bgr is None:

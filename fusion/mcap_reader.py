@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import json
 import logging
 from array import array
 from collections.abc import Iterable, Iterator
@@ -26,7 +27,7 @@ import numpy as np
 import yaml
 
 from vtloc.frontends import typed_config
-from vtloc.frontends.errors import LogError, MissingTopicError, VtlocError
+from vtloc.frontends.errors import LogError, MissingTopicError
 from vtloc.frontends.rig import RigConfig
 
 from . import mcap_codec as codec
@@ -154,15 +155,17 @@ class LogReader:
 
     @property
     def rig(self) -> RigConfig | None:
-        """The rig recorded in the log's metadata, or None (no rig metadata, or an invalid one)."""
+        """The rig recorded in the log's metadata (``rig.config_json``, or ``config_yaml`` from other tools),
+        or None when there is none or it is invalid."""
         if not self._rig_parsed:
             self._rig_parsed = True
-            text = self.metadata.get("rig", {}).get("config_yaml")
+            entry = self.metadata.get("rig", {})
+            text = entry.get("config_json", entry.get("config_yaml"))
             if text is not None:
                 try:
-                    data = yaml.safe_load(text)
+                    data = json.loads(text) if "config_json" in entry else yaml.safe_load(text)
                     self._rig = typed_config.from_dict(RigConfig, data, source=f"{self.path} rig metadata")
-                except (yaml.YAMLError, VtlocError, ValueError, TypeError) as exc:
+                except Exception as exc:  # any damage to the text leaves the log usable without a rig
                     self.problems.append(f"rig metadata is invalid: {exc}")
                     log.warning("%s: rig metadata is invalid, ignoring it: %s", self.path, exc)
         return self._rig

@@ -19,7 +19,6 @@ from datetime import datetime, timezone
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
-import yaml
 from mcap.writer import CompressionType, Writer
 
 from vtloc.frontends import typed_config
@@ -89,7 +88,10 @@ class LogWriter:
             self._stream = open(self.path, "wb")  # closed by close() or the finalizer
         except OSError as exc:
             raise LogError(f"{self.path}: cannot create log: {exc.strerror or exc}") from exc
-        self._mcap = Writer(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        # The writer never closes a chunk by itself (chunk_size is effectively infinite): LogWriter closes
+        # chunks between records, so a truncated file never holds half a record (color without its depth).
+        self._mcap = Writer(self._stream, chunk_size=1 << 62, compression=_COMPRESSION[compression])
+        self.chunk_size = int(chunk_size)
         self._mcap.start(profile="", library=f"vtloc/{vtloc_version()}")
         self._finalizer = weakref.finalize(self, _finish_quietly, self._mcap, self._stream, self.path)
         self._lock = threading.Lock()
@@ -98,6 +100,7 @@ class LogWriter:
         self._metadata_names: set[str] = set()
         self._static_written = False
         self._since_flush = 0
+        self._bytes_since_flush = 0
         self._last_flush = time.monotonic()
         self.messages_written = 0
         self._write_metadata(metadata or {})
@@ -113,8 +116,9 @@ class LogWriter:
         self._add_metadata("vtloc", {"version": vtloc_version(),
                                      "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")})
         if self.rig is not None:
+            # JSON rather than YAML: the same typed config, and it parses 50x faster than PyYAML
             self._add_metadata("rig", {"name": self.rig.name,
-                                       "config_yaml": yaml.safe_dump(typed_config.to_dict(self.rig), sort_keys=False, default_flow_style=None)})
+                                       "config_json": json.dumps(typed_config.to_dict(self.rig), indent=1)})
         for name, entries in user.items():
             if not isinstance(entries, dict):
                 raise LogError(f"metadata {name!r}: expected a dict of values, got {type(entries).__name__}")
@@ -149,6 +153,13 @@ class LogWriter:
         self._mcap.add_message(channel_id, int(log_time), enc.data,
                                int(log_time if publish_time is None else publish_time), sequence)
         self.messages_written += 1
+        self._bytes_since_flush += len(enc.data)
+
+    def _maybe_flush_locked(self) -> None:
+        """Close the chunk when it is full, or on the record count or time interval. Call between records."""
+        if (self._bytes_since_flush >= self.chunk_size or self._since_flush >= self.flush_every_records
+                or time.monotonic() - self._last_flush >= self.flush_interval_s):
+            self._flush_locked()
 
     def _write_all(self, encoded: list[Encoded], stamp_ns: int) -> None:
         with self._lock:
@@ -159,13 +170,12 @@ class LogWriter:
             for enc in encoded:
                 self._write_encoded(enc, stamp_ns)
             self._since_flush += 1
-            if (self._since_flush >= self.flush_every_records
-                    or time.monotonic() - self._last_flush >= self.flush_interval_s):
-                self._flush_locked()
+            self._maybe_flush_locked()
 
     def _flush_locked(self) -> None:
         self._mcap.flush()      # finishes the open chunk and flushes the file
         self._since_flush = 0
+        self._bytes_since_flush = 0
         self._last_flush = time.monotonic()
 
     # ------------------------------------------------------------ public
@@ -203,10 +213,17 @@ class LogWriter:
                 if name not in self._metadata_names:
                     self._add_metadata(name, entries)
         copied = 0
+        last_time = None
         for raw in reader.raw_messages(keep):
             with self._lock:
+                if not self._finalizer.alive:
+                    raise LogError(f"{self.path}: the log is closed")
                 if not self._static_written:
                     self._write_static(raw.log_time)
+                if raw.log_time != last_time:      # a record's messages share one log time
+                    self._maybe_flush_locked()
+                    self._since_flush += 1
+                    last_time = raw.log_time
                 self._write_encoded(Encoded(raw.topic, raw.schema, raw.data), raw.log_time,
                                     raw.publish_time, raw.sequence)
             copied += 1
