@@ -1,0 +1,373 @@
+"""Edge-based object pose, vtloc's improved form (DESIGN §5.3): model edges against a distance tensor.
+
+For each visible model edge sample the residual is the observed-edge distance read (bilinearly) from the
+orientation-binned distance tensor at the sample's projection, for the sample's projected orientation.
+The Jacobian is analytic, J = ∇D · ∂u/∂ξ: the tensor's spatial gradient times the pinhole projection
+derivative under a right perturbation cam_T_obj · Exp(ξ), ξ = [ω, v]:
+    ∂p_cam/∂ξ = [−R [p_obj]×, R],   ∂u/∂p_cam = [[fx/z, 0, −fx x/z²], [0, fy/z, −fy y/z²]]
+(the point interaction matrix, expressed for a body-frame twist). The orientation is held fixed within a
+step. Levenberg-Marquardt with step acceptance minimizes a Huber loss, starting from the coarse poses
+(θ and θ + π) or from a prior. Visibility is refreshed from a depth buffer every few iterations.
+
+Covariance: σ̂²(JᵀJ)⁻¹ over the inliers, inflated because neighbouring samples see correlated pixels,
+with eigenvalues floored in a unit-scaled space. Depth along the optical axis comes out weakest because
+the fit makes it so; nothing here strengthens it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .edge_coarse import coarse_poses
+from .edge_images import EdgeImage
+from .edge_model import EdgeModel
+from .edge_tensor import DistanceTensor
+from .errors import InputError, MeasurementError
+from .measurements import CamPose
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ImprovedSettings:
+    n_bins: int = 8
+    truncate_px: float = 20.0
+    orientation_penalty_px: float = 4.0
+    huber_px: float = 2.0
+    inlier_px: float = 3.0
+    max_iterations: int = 40
+    refresh_every: int = 5            # iterations between visibility checks; refreshed only if the pose
+    refresh_rad: float = 0.03         # moved by more than these since the last depth buffer
+    refresh_m: float = 0.004
+    screen_iterations: int = 6        # each start gets this many; only the best start goes on
+    max_samples: int = 300            # per view, evenly thinned beyond this
+    min_inlier_fraction: float = 0.5
+    min_samples: int = 30
+    step_tol_rad: float = 2e-5         # convergence: a step below these, or a relative decrease below cost_tol
+    step_tol_m: float = 2e-6
+    cost_tol: float = 1e-3
+    finish_iterations: int = 10
+    finish_huber_px: float = 1.0
+    finish_gate_px: float = 3.0
+    correlation_px: float = 3.0       # residual correlation length along an edge
+    floor_rot_rad: float = 2e-4       # covariance eigenvalue floors (std), applied in a unit-scaled space
+    floor_trans_m: float = 5e-5
+
+
+@dataclass
+class EdgeSolve:
+    """A solve's measurement plus what ``bench speed`` and diagnostics need."""
+
+    pose: CamPose
+    solve_ms: float
+    iterations: int
+    renders: int
+    candidate_costs: list[float] = field(default_factory=list)
+
+
+def se3_exp(xi: np.ndarray) -> np.ndarray:
+    """4×4 Exp of a [ω, v] twist (GTSAM's Pose3.Expmap convention)."""
+    w, v = np.asarray(xi[:3], float), np.asarray(xi[3:], float)
+    th = np.linalg.norm(w)
+    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if th < 1e-9:
+        V = np.eye(3) + 0.5 * W
+    else:
+        V = np.eye(3) + (1 - np.cos(th)) / th**2 * W + (th - np.sin(th)) / th**3 * (W @ W)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(w).as_matrix()
+    T[:3, 3] = V @ v
+    return T
+
+
+def project(points_obj: np.ndarray, cam_T_obj: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Pinhole pixels (N×2) of object-frame points."""
+    p = points_obj @ cam_T_obj[:3, :3].T + cam_T_obj[:3, 3]
+    return np.column_stack([K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2], K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]])
+
+
+def project_with_jacobian(points_obj: np.ndarray, cam_T_obj: np.ndarray, K: np.ndarray):
+    """Pixels (N×2), depths (N,) and ∂u/∂ξ (N×2×6) for a right perturbation of ``cam_T_obj``.
+
+    With a = ∂u/∂p_cam · R (one row per image axis), the translation block is a and the rotation block
+    is −a [p_obj]× = (p_obj × a)ᵀ, which avoids forming N 3×3 products.
+    """
+    R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]
+    p = points_obj @ R.T + t
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    fx, fy = K[0, 0], K[1, 1]
+    iz = 1.0 / z
+    uv = np.column_stack([fx * x * iz + K[0, 2], fy * y * iz + K[1, 2]])
+    a_u = (fx * iz)[:, None] * R[0] - (fx * x * iz**2)[:, None] * R[2]
+    a_v = (fy * iz)[:, None] * R[1] - (fy * y * iz**2)[:, None] * R[2]
+    J = np.empty((len(p), 2, 6))
+    P = points_obj
+    for row, a in ((0, a_u), (1, a_v)):   # p_obj × a, written out (np.cross is slow on short calls)
+        J[:, row, 0] = P[:, 1] * a[:, 2] - P[:, 2] * a[:, 1]
+        J[:, row, 1] = P[:, 2] * a[:, 0] - P[:, 0] * a[:, 2]
+        J[:, row, 2] = P[:, 0] * a[:, 1] - P[:, 1] * a[:, 0]
+    J[:, 0, 3:] = a_u
+    J[:, 1, 3:] = a_v
+    return uv, z, J
+
+
+def projected_line_angle(points_obj, directions_obj, cam_T_obj, K) -> np.ndarray:
+    """Image orientation in [0, π) of each model edge sample's projected direction."""
+    R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]
+    p = points_obj @ R.T + t
+    d = directions_obj @ R.T
+    z = p[:, 2]
+    du = K[0, 0] * (d[:, 0] * z - p[:, 0] * d[:, 2]) / z**2
+    dv = K[1, 1] * (d[:, 1] * z - p[:, 1] * d[:, 2]) / z**2
+    return np.mod(np.arctan2(dv, du), np.pi)
+
+
+def residuals_and_jacobian(tensor: DistanceTensor, points_obj, directions_obj, cam_T_obj, K,
+                           angles: np.ndarray | None = None):
+    """Residuals (N,) in px and their Jacobian (N×6) w.r.t. the right perturbation ξ = [ω, v]."""
+    uv, _, J_uv = project_with_jacobian(points_obj, cam_T_obj, K)
+    if angles is None:
+        angles = projected_line_angle(points_obj, directions_obj, cam_T_obj, K)
+    r, grad = tensor.lookup(uv, angles)
+    return r, np.einsum("nk,nkj->nj", grad, J_uv)
+
+
+def _huber_weights(r: np.ndarray, k: float) -> np.ndarray:
+    a = np.abs(r)
+    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+
+
+def _huber_cost(r: np.ndarray, k: float) -> float:
+    a = np.abs(r)
+    return float(np.sum(np.where(a <= k, 0.5 * a**2, k * (a - 0.5 * k))))
+
+
+def _invalid(stamp_ns: int, camera_id: str, reason: str) -> CamPose:
+    log.info("edge pose (improved) failed: %s", reason)
+    return CamPose(stamp_ns, camera_id, np.full((4, 4), np.nan), np.full((6, 6), np.nan), float("nan"),
+                   0.0, False, "improved", reason)
+
+
+class _Fit:
+    """One LM run from one start; holds the result and its diagnostics."""
+
+    def __init__(self, tensor, model, K, width, height, settings):
+        self.tensor, self.model, self.K, self.w, self.h, self.s = tensor, model, K, width, height, settings
+        self.renders = 0
+
+    def _visible(self, T, occlusion: bool = True):
+        if occlusion:
+            self.renders += 1
+        idx = self.model.visible(T, self.K, self.w, self.h, occlusion=occlusion)
+        if len(idx) > self.s.max_samples:
+            idx = idx[np.linspace(0, len(idx) - 1, self.s.max_samples).round().astype(int)]
+        return self.model.samples.points[idx], self.model.samples.directions[idx]
+
+    def run(self, T0: np.ndarray, max_iterations: int, occlusion: bool = True):
+        """LM on the distance tensor from T0: (pose, samples, directions, converged, iterations, reason).
+
+        Without ``occlusion`` visibility is by facing only (no depth buffer): cheap enough to screen starts.
+        """
+        s = self.s
+        T = T0.copy()
+        lam = 1e-3
+        converged = False
+        it = 0
+        P, D = self._visible(T, occlusion)
+        T_seen = T
+        if len(P) < s.min_samples:
+            return T, P, D, False, it, f"only {len(P)} model edge samples visible at the start pose"
+        for it in range(1, max_iterations + 1):
+            if it > 1 and (it - 1) % s.refresh_every == 0 and _moved(T_seen, T, s.refresh_rad, s.refresh_m):
+                P, D = self._visible(T, occlusion)
+                T_seen = T
+                if len(P) < s.min_samples:
+                    return T, P, D, False, it, f"only {len(P)} model edge samples visible"
+            angles = projected_line_angle(P, D, T, self.K)
+            r, J = residuals_and_jacobian(self.tensor, P, D, T, self.K, angles)
+            cost = _huber_cost(r, s.huber_px)
+            w = _huber_weights(r, s.huber_px)
+            H = J.T @ (w[:, None] * J)
+            g = J.T @ (w * r)
+            accepted = False
+            while lam < 1e8:
+                A = H + lam * np.diag(np.diag(H) + 1e-9)
+                try:
+                    delta = -np.linalg.solve(A, g)
+                except np.linalg.LinAlgError:
+                    lam *= 10
+                    continue
+                T_new = T @ se3_exp(delta)
+                r_new, _ = self.tensor.lookup(project(P, T_new, self.K), angles)
+                cost_new = _huber_cost(r_new, s.huber_px)
+                if cost_new < cost:
+                    T, lam, accepted = T_new, max(lam / 10, 1e-7), True
+                    break
+                lam *= 10
+            if not accepted:
+                converged = True      # no step lowers the cost: a minimum, at this tolerance
+                break
+            small_step = np.linalg.norm(delta[:3]) < s.step_tol_rad and np.linalg.norm(delta[3:]) < s.step_tol_m
+            if small_step or cost - cost_new < s.cost_tol * cost:
+                converged = True
+                break
+        if not converged:
+            return T, P, D, False, it, f"no convergence within {max_iterations} iterations"
+        return T, P, D, True, it, ""
+
+    def finish(self, T: np.ndarray, P: np.ndarray, D: np.ndarray):
+        """Signed point-to-line refinement against the nearest same-orientation sub-pixel edge point.
+
+        The distance tensor sits on the pixel grid, so its minimum is off by up to half a pixel where
+        Canny marked one side of a step; this finish removes that bias. Associations are redone every
+        iteration (ICP-style) and a step is kept only if it lowers the robust cost.
+        Returns (pose, signed residuals, Jacobian, inlier mask over the samples, iterations).
+        """
+        s = self.s
+        lam = 1e-4
+        it = 0
+        for _ in range(s.finish_iterations):
+            it += 1
+            r, J, found = self._point_to_line(T, P, D)
+            if found.sum() < s.min_samples:
+                break
+            w = _huber_weights(r, s.finish_huber_px) * found
+            H = J.T @ (w[:, None] * J)
+            g = J.T @ (w * r)
+            delta = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
+            T_new = T @ se3_exp(delta)
+            r_new, _, found_new = self._point_to_line(T_new, P, D)
+            # Compare on the samples matched both times, so a changed association cannot fake a gain.
+            both = found & found_new
+            if _huber_cost(r_new[both], s.finish_huber_px) >= _huber_cost(r[both], s.finish_huber_px):
+                lam *= 10
+                if lam > 1e4:
+                    break
+                continue
+            T, lam = T_new, max(lam / 10, 1e-8)
+            if np.linalg.norm(delta[:3]) < s.step_tol_rad and np.linalg.norm(delta[3:]) < s.step_tol_m:
+                break
+        r, J, found = self._point_to_line(T, P, D)
+        return T, r, J, found, it
+
+    def _point_to_line(self, T, P, D):
+        uv, _, J_uv = project_with_jacobian(P, T, self.K)
+        angles = projected_line_angle(P, D, T, self.K)
+        q, n, found = self.tensor.nearest_edges(uv, angles, self.s.finish_gate_px)
+        r = np.einsum("nk,nk->n", n, uv - q)
+        J = np.einsum("nk,nkj->nj", n, J_uv)
+        return np.where(found, r, 0.0), np.where(found[:, None], J, 0.0), found
+
+
+def _moved(A: np.ndarray, B: np.ndarray, rad: float, m: float) -> bool:
+    dR = A[:3, :3].T @ B[:3, :3]
+    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
+    return bool(angle > rad or np.linalg.norm(A[:3, 3] - B[:3, 3]) > m)
+
+
+def _covariance(J: np.ndarray, r: np.ndarray, inliers: np.ndarray, spacing_px: float,
+                settings: ImprovedSettings) -> np.ndarray:
+    Ji, ri = J[inliers], r[inliers]
+    dof = max(1, len(ri) - 6)
+    sigma2 = float(ri @ ri) / dof
+    # Neighbouring samples closer than the correlation length see the same pixels: count them once.
+    inflation = max(1.0, settings.correlation_px / max(spacing_px, 1e-6))
+    scale = np.array([settings.floor_rot_rad] * 3 + [settings.floor_trans_m] * 3)
+    Hs = (Ji.T @ Ji) * np.outer(scale, scale)
+    evals, evecs = np.linalg.eigh(Hs)
+    evals = np.maximum(evals, 1e-12)
+    cov_s = (evecs / evals) @ evecs.T * sigma2 * inflation
+    # Floor the eigenvalues at the floor stds (1 in the scaled space).
+    ce, cv = np.linalg.eigh(0.5 * (cov_s + cov_s.T))
+    cov_s = (cv * np.maximum(ce, 1.0)) @ cv.T
+    cov = cov_s * np.outer(scale, scale)
+    return 0.5 * (cov + cov.T)
+
+
+def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarray | None = None,
+          depth_m: np.ndarray | None = None, up_cam=(0.0, 0.0, -1.0), default_depth_m: float | None = None,
+          settings: ImprovedSettings = ImprovedSettings(), stamp_ns: int = 0,
+          camera_id: str = "rgbd") -> EdgeSolve:
+    """Estimate ``cam_T_obj`` from an edge image; from ``prior`` when given, else from the coarse poses."""
+    t0 = time.perf_counter()
+
+    def done(pose, iterations=0, renders=0, costs=()):
+        return EdgeSolve(pose, (time.perf_counter() - t0) * 1e3, iterations, renders, list(costs))
+
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+        return done(_invalid(stamp_ns, camera_id, f"intrinsics must be a finite 3x3 matrix, got {K.shape}"))
+    if not edges.valid:
+        return done(_invalid(stamp_ns, camera_id, f"edge image invalid: {edges.reason}"))
+    h, w = edges.shape
+    try:
+        tensor = DistanceTensor.build(edges, settings.n_bins, settings.truncate_px,
+                                      settings.orientation_penalty_px)
+        starts = [np.asarray(prior, float)] if prior is not None else coarse_poses(
+            edges, K, model, depth_m=depth_m, default_depth_m=default_depth_m, up_cam=up_cam)
+    except InputError as exc:
+        return done(_invalid(stamp_ns, camera_id, str(exc)))
+
+    fit = _Fit(tensor, model, K, w, h, settings)
+    best = None
+    iterations = 0
+    costs = []
+    screened = []
+    for T0 in starts:
+        screening = len(starts) > 1
+        budget = settings.screen_iterations if screening else settings.max_iterations
+        T, P, D, ok, it, reason = fit.run(T0, budget, occlusion=not screening)
+        iterations += it
+        if len(P) < settings.min_samples:
+            costs.append(float("inf"))
+            continue
+        r, _ = residuals_and_jacobian(tensor, P, D, T, K)
+        mean_cost = _huber_cost(r, settings.huber_px) / len(r)
+        costs.append(mean_cost)
+        screened.append((mean_cost, T, P, D, ok, reason))
+    if screened:
+        mean_cost, T, P, D, ok, reason = min(screened, key=lambda c: c[0])
+        if len(starts) > 1:
+            T, P, D, ok, it, reason = fit.run(T, settings.max_iterations)
+            iterations += it
+            if len(P) >= settings.min_samples:
+                r, _ = residuals_and_jacobian(tensor, P, D, T, K)
+                mean_cost = _huber_cost(r, settings.huber_px) / len(r)
+        best = (mean_cost, T, P, D, ok, reason)
+    if best is None:
+        return done(_invalid(stamp_ns, camera_id, "no start pose left enough visible model edges"),
+                    iterations, fit.renders, costs)
+    mean_cost, T, P, D, ok, reason = best
+    if ok:
+        T, r, J, found, it = fit.finish(T, P, D)
+        iterations += it
+        inliers = found & (np.abs(r) <= settings.inlier_px)
+    else:
+        inliers = np.zeros(len(P), bool)
+    inlier_fraction = float(inliers.mean()) if len(P) else 0.0
+    if ok and inlier_fraction < settings.min_inlier_fraction:
+        ok, reason = False, f"inlier fraction {inlier_fraction:.2f} below {settings.min_inlier_fraction}"
+    if ok and inliers.sum() < settings.min_samples:
+        ok, reason = False, f"only {int(inliers.sum())} inlier samples"
+    if not ok:
+        pose = _invalid(stamp_ns, camera_id, reason)
+        pose.inlier_fraction = inlier_fraction
+        return done(pose, iterations, fit.renders, costs)
+    uv = project(P, T, K)
+    spacing_px = float(np.median(np.linalg.norm(np.diff(uv, axis=0), axis=1))) if len(uv) > 1 else 1.0
+    try:
+        cov = _covariance(J, r, inliers, spacing_px, settings)
+        pose = CamPose(stamp_ns, camera_id, T, cov, mean_cost, inlier_fraction, True, "improved")
+    except MeasurementError as exc:
+        pose = _invalid(stamp_ns, camera_id, f"non-finite result: {exc}")
+    return done(pose, iterations, fit.renders, costs)
+
+
+def estimate_pose(edges: EdgeImage, K: np.ndarray, model: EdgeModel, **kwargs) -> CamPose:
+    """``solve(...)`` returning only the measurement."""
+    return solve(edges, K, model, **kwargs).pose
