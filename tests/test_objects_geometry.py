@@ -62,7 +62,7 @@ def _side_on_profile(mesh, x_lo_mm: float, x_hi_mm: float, pixmm: float = 0.02):
     from vtloc.frontends.render import orthographic_depth
 
     cx = (x_lo_mm + x_hi_mm) / 2 * 1e-3
-    width = int(round((x_hi_mm - x_lo_mm) / pixmm))
+    width = round((x_hi_mm - x_lo_mm) / pixmm)
     world_T_cam = look_at([cx, 0.0, 0.05], [cx, 0.0, 0.0], up=(0.0, 1.0, 0.0))  # image u along +x
     depth = orthographic_depth(mesh, inverse(world_T_cam), width, 9, pixmm)
     x_mm = cx * 1e3 + (np.arange(width) - (width - 1) / 2) * pixmm
