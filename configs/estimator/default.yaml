@@ -1,0 +1,29 @@
+# vtloc's estimator (DESIGN §6). Every key is optional; the values here are the defaults.
+keyframe_travel_m: 0.003          # a keyframe every 3 mm of hand travel (about every camera frame at 0.1 m/s)
+keyframe_rotation_deg: 1.0
+stamp_tolerance_ns: 2000000       # 2 ms: a measurement and a robot state this close are simultaneous
+robot_state_buffer: 512
+play_deg: 0.3                     # wrist play per axis; match the scenario's play.play_deg
+play_pivot_hand_m: [0.0, 0.0, -0.17]  # the wrist centre, 17 cm behind the TCP (scenario play.lever_m)
+fk_translation_sigma_m: 0.0001
+odometry: true
+odometry_rotation_sigma_deg: 0.6
+odometry_translation_sigma_m: 0.0005
+weak_object_prior_rotation_sigma_rad: 3.0
+weak_object_prior_translation_sigma_m: 3.0
+underconstrained_sigma: 1000.0
+heading_min_baseline_m: 0.002
+camera_robust: none
+camera_huber_k: 3.0
+heading_robust: huber
+heading_huber_k: 3.0
+tactile_robust: none              # outliers are gated instead; redescending kernels reject good touches
+tactile_huber_k: 3.0
+tactile_rel_eig_tol: 1.0e-6
+tactile_max_information: 1.0e+12
+gate_probability: 0.999           # chi-square quantile per rank: 22.46 for 6 DoF
+gate_extra_updates: 2
+relinearize_threshold: 0.01
+relinearize_skip: 1
+batch_max_iterations: 100
+batch_relative_error_tol: 1.0e-10

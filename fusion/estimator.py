@@ -1,0 +1,512 @@
+"""The fused estimator: hand keyframes and the static object pose in one factor graph (DESIGN §6.1–6.4).
+
+Variables: X_k = ``world_T_hand`` at keyframes (robot states decimated by travel) and O = ``world_T_obj``.
+Factors: a kinematics prior per keyframe (play as rotation sigma) and FK odometry, camera-pose between
+factors, heading factors, and gated tactile factors. Online it runs iSAM2 (``update()`` once per keyframe);
+``batch()`` solves the same factors with Levenberg-Marquardt for replay.
+
+Usage::
+
+    est = Estimator(load_rig(), load_estimator_config(), mode="fused", mesh=trimesh_mesh)
+    for record_or_measurement in stream:            # in time order
+        est.add_robot_state(state)                  # returns True when it made a keyframe
+        est.add_cam_pose(cam_pose); est.add_heading(heading)
+        decision = est.add_tactile(touch)           # GateDecision, also kept in diagnostics
+        estimate = est.update()                     # Estimate: world_T_obj, cov, constrained, ...
+    final = est.batch()                             # optional: LM over everything
+
+Modes: ``vision`` ignores touches; ``fused`` adds gated tactile factors to the graph; ``sequential`` is the
+paper's pipeline (the vision estimate, then replaced by the touch alone: FK at contact · hand_T_gel ·
+gel_T_obj, ungated). Bad measurements are never raised out of the estimator: they are skipped, with the
+reason recorded in ``diagnostics["skipped"]``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Literal
+
+import gtsam
+import numpy as np
+
+from vtloc.factors.camera_pose import camera_pose_factor
+from vtloc.factors.heading import heading_factor
+from vtloc.factors.kinematics import kinematics_odometry, kinematics_prior, play_noise
+from vtloc.factors.noise import diagonal_sigmas, gaussian_from_covariance, robust
+from vtloc.factors.tactile import TactileWhitening, tactile_factor, tactile_whitening
+from vtloc.frontends.errors import EstimatorError, MeasurementError
+from vtloc.frontends.measurements import CamPose, Heading, Tactile, check_matrix
+from vtloc.frontends.poses import adjoint, check_matrix4, from_pose3, inverse, matrix_to_rotvec, to_pose3
+from vtloc.frontends.records import RobotState
+from vtloc.frontends.rig import RigConfig
+
+from .contact_point import predicted_contact_obj
+from .estimator_config import EstimatorConfig
+from .gating import GateDecision, gate_candidates
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["fused", "vision", "sequential"]
+MODES = ("fused", "vision", "sequential")
+OBJ_KEY = gtsam.symbol("o", 0)
+
+
+def hand_key(index: int) -> int:
+    return gtsam.symbol("x", index)
+
+
+@dataclass
+class Estimate:
+    """The object pose after an update. ``cov`` is the 6×6 marginal in the right tangent [ω, v] of O."""
+
+    world_T_obj: np.ndarray
+    cov: np.ndarray
+    constrained: bool                      # False: nothing has seen the object; the pose is a guess
+    predicted_contact_obj: np.ndarray | None
+    mode: str
+    solver: str                            # "isam2", "batch", "sequential" or "none"
+    stamp_ns: int | None                   # stamp of the latest keyframe
+    diagnostics: dict = field(default_factory=dict)
+
+
+@dataclass
+class _Keyframe:
+    index: int
+    stamp_ns: int
+    world_T_hand_fk: np.ndarray
+
+    @property
+    def key(self) -> int:
+        return hand_key(self.index)
+
+
+@dataclass
+class _Placement:
+    keyframe: _Keyframe
+    hand_kf_T_hand: np.ndarray             # FK offset from the keyframe to the measurement's stamp
+
+
+class Estimator:
+    def __init__(
+        self,
+        rig: RigConfig,
+        config: EstimatorConfig | None = None,
+        mode: Mode = "fused",
+        object_prior: tuple[np.ndarray, np.ndarray] | None = None,
+        mesh=None,
+    ):
+        if mode not in MODES:
+            raise EstimatorError(f"mode: {mode!r} is not one of {MODES}")
+        self.rig = rig
+        self.config = config or EstimatorConfig()
+        self.mode = mode
+        self.mesh = mesh
+        self._hand_T_gel = rig.gelsight.hand_T_gel.matrix()
+        c = self.config
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(c.relinearize_threshold)
+        params.relinearizeSkip = c.relinearize_skip
+        self._isam_params = params
+        self._isam = gtsam.ISAM2(params)
+        self._prior_noise = play_noise(np.radians(c.play_deg), c.fk_translation_sigma_m, c.play_pivot_hand_m)
+        self._odometry_noise = diagonal_sigmas(
+            [np.radians(c.odometry_rotation_sigma_deg)] * 3 + [c.odometry_translation_sigma_m] * 3, "odometry sigmas"
+        )
+        self._keyframes: list[_Keyframe] = []
+        self._kf_stamps: list[int] = []
+        self._states: deque[tuple[int, np.ndarray]] = deque(maxlen=c.robot_state_buffer)
+        # every factor the estimator owns, by slot (rejected touches never enter; trials run on copies)
+        self._factors: dict[int, gtsam.NonlinearFactor] = {}
+        self._pending: list[int] = []
+        self._pending_values = gtsam.Values()
+        self._initial = gtsam.Values()       # first guesses, the batch solver's starting point
+        self._next_slot = 0
+        self._obj_initialized = False
+        self._object_prior = None
+        if object_prior is not None:
+            guess, cov = object_prior
+            guess = check_matrix4(guess, "object_prior world_T_obj")
+            noise = gaussian_from_covariance(cov, "object_prior covariance")
+            self._object_prior = (guess, np.asarray(cov, dtype=np.float64))
+            self._init_object(guess, noise)
+        self._counts: Counter[str] = Counter()
+        self._skipped: list[dict] = []
+        self._decisions: list[GateDecision] = []
+        self._update_ms: list[float] = []     # iSAM2 update alone
+        self._estimate_ms: list[float] = []   # marginal covariance and contact prediction after it
+        self._sequential: tuple[np.ndarray, np.ndarray, _Keyframe] | None = None
+
+    # ----------------------------------------------------------------------------------- inputs
+
+    def add_robot_state(self, state: RobotState) -> bool:
+        """Buffer a robot state; make it a keyframe after enough travel. Returns True for a new keyframe."""
+        try:
+            fk = check_matrix4(state.world_T_hand, "RobotState.world_T_hand")
+        except ValueError as exc:
+            return self._skip("robot_state", state.stamp_ns, str(exc))
+        if self._states and state.stamp_ns <= self._states[-1][0]:
+            return self._skip("robot_state", state.stamp_ns, "out of order or duplicate stamp")
+        self._states.append((state.stamp_ns, fk))
+        if self._keyframes:
+            last = self._keyframes[-1].world_T_hand_fk
+            delta = inverse(last) @ fk
+            travel = np.linalg.norm(delta[:3, 3])
+            turn = np.degrees(np.linalg.norm(matrix_to_rotvec(delta[:3, :3])))
+            if travel < self.config.keyframe_travel_m and turn < self.config.keyframe_rotation_deg:
+                return False
+        self._new_keyframe(state.stamp_ns, fk)
+        return True
+
+    def add_cam_pose(self, meas: CamPose) -> bool:
+        """Add a camera-pose factor. Returns False (reason in diagnostics) when the measurement is skipped."""
+        if not meas.converged:
+            return self._skip("cam_pose", meas.stamp_ns, f"not converged: {meas.reason or 'no reason given'}")
+        try:
+            cam_T_obj = check_matrix4(meas.cam_T_obj, "CamPose.cam_T_obj")
+            cov = check_matrix("CamPose.cov", meas.cov, (6, 6), psd=True, allow_singular=False)
+            noise = robust(gaussian_from_covariance(cov, "CamPose.cov"), self.config.camera_robust,
+                           self.config.camera_huber_k)
+            hand_T_cam = self.rig.camera(meas.camera_id).hand_T_cam.matrix()
+        except (ValueError, KeyError) as exc:
+            return self._skip("cam_pose", meas.stamp_ns, str(exc))
+        place = self._place(meas.stamp_ns)
+        if isinstance(place, str):
+            return self._skip("cam_pose", meas.stamp_ns, place)
+        hand_T_cam = place.hand_kf_T_hand @ hand_T_cam
+        if not self._obj_initialized:
+            self._init_object(place.keyframe.world_T_hand_fk @ hand_T_cam @ cam_T_obj, None)
+        self._add_factor(camera_pose_factor(place.keyframe.key, OBJ_KEY, hand_T_cam, cam_T_obj, noise))
+        self._counts["cam_pose"] += 1
+        return True
+
+    def add_heading(self, meas: Heading) -> bool:
+        """Add a bearing factor between the keyframes of the two frames. Returns False when skipped."""
+        if not meas.valid:
+            return self._skip("heading", meas.stamp0_ns, f"invalid: {meas.reason or 'no reason given'}")
+        try:
+            cam = self.rig.camera(meas.camera_id)
+            poe = check_matrix("Heading.poe_px", meas.poe_px, (2,))
+            cov = check_matrix("Heading.cov_px2", meas.cov_px2, (2, 2), psd=True, allow_singular=False)
+        except (ValueError, KeyError) as exc:
+            return self._skip("heading", meas.stamp0_ns, str(exc))
+        place_a, place_b = self._place(meas.stamp0_ns), self._place(meas.stamp1_ns)
+        for place in (place_a, place_b):
+            if isinstance(place, str):
+                return self._skip("heading", meas.stamp0_ns, place)
+        if place_a.keyframe.index == place_b.keyframe.index:
+            return self._skip("heading", meas.stamp0_ns, f"both frames fall on keyframe {place_a.keyframe.index}")
+        M = cam.hand_T_cam.matrix()
+        Ma, Mb = place_a.hand_kf_T_hand @ M, place_b.hand_kf_T_hand @ M
+        baseline = np.linalg.norm((place_b.keyframe.world_T_hand_fk @ Mb)[:3, 3]
+                                  - (place_a.keyframe.world_T_hand_fk @ Ma)[:3, 3])
+        if baseline < self.config.heading_min_baseline_m:
+            return self._skip("heading", meas.stamp0_ns, f"camera baseline {baseline * 1e3:.2f} mm is too short")
+        c = self.config
+        try:
+            factor = heading_factor(place_a.keyframe.key, place_b.keyframe.key, cam.K, Ma, Mb, poe, cov,
+                                    robust_wrap=lambda n: robust(n, c.heading_robust, c.heading_huber_k))
+        except MeasurementError as exc:
+            return self._skip("heading", meas.stamp0_ns, str(exc))
+        self._add_factor(factor)
+        self._counts["heading"] += 1
+        return True
+
+    def add_tactile(self, meas: Tactile) -> GateDecision:
+        """Gate a touch and, in fused mode, keep its best passing candidate as a factor."""
+        decision = self._tactile(meas)
+        self._decisions.append(decision)
+        return decision
+
+    # ----------------------------------------------------------------------------------- solving
+
+    def update(self, relinearize_all: bool = False) -> Estimate:
+        """One iSAM2 update with everything added since the last one; returns the current estimate.
+
+        ``relinearize_all`` relinearizes every factor at the current estimate (one O(N) rebuild), as done
+        after a touch; use it for a final estimate that must match ``batch()`` closely.
+        """
+        t0 = time.perf_counter()
+        self._push()
+        if relinearize_all:
+            self._relinearize_all()
+        t1 = time.perf_counter()
+        estimate = self._estimate("isam2", self._isam_pose, self._isam_marginal)
+        self._update_ms.append(1e3 * (t1 - t0))
+        self._estimate_ms.append(1e3 * (time.perf_counter() - t1))
+        return estimate
+
+    def batch(self) -> Estimate:
+        """Levenberg-Marquardt over all active factors from the first guesses (offline replay)."""
+        graph = gtsam.NonlinearFactorGraph()
+        for factor in self._factors.values():
+            graph.add(factor)
+        if graph.size() == 0:
+            return self._estimate("batch", lambda key: None, None)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.config.batch_max_iterations)
+        params.setRelativeErrorTol(self.config.batch_relative_error_tol)
+        params.setAbsoluteErrorTol(0.0)
+        result = gtsam.LevenbergMarquardtOptimizer(graph, self._initial, params).optimize()
+
+        def pose(key):
+            return result.atPose3(key) if result.exists(key) else None
+
+        def marginal(key):
+            return gtsam.Marginals(graph, result).marginalCovariance(key)
+
+        return self._estimate("batch", pose, marginal)
+
+    @property
+    def diagnostics(self) -> dict:
+        ms = np.asarray(self._update_ms) if self._update_ms else np.array([np.nan])
+        est_ms = np.asarray(self._estimate_ms) if self._estimate_ms else np.array([np.nan])
+        return {
+            "mode": self.mode,
+            "keyframes": len(self._keyframes),
+            "factors": dict(self._counts),
+            "active_factors": len(self._factors),
+            "gating": [d.as_dict() for d in self._decisions],
+            "skipped": list(self._skipped),
+            "timings": {
+                "updates": len(self._update_ms),
+                "last_update_ms": float(ms[-1]),
+                "median_update_ms": float(np.median(ms)),
+                "p95_update_ms": float(np.percentile(ms, 95)),
+                "median_estimate_ms": float(np.median(est_ms)),
+            },
+        }
+
+    @property
+    def update_times_ms(self) -> list[float]:
+        return list(self._update_ms)
+
+    def hand_estimate(self, index: int = -1) -> np.ndarray:
+        """Current ``world_T_hand`` estimate of a keyframe (the latest by default)."""
+        if not self._keyframes:
+            raise EstimatorError("no keyframes yet: add robot states first")
+        kf = self._keyframes[index]
+        pose = self._isam_pose(kf.key)
+        return kf.world_T_hand_fk.copy() if pose is None else from_pose3(pose)
+
+    # ----------------------------------------------------------------------------------- internals
+
+    def _skip(self, kind: str, stamp_ns: int, reason: str) -> bool:
+        log.warning("skipped %s at %d: %s", kind, stamp_ns, reason)
+        self._skipped.append({"kind": kind, "stamp_ns": int(stamp_ns), "reason": reason})
+        self._counts[f"skipped_{kind}"] += 1
+        return False
+
+    def _add_factor(self, factor) -> int:
+        slot = self._next_slot
+        self._next_slot += 1
+        self._factors[slot] = factor
+        self._pending.append(slot)
+        return slot
+
+    def _insert_value(self, key: int, pose: np.ndarray) -> None:
+        p = to_pose3(pose)
+        self._pending_values.insert(key, p)
+        self._initial.insert(key, p)
+
+    def _new_keyframe(self, stamp_ns: int, fk: np.ndarray) -> _Keyframe:
+        kf = _Keyframe(len(self._keyframes), stamp_ns, fk)
+        self._insert_value(kf.key, fk)
+        self._add_factor(kinematics_prior(kf.key, fk, self._prior_noise))
+        if self._keyframes and self.config.odometry:
+            prev = self._keyframes[-1]
+            self._add_factor(kinematics_odometry(prev.key, kf.key, prev.world_T_hand_fk, fk, self._odometry_noise))
+        self._keyframes.append(kf)
+        self._kf_stamps.append(stamp_ns)
+        return kf
+
+    def _init_object(self, guess: np.ndarray, noise) -> None:
+        """Insert O; without a caller prior, add a weak one so O is never indeterminate (rank-3 touches)."""
+        c = self.config
+        if noise is None:
+            noise = diagonal_sigmas([c.weak_object_prior_rotation_sigma_rad] * 3
+                                    + [c.weak_object_prior_translation_sigma_m] * 3, "weak object prior")
+        self._insert_value(OBJ_KEY, guess)
+        self._add_factor(gtsam.PriorFactorPose3(OBJ_KEY, to_pose3(guess), noise))
+        self._obj_initialized = True
+
+    def _place(self, stamp_ns: int) -> _Placement | str:
+        """The keyframe a measurement at ``stamp_ns`` attaches to, or the reason there is none."""
+        tol = self.config.stamp_tolerance_ns
+        if self._kf_stamps:
+            i = bisect.bisect_left(self._kf_stamps, stamp_ns)
+            near = [j for j in (i - 1, i) if 0 <= j < len(self._kf_stamps)]
+            j = min(near, key=lambda j: abs(self._kf_stamps[j] - stamp_ns))
+            if abs(self._kf_stamps[j] - stamp_ns) <= tol:
+                return _Placement(self._keyframes[j], np.eye(4))
+        state = self._state_at(stamp_ns)
+        if state is None:
+            return f"no robot state within {tol / 1e6:.1f} ms of stamp {stamp_ns}"
+        if not self._kf_stamps or stamp_ns > self._kf_stamps[-1]:
+            # a measured frame between keyframes: promote its robot state so the measurement is exact
+            self._counts["promoted_keyframes"] += 1
+            return _Placement(self._new_keyframe(stamp_ns, state), np.eye(4))
+        kf = self._keyframes[j]
+        self._counts["offset_measurements"] += 1
+        return _Placement(kf, inverse(kf.world_T_hand_fk) @ state)
+
+    def _state_at(self, stamp_ns: int) -> np.ndarray | None:
+        tol = self.config.stamp_tolerance_ns
+        best = min(self._states, key=lambda s: abs(s[0] - stamp_ns), default=None)
+        if best is None or abs(best[0] - stamp_ns) > tol:
+            return None
+        return best[1]
+
+    def _push(self) -> None:
+        """Send pending factors and values to iSAM2 and run one update."""
+        graph = gtsam.NonlinearFactorGraph()
+        slots = [s for s in self._pending if s in self._factors]
+        for s in slots:
+            graph.add(self._factors[s])
+        self._isam.update(graph, self._pending_values)
+        self._pending = []
+        self._pending_values = gtsam.Values()
+
+    def _isam_pose(self, key: int) -> gtsam.Pose3 | None:
+        return self._isam.calculateEstimatePose3(key) if self._isam.valueExists(key) else None
+
+    def _isam_marginal(self, key: int) -> np.ndarray:
+        return self._isam.marginalCovariance(key)
+
+    def _has_evidence(self) -> bool:
+        return self._counts["cam_pose"] > 0 or self._counts["tactile_accepted"] > 0
+
+    def _estimate(self, solver: str, pose_of, marginal) -> Estimate:
+        c = self.config
+        stamp = self._keyframes[-1].stamp_ns if self._keyframes else None
+        diagnostics = self.diagnostics
+        if self.mode == "sequential" and self._sequential is not None:
+            world_T_obj, cov, kf = self._sequential
+            return Estimate(world_T_obj, cov, True, self._contact(world_T_obj, kf.world_T_hand_fk),
+                            self.mode, "sequential", stamp, diagnostics)
+        huge = c.underconstrained_sigma**2 * np.eye(6)
+        obj = pose_of(OBJ_KEY) if self._obj_initialized else None
+        if obj is None:
+            guess = self._object_prior[0] if self._object_prior else np.eye(4)
+            cov = self._object_prior[1] if self._object_prior else huge
+            return Estimate(guess.copy(), cov.copy(), False, None, self.mode, "none", stamp, diagnostics)
+        world_T_obj = from_pose3(obj)
+        constrained = self._has_evidence()
+        if constrained:
+            cov = np.asarray(marginal(OBJ_KEY), dtype=np.float64)
+        else:
+            cov = self._object_prior[1].copy() if self._object_prior else huge
+        hand = pose_of(self._keyframes[-1].key) if self._keyframes else None
+        contact = self._contact(world_T_obj, from_pose3(hand)) if (hand is not None and constrained) else None
+        return Estimate(world_T_obj, 0.5 * (cov + cov.T), constrained, contact, self.mode, solver, stamp,
+                        diagnostics)
+
+    def _contact(self, world_T_obj: np.ndarray, world_T_hand: np.ndarray) -> np.ndarray | None:
+        if self.mesh is None:
+            return None
+        return predicted_contact_obj(self.mesh, world_T_obj, world_T_hand @ self._hand_T_gel)
+
+    # ----------------------------------------------------------------------------------- touch
+
+    def _tactile(self, meas: Tactile) -> GateDecision:
+        stamp = int(meas.stamp_ns)
+        if self.mode == "vision":
+            self._counts["tactile_ignored"] += 1
+            return GateDecision(stamp, False, "vision mode ignores touch")
+        if not meas.valid:
+            self._skip("tactile", stamp, f"no contact: {meas.reason or 'no reason given'}")
+            return GateDecision(stamp, False, f"no contact: {meas.reason or 'no reason given'}")
+        try:
+            poses = [c.gel_T_obj for c in meas.candidates] or [meas.gel_T_obj]
+            poses = [check_matrix4(p, f"Tactile candidate {i}") for i, p in enumerate(poses)]
+            costs = [c.cost for c in meas.candidates] or [meas.residual]
+            info = check_matrix("Tactile.information", meas.information, (6, 6), psd=True)
+            whitening = tactile_whitening(info, self.config.tactile_rel_eig_tol, self.config.tactile_max_information)
+        except ValueError as exc:
+            self._skip("tactile", stamp, str(exc))
+            return GateDecision(stamp, False, f"invalid: {exc}")
+        place = self._place(stamp)
+        if isinstance(place, str):
+            self._skip("tactile", stamp, place)
+            return GateDecision(stamp, False, place)
+        hand_T_gel = place.hand_kf_T_hand @ self._hand_T_gel
+        if self.mode == "sequential":
+            return self._sequential_touch(stamp, place.keyframe, hand_T_gel, poses, costs, whitening)
+        if not self._obj_initialized:
+            self._init_object(place.keyframe.world_T_hand_fk @ hand_T_gel @ poses[0], None)
+
+        def make(i: int):
+            return tactile_factor(place.keyframe.key, OBJ_KEY, hand_T_gel, poses[i], whitening,
+                                  self.config.tactile_robust, self.config.tactile_huber_k)
+
+        # converge first (relinearized at the current estimate), so "before" is a minimum and χ² ≥ 0
+        self._push()
+        self._relinearize_all()
+        cost_before = self._total_cost(self._isam)
+
+        def chi2_of(i: int) -> float:
+            trial = gtsam.ISAM2(self._isam)   # a deep copy: trials never touch the live solver
+            graph = gtsam.NonlinearFactorGraph()
+            graph.add(make(i))
+            trial.update(graph, gtsam.Values())
+            for _ in range(self.config.gate_extra_updates):
+                trial.update()
+            return 2.0 * (self._total_cost(trial) - cost_before)
+
+        decision = gate_candidates(stamp, whitening.rank, costs, chi2_of, self.config.gate_probability)
+        if decision.accepted:
+            self._add_factor(make(decision.chosen))
+            self._push()
+            self._relinearize_all()
+            self._counts["tactile_accepted"] += 1
+        else:
+            self._counts["tactile_rejected"] += 1
+        return decision
+
+    def _settle(self) -> None:
+        """Push pending work, then the extra iSAM2 updates DESIGN §6.4 asks for around a touch."""
+        self._push()
+        for _ in range(self.config.gate_extra_updates):
+            self._isam.update()
+
+    def _relinearize_all(self) -> None:
+        """Rebuild iSAM2 linearized at the current estimate, then settle it.
+
+        Play corrections (a few mrad) stay below the relinearization threshold, so without this the hand
+        poses keep their FK linearization point. A touch is rare and is the moment the estimate must be as
+        exact as a batch solve, so the O(N) rebuild is paid then (and on request), not per keyframe.
+        """
+        values = self._isam.calculateEstimate()
+        graph = gtsam.NonlinearFactorGraph()
+        for factor in self._factors.values():
+            graph.add(factor)
+        self._isam = gtsam.ISAM2(self._isam_params)
+        self._isam.update(graph, values)
+        for _ in range(self.config.gate_extra_updates):
+            self._isam.update()
+
+    @staticmethod
+    def _total_cost(isam: gtsam.ISAM2) -> float:
+        return float(isam.getFactorsUnsafe().error(isam.calculateEstimate()))
+
+    def _sequential_touch(self, stamp: int, kf: _Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
+                          costs: list[float], whitening: TactileWhitening) -> GateDecision:
+        """The paper's pipeline: the touch alone replaces the visual estimate (no gating, frontend's best)."""
+        best = int(np.argmin(costs))
+        hand_T_obj = hand_T_gel @ poses[best]
+        world_T_obj = kf.world_T_hand_fk @ hand_T_obj
+        # covariance: FK play moved to O, the touch where it observes, the vision estimate where it does not
+        Ad = adjoint(inverse(hand_T_obj))
+        play_cov = np.asarray(self._prior_noise.covariance())
+        cov = Ad @ play_cov @ Ad.T + np.linalg.pinv(whitening.information, rcond=1e-12, hermitian=True)
+        if whitening.unobserved.size:
+            vision_cov = self.update().cov
+            U = whitening.unobserved
+            cov = cov + U @ (U.T @ vision_cov @ U) @ U.T
+        self._sequential = (world_T_obj, 0.5 * (cov + cov.T), kf)
+        self._counts["tactile_accepted"] += 1
+        return GateDecision(stamp, True, f"sequential: touch candidate {best} replaces vision", whitening.rank,
+                            chosen=best)

@@ -1,0 +1,54 @@
+"""Online iSAM2 against batch LM on the same synthetic data, and accuracy against truth."""
+
+import numpy as np
+import pytest
+
+from vtloc.frontends.poses import pose_error
+from vtloc.frontends.rig import load_rig
+from vtloc.fusion.estimator import Estimator
+from vtloc.fusion.synthetic_measurements import feed, make_descent
+
+RIG = load_rig()
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_fused_isam2_matches_batch(seed):
+    sc = make_descent(RIG, n_states=30, seed=seed)
+    est = Estimator(RIG, mode="fused")
+    online = feed(est, sc)[-1]
+    offline = est.batch()
+    assert online.solver == "isam2" and offline.solver == "batch"
+    dt, dr = pose_error(online.world_T_obj, offline.world_T_obj)
+    assert dt < 1e-4 and np.degrees(dr) < 0.05  # the acceptance: 0.1 mm and 0.05°
+    np.testing.assert_allclose(online.cov, offline.cov, rtol=0, atol=0.02 * np.abs(offline.cov).max())
+    assert online.diagnostics["gating"][0]["accepted"]
+
+
+def test_vision_final_relinearized_matches_batch_and_truth():
+    sc = make_descent(RIG, n_states=30, seed=2)
+    est = Estimator(RIG, mode="vision")
+    feed(est, sc, touch=False)
+    online = est.update(relinearize_all=True)
+    offline = est.batch()
+    dt, dr = pose_error(online.world_T_obj, offline.world_T_obj)
+    assert dt < 1e-4 and np.degrees(dr) < 0.05
+    # against truth: the synthetic camera noise is ~0.3 mm / 0.3° per frame, so a few sigma of the marginal
+    et, er = pose_error(sc.world_T_obj, online.world_T_obj)
+    sigma_t = np.sqrt(np.trace(online.cov[3:, 3:]))
+    assert online.constrained
+    assert et < 4 * sigma_t and et < 2e-3
+    assert np.degrees(er) < 0.5
+
+
+def test_keyframes_are_decimated_by_travel():
+    sc = make_descent(RIG, n_states=30, seed=4, touch=None)
+    from dataclasses import replace
+
+    from vtloc.fusion.estimator_config import EstimatorConfig
+
+    travel = np.linalg.norm(sc.robot_states[1].world_T_hand[:3, 3] - sc.robot_states[0].world_T_hand[:3, 3])
+    cfg = replace(EstimatorConfig(), keyframe_travel_m=2.5 * travel)
+    est = Estimator(RIG, cfg, mode="vision")
+    for state in sc.robot_states:
+        est.add_robot_state(state)
+    assert est.diagnostics["keyframes"] == 10  # every third state: 0, 3, ..., 27
