@@ -3,13 +3,14 @@
 Commands and benches are registered lazily by module name, so ``vtloc --help`` stays fast and heavy
 imports happen only inside a command's ``run``. A command module defines
 ``add_arguments(parser) -> None`` and ``run(args) -> int``. Exit codes: 0 ok, 1 a vtloc error (one line
-``vtloc: error: ...`` on stderr, a traceback only with ``-v``), 2 usage, 130 interrupted.
+``vtloc: error: ...`` on stderr, a traceback only with ``-v``), 2 usage, 130 interrupted, 141 when stdout is closed early.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import traceback
 
@@ -97,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("vtloc: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of our stdout went away (`vtloc inspect LOG | head`): stop quietly, as SIGPIPE would
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ synthetic log with every record type, then inspects it.
 from __future__ import annotations
 
 import argparse
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -119,18 +120,16 @@ def format_report(report: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vtloc.frontends.errors import LogError
-
     from .report_io import write_json
 
+    if (args.log is None) == (args.example is None):
+        print("vtloc inspect: error: give LOG.mcap, or --example OUT.mcap to write a sample log and inspect it "
+              "(not both)", file=sys.stderr)
+        return 2
     if args.example is not None:
         from .example_log import write_example_log
 
         path = write_example_log(args.example)
-        if args.log is not None and args.log != path:
-            raise LogError("give either LOG or --example OUT.mcap, not both")
-    elif args.log is None:
-        raise LogError("nothing to inspect: give LOG.mcap, or --example OUT.mcap to write a sample log")
     else:
         path = args.log
     report = inspect_log(path, decode=not args.no_decode, require=args.require)

@@ -7,8 +7,8 @@ again and yields ``frontends.records`` objects in log-time order with bounded me
 - the scan knows every chunk's start time, so a message is released as soon as no later chunk can hold
   an earlier one; a reorder buffer cap (``max_reorder_bytes``) bounds memory on badly ordered files;
 - a truncated or damaged file is read up to its last intact chunk, with a warning (DESIGN §8.2, §11);
-- bad frames (wrong size, undecodable JPEG, bad JSON) are skipped with a warning and counted in
-  ``reader.skipped``; unknown topics are ignored;
+- bad frames (a size that does not fit the data or differs from the log's rig, undecodable JPEG, bad
+  JSON) are skipped with a warning and counted in ``reader.skipped``; unknown topics are ignored;
 - a missing required topic raises ``MissingTopicError`` naming the topics the file has.
 """
 
@@ -231,8 +231,14 @@ class LogReader:
 
     def records(self, require: Iterable[str] = (), estimates: bool = False) -> Iterator:
         """Records (``CameraFrame``, ``GelSightFrame``, ``RobotState``, ``GroundTruth``,
-        ``GelSightTruth``; plus ``LoggedEstimate`` when ``estimates``) in log-time order."""
+        ``GelSightTruth``; plus ``LoggedEstimate`` when ``estimates``) in log-time order.
+
+        A missing required topic raises ``MissingTopicError`` here, before iteration starts.
+        """
         self.require(require)
+        return self._records(estimates)
+
+    def _records(self, estimates: bool) -> Iterator:
         roles = set(_RECORD_ROLES)
         if topics.ROBOT_STATE not in self._info:
             roles.add("robot_pose")      # a log from another recorder: take the pose from PoseInFrame
@@ -243,6 +249,7 @@ class LogReader:
             parsed = topics.parse(topic)
             if parsed and parsed[0] in roles:
                 routes[topic] = parsed
+        sizes = self._image_sizes()
         pending: dict[tuple, dict] = {}   # (group, sensor, stamp) -> {"log_time", "parts"}
         for raw in self.raw_messages(routes):
             yield from self._finish_groups(pending, before_ns=raw.log_time)
@@ -259,6 +266,12 @@ class LogReader:
             except Exception as exc:  # a decoder library failing on garbage must not stop the stream
                 self._skip(raw.topic, f"{type(exc).__name__}: {exc}")
                 continue
+            expected_size = sizes.get((role, sensor))
+            image = out.array if isinstance(out, ImagePart) else getattr(out, "image", None)
+            if expected_size is not None and image is not None and image.shape[:2] != expected_size:
+                self._skip(raw.topic, f"image is {image.shape[1]}x{image.shape[0]}, the rig says "
+                                      f"{expected_size[1]}x{expected_size[0]}")
+                continue
             if isinstance(out, ImagePart):
                 group = "camera" if role in ("camera_color", "camera_depth") else "gelsight_truth"
                 entry = pending.setdefault((group, sensor, out.stamp_ns), {"log_time": raw.log_time, "parts": {}})
@@ -271,6 +284,16 @@ class LogReader:
         yield from self._finish_groups(pending, before_ns=None)
         if self.skipped:
             log.warning("%s: skipped %d bad message(s): %s", self.path, sum(self.skipped.values()), self.skipped)
+
+    def _image_sizes(self) -> dict[tuple[str, str | None], tuple[int, int]]:
+        """(role, sensor) -> (height, width) that the log's rig prescribes; empty without a rig."""
+        rig = self.rig
+        if rig is None:
+            return {}
+        sizes = {("gelsight_image", topics.DEFAULT_GELSIGHT_ID): (rig.gelsight.height, rig.gelsight.width)}
+        for cam in rig.cameras:
+            sizes[("camera_color", cam.name)] = sizes[("camera_depth", cam.name)] = (cam.height, cam.width)
+        return sizes
 
     def _finish_groups(self, pending: dict, before_ns: int | None) -> Iterator:
         """Assemble the multi-topic records whose log time has passed (all of them when before_ns is None)."""

@@ -23,6 +23,7 @@ from mcap.writer import CompressionType, Writer
 
 from vtloc.frontends import typed_config
 from vtloc.frontends.errors import LogError
+from vtloc.frontends.records import CameraFrame, GelSightFrame
 from vtloc.frontends.rig import RigConfig
 
 from . import mcap_codec as codec
@@ -180,8 +181,30 @@ class LogWriter:
 
     # ------------------------------------------------------------ public
 
+    def _check_size(self, record) -> None:
+        """Images must match the rig written to the log: readers take intrinsics from it."""
+        if self.rig is None:
+            return
+        if isinstance(record, CameraFrame):
+            names = [c.name for c in self.rig.cameras]
+            if record.camera_id not in names:
+                raise LogError(f"camera {record.camera_id!r} is not in rig {self.rig.name!r} (has {names})")
+            cam = self.rig.camera(record.camera_id)
+            want, got = (cam.height, cam.width), record.rgb.shape[:2]
+        elif isinstance(record, GelSightFrame) and record.sensor_id == topics.DEFAULT_GELSIGHT_ID:
+            want, got = (self.rig.gelsight.height, self.rig.gelsight.width), record.image.shape[:2]
+        else:
+            return
+        if want != got:
+            raise LogError(f"{type(record).__name__} at {record.stamp_ns} is {got[1]}x{got[0]}, but rig "
+                           f"{self.rig.name!r} says {want[1]}x{want[0]}")
+
     def write(self, record) -> None:
-        """Log one record (CameraFrame, GelSightFrame, RobotState, GroundTruth or GelSightTruth)."""
+        """Log one record (CameraFrame, GelSightFrame, RobotState, GroundTruth or GelSightTruth).
+
+        With a rig, camera and GelSight images must have the rig's sizes (``LogError`` otherwise).
+        """
+        self._check_size(record)
         encoded = codec.encode_record(record, self.color_encoding, self.jpeg_quality)
         self._write_all(encoded, record.stamp_ns)
 

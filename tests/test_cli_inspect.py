@@ -34,6 +34,7 @@ def test_help_exits_zero_everywhere(capsys, argv):
 def test_usage_errors_exit_two_and_vtloc_errors_exit_one(capsys, tmp_path):
     assert run_cli(capsys)[0] == 2                                  # no command
     assert run_cli(capsys, "no-such-command")[0] == 2
+    assert run_cli(capsys, "inspect")[0] == 2                       # nothing to inspect
     code, _out, err = run_cli(capsys, "inspect", str(tmp_path / "absent.mcap"))
     assert code == 1
     lines = err.strip().splitlines()

@@ -109,6 +109,7 @@ def _foreign_log(path, chunked: bool, indexed: bool, compression, with_metadata:
         blob = writer.register_channel("/cam/rgbd/color_raw_bytes", "json", 0)
     if with_metadata:
         writer.add_metadata("session", {"operator": "someone else"})
+        writer.add_attachment(0, 1, "notes.txt", "text/plain", b"an attachment the reader ignores")
     expected = []
     for k in range(5):
         t = 5_000_000 + k * 1_000_000
@@ -285,3 +286,24 @@ def test_reader_tolerates_a_stream_without_closing_magic(tmp_path):
     (tmp_path / "nomagic.mcap").write_bytes(data[:-8])
     reader = LogReader(tmp_path / "nomagic.mcap")
     assert not reader.complete and len(list(reader.records())) == len(make_records(rig, 2))
+
+
+def test_images_that_disagree_with_the_rig_are_refused_on_write_and_skipped_on_read(tmp_path):
+    import json as _json
+
+    from vtloc.frontends import typed_config
+    from vtloc.fusion.mcap_writer import LogWriter
+
+    rig = tiny_rig()
+    wrong = CameraFrame(5, "rgbd", np.zeros((10, 10, 3), np.uint8))
+    with LogWriter(tmp_path / "w.mcap", rig=rig) as log, pytest.raises(LogError, match=r"10x10.*32x24"):
+        log.write(wrong)
+    # a log whose rig metadata (say, from another recorder) disagrees with its images
+    meta = {"rig": {"name": rig.name, "config_json": _json.dumps(typed_config.to_dict(rig))}}
+    path = tmp_path / "r.mcap"
+    with LogWriter(path, metadata=meta, color_encoding="raw") as log:
+        log.write(wrong)
+        log.write(CameraFrame(6, "rgbd", np.zeros((24, 32, 3), np.uint8)))
+    reader = LogReader(path)
+    assert reader.rig == rig
+    assert [r.stamp_ns for r in reader.records()] == [6] and reader.skipped == {"/cam/rgbd/color": 1}

@@ -248,3 +248,64 @@ def test_periodic_flush_makes_records_readable_while_recording(tmp_path, caplog)
     log.close()
     log.close()   # idempotent
     assert LogReader(path).complete
+
+
+def test_reading_streams_with_bounded_memory(tmp_path):
+    """Peak memory while decoding holds about one chunk and a few frames: it does not grow with the log."""
+    import tracemalloc
+
+    rng = np.random.default_rng(9)
+
+    def peak_bytes(n_frames: int) -> tuple[int, int]:
+        frames = [CameraFrame(1000 + k, "rgbd", rng.integers(0, 256, (120, 160, 3), dtype=np.uint8))
+                  for k in range(n_frames)]
+        path = write_log(tmp_path / f"log{n_frames}.mcap", frames, color_encoding="raw", chunk_size=64 * 1024)
+        total = sum(f.rgb.nbytes for f in frames)
+        del frames
+        reader = LogReader(path)
+        tracemalloc.start()
+        try:
+            n = sum(1 for _ in reader.records())
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert n == n_frames
+        return peak, total
+
+    small, _ = peak_bytes(15)
+    large, total = peak_bytes(60)                # 3.5 MB of frames
+    assert large < 1.5 * small + 100_000, (small, large)
+    assert large < total / 3, (large, total)
+
+
+def test_badly_ordered_log_beyond_the_reorder_buffer_is_read_with_a_warning(tmp_path, caplog):
+    rng = np.random.default_rng(10)
+    frames = [CameraFrame(int(t), "rgbd", rng.integers(0, 256, (24, 32, 3), dtype=np.uint8))
+              for t in rng.permutation(30) + 1]
+    path = write_log(tmp_path / "shuffled.mcap", frames, color_encoding="raw", chunk_size=2500)
+    in_order = [r.stamp_ns for r in LogReader(path).records()]
+    assert in_order == sorted(in_order)           # the chunk index knows every start time: exact order
+    with caplog.at_level(logging.WARNING, logger="vtloc.fusion.mcap_reader"):
+        capped = [r.stamp_ns for r in LogReader(path, max_reorder_bytes=5000).records()]
+    assert sorted(capped) == sorted(in_order) and "out of time order" in caplog.text
+
+
+def test_an_uncaught_exception_at_exit_still_leaves_a_complete_log(tmp_path):
+    """No close(), no context manager: the process dies of an exception and the finalizer finishes the file."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "dying.mcap"
+    script = (
+        "import numpy as np\n"
+        "from vtloc.frontends.records import RobotState\n"
+        "from vtloc.fusion.mcap_writer import LogWriter\n"
+        f"log = LogWriter({str(path)!r})\n"
+        "for k in range(3):\n"
+        "    log.write(RobotState(k + 1, np.eye(4)))\n"
+        "raise SystemExit('the session crashed')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "the session crashed" in proc.stderr
+    reader = LogReader(path)
+    assert reader.complete and [r.stamp_ns for r in reader.records()] == [1, 2, 3]
