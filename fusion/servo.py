@@ -1,0 +1,243 @@
+"""The paper's closed-loop approach with POE trajectory correction (DESIGN §5.2).
+
+The schedule over 100 waypoints: execute 1–20; track 21–40 and correct the goal at 40, replanning the
+remaining 60; execute 41–60; track 61–80 and correct at 80; finish at the goal. In a tracking window each
+camera turns its frames into POEs and, with the goal's pixel in the same frames, into a world-frame goal
+correction (``frontends.servo_correction``); the cameras are combined by their covariances.
+
+- ``method="paper"``: Algorithm 1 on every consecutive pair, the corrections averaged over the window;
+- ``method="improved"``: one derotated POE per camera over the whole window, chained through short
+  segments (``frontends.poe_windows.improved_window``).
+
+The goal's pixel comes from a ``TargetObserver``. ``OracleTarget`` stands in for a detector: it projects
+the point where the camera must be when the hand touches the target through the camera's *true* pose, so
+it sees what a perfect detector in that image would. The hook ``goal_hook(waypoint, poe_goal, cov_xy,
+window)`` lets a fused estimator supply a better goal later (DESIGN §5.2: the better by covariance).
+
+The world is anything with ``advance(to_waypoint) -> records``, ``replan(goal_xyz, from_waypoint)``,
+``waypoint``, ``n_waypoints`` and a ``tracking`` switch (the sim world, or ``PlanarServoWorld``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from itertools import pairwise
+from typing import Literal, Protocol
+
+import numpy as np
+
+from vtloc.frontends.errors import InputError
+from vtloc.frontends.poe_improved import ImprovedPOEConfig
+from vtloc.frontends.poe_paper import PaperPOEConfig, estimate_poe_paper
+from vtloc.frontends.poe_windows import WindowFrame, improved_window
+from vtloc.frontends.poses import inverse
+from vtloc.frontends.records import CameraFrame, GroundTruth, RobotState
+from vtloc.frontends.rig import CameraConfig, RigConfig
+from vtloc.frontends.servo_correction import (
+    CameraCorrection,
+    camera_correction,
+    combine,
+    correction_covariance,
+    world_correction,
+)
+
+log = logging.getLogger(__name__)
+
+Method = Literal["paper", "improved"]
+WORLD_UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class ServoSchedule:
+    """Tracking windows (first, last) waypoint: frames after ``first`` are tracked, the goal fixed at ``last``."""
+
+    windows: tuple[tuple[int, int], ...] = ((20, 40), (60, 80))
+    final_waypoint: int = 100
+
+
+class TargetObserver(Protocol):
+    def __call__(self, cam: CameraConfig, frame: CameraFrame, world_T_hand_fk: np.ndarray,
+                 truth: GroundTruth | None) -> tuple[np.ndarray, float] | None:
+        """The goal's pixel in ``frame`` and its depth along the camera axis (m), or None if unseen."""
+
+
+class OracleTarget:
+    """A perfect target detector: the camera's touch-time position seen through its true pose.
+
+    The cameras sit beside the GelSight, so the hand is on course when each camera heads for where it
+    will be at contact, ``hand_pose(target) · hand_T_cam``, not for the target itself.
+    """
+
+    def __init__(self, target_world_xyz, pixel_noise_px: float = 0.0, seed: int = 0):
+        from vtloc.sim.motion import hand_pose
+
+        self.contact_hand = hand_pose(np.asarray(target_world_xyz, dtype=np.float64))
+        self.pixel_noise_px = float(pixel_noise_px)
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, cam, frame, world_T_hand_fk, truth):
+        if truth is None:
+            raise InputError("OracleTarget needs ground truth (a sim session)")
+        aim_world = (self.contact_hand @ cam.hand_T_cam.matrix())[:3, 3]
+        p_true = inverse(truth.world_T_hand @ cam.hand_T_cam.matrix()) @ np.r_[aim_world, 1.0]
+        p_fk = inverse(world_T_hand_fk @ cam.hand_T_cam.matrix()) @ np.r_[aim_world, 1.0]
+        if p_true[2] <= 0 or p_fk[2] <= 0:
+            return None
+        px = cam.project(p_true[None, :3])[0]
+        if self.pixel_noise_px > 0:
+            px = px + self.rng.normal(0, self.pixel_noise_px, 2)
+        return px, float(p_fk[2])
+
+
+@dataclass
+class TrackedWindow:
+    """What one tracking window recorded, by camera: frames with their FK hand pose and truth."""
+
+    first: int
+    last: int
+    frames: dict[str, list[tuple[CameraFrame, np.ndarray, GroundTruth | None]]] = field(default_factory=dict)
+
+
+@dataclass
+class Correction:
+    waypoint: int
+    goal_before: np.ndarray
+    goal_after: np.ndarray
+    delta_world: np.ndarray
+    cov_xy_m2: np.ndarray | None
+    per_camera: dict[str, dict]
+
+
+@dataclass
+class ServoResult:
+    final_position: np.ndarray
+    target: np.ndarray | None
+    corrections: list[Correction]
+
+    @property
+    def final_error_m(self) -> float:
+        if self.target is None:
+            return float("nan")
+        return float(np.linalg.norm(self.final_position[:2] - self.target[:2]))
+
+
+def _collect(records, window: TrackedWindow) -> None:
+    fk, truth = None, None
+    for rec in records:
+        if isinstance(rec, RobotState):
+            fk = rec.world_T_hand
+        elif isinstance(rec, GroundTruth):
+            truth = rec
+        elif isinstance(rec, CameraFrame) and fk is not None:
+            t = truth if truth is not None and truth.stamp_ns == rec.stamp_ns else None
+            window.frames.setdefault(rec.camera_id, []).append((rec, fk, t))
+
+
+class POECorrector:
+    """Turns a tracked window into a world-frame goal correction with the chosen POE method."""
+
+    def __init__(self, rig: RigConfig, method: Method, observer: TargetObserver, *,
+                 paper_config: PaperPOEConfig | None = None, improved_config: ImprovedPOEConfig | None = None,
+                 table_z_m: float = 0.0, improved_stride: int = 3):
+        if method not in ("paper", "improved"):
+            raise InputError(f"servo method must be 'paper' or 'improved', got {method!r}")
+        self.rig, self.method, self.observer = rig, method, observer
+        self.paper_config = paper_config or PaperPOEConfig()
+        self.improved_config = improved_config or ImprovedPOEConfig()
+        self.table_z_m = table_z_m
+        self.improved_stride = improved_stride      # register every n-th frame: 3 → a frame per cm
+
+    def camera_correction(self, cam: CameraConfig, frames) -> tuple[CameraCorrection | None, dict]:
+        return (self._paper if self.method == "paper" else self._improved)(cam, frames)
+
+    def _correction_at(self, cam, frame, fk, truth, poe_px):
+        seen = self.observer(cam, frame, fk, truth)
+        if seen is None:
+            return None
+        goal_px, depth_m = seen
+        world_R_cam = (fk @ cam.hand_T_cam.matrix())[:3, :3]
+        return world_correction(camera_correction(goal_px, poe_px, cam.K, depth_m), world_R_cam), depth_m, world_R_cam
+
+    def _paper(self, cam, frames):
+        deltas = []
+        for (f0, fk0, t0), (f1, _, _) in pairwise(frames):
+            h = estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
+                                   camera_id=cam.name, config=self.paper_config)
+            if h.valid:
+                c = self._correction_at(cam, f0, fk0, t0, h.poe_px)
+                if c is not None:
+                    deltas.append(c[0][:2])
+        diag = {"pairs": len(frames) - 1, "valid_pairs": len(deltas)}
+        if not deltas:
+            return None, diag
+        d = np.array(deltas)
+        cov = (np.cov(d.T) if len(d) > 2 else np.eye(2) * 1e-2) / len(d) + 1e-8 * np.eye(2)
+        return CameraCorrection(cam.name, np.r_[d.mean(axis=0), 0.0], cov), diag
+
+    def _improved(self, cam, frames):
+        wf = []
+        for f, fk, _ in frames:
+            world_T_cam = fk @ cam.hand_T_cam.matrix()
+            normal_cam = world_T_cam[:3, :3].T @ WORLD_UP
+            range_m = float(world_T_cam[2, 3] - self.table_z_m)
+            wf.append(WindowFrame(f.rgb, f.stamp_ns, float(-fk[2, 3]), range_m, normal_cam))
+        h = improved_window(wf, cam.K, cam.name, stride=self.improved_stride, config=self.improved_config)
+        diag = {"valid": bool(h.valid), "reason": h.reason}
+        if not h.valid:
+            return None, diag
+        f0, fk0, t0 = frames[0]
+        c = self._correction_at(cam, f0, fk0, t0, h.poe_px)
+        if c is None:
+            return None, {**diag, "reason": "goal not seen"}
+        delta, depth_m, world_R_cam = c
+        cov = correction_covariance(h.cov_px2, cam.K, depth_m, world_R_cam) + 1e-10 * np.eye(2)
+        diag.update(poe_px=h.poe_px.tolist(), poe_sigma_px=np.sqrt(np.diag(h.cov_px2)).tolist())
+        return CameraCorrection(cam.name, delta, cov), diag
+
+    def correct(self, window: TrackedWindow, goal: np.ndarray) -> Correction:
+        per_camera, corrections = {}, []
+        for cam in self.rig.cameras:
+            frames = window.frames.get(cam.name, [])
+            if len(frames) < 2:
+                per_camera[cam.name] = {"reason": f"{len(frames)} frames"}
+                continue
+            c, diag = self.camera_correction(cam, frames)
+            per_camera[cam.name] = diag
+            if c is not None:
+                corrections.append(c)
+                diag["delta_world_m"] = c.delta_world[:2].tolist()
+        if not corrections:
+            log.warning("waypoint %d: no camera gave a correction; keeping the goal", window.last)
+            return Correction(window.last, goal, goal, np.zeros(3), None, per_camera)
+        delta = combine(corrections)
+        cov = np.linalg.inv(sum(np.linalg.inv(c.cov_xy_m2) for c in corrections))
+        return Correction(window.last, goal, goal + delta, delta, cov, per_camera)
+
+
+GoalHook = Callable[[int, np.ndarray, np.ndarray | None, TrackedWindow], np.ndarray]
+
+
+def run_servo(world, corrector: POECorrector, schedule: ServoSchedule = ServoSchedule(), *,
+              initial_goal=None, goal_hook: GoalHook | None = None) -> ServoResult:
+    """Drive ``world`` through the schedule, correcting the goal at the end of each tracking window."""
+    goal = np.asarray(initial_goal if initial_goal is not None else world.initial_goal, dtype=np.float64)
+    corrections = []
+    for first, last in schedule.windows:
+        world.tracking = False
+        world.advance(first)
+        world.tracking = True
+        window = TrackedWindow(first, last)
+        _collect(world.advance(last), window)
+        world.tracking = False
+        c = corrector.correct(window, goal)
+        new_goal = c.goal_after if goal_hook is None else goal_hook(last, c.goal_after, c.cov_xy_m2, window)
+        c.goal_after = np.asarray(new_goal, dtype=np.float64)
+        log.info("waypoint %d: goal corrected by %s m", last, np.round(c.goal_after - goal, 4).tolist())
+        goal = c.goal_after
+        corrections.append(c)
+        world.replan(goal, from_waypoint=last)
+    world.advance(schedule.final_waypoint)
+    target = getattr(world, "target_world_xyz", None)
+    return ServoResult(world.final_position(), None if target is None else np.asarray(target), corrections)
