@@ -163,7 +163,8 @@ def _hex_radius(TH, apothem):
 def _bolt_radius(relief: bool):
     def radius(X, TH):
         if relief:
-            phase = X / BOLT_PITCH - TH / (2 * np.pi)    # right-hand helix: constant phase along the flank
+            # Θ turns about -x (from +z toward +y), so + Θ makes the helix right-handed about +x
+            phase = X / BOLT_PITCH + TH / (2 * np.pi)
             thread = BOLT_MAJOR_R - BOLT_THREAD_DEPTH * (1.0 - trapezoid_wave(phase, crest=0.125, root=0.25))
         else:
             thread = np.full(X.shape, BOLT_MAJOR_R - BOLT_THREAD_DEPTH / 2)

@@ -57,16 +57,23 @@ def _periodogram_peak(x_mm: np.ndarray, profile: np.ndarray, periods: np.ndarray
     return float(periods[int(np.argmax(power))])
 
 
-def _side_on_profile(mesh, x_lo_mm: float, x_hi_mm: float, pixmm: float = 0.02):
-    """Height of the mesh top along the x axis (y = 0), from an orthographic depth render from above."""
+def _top_height_field(mesh, x_lo_mm: float, x_hi_mm: float, pixmm: float = 0.02, rows: int = 9):
+    """Height (mm) of the mesh top over x (columns) and y (rows, centred on y = 0, row index growing
+    toward -y), rendered orthographically from above."""
     from vtloc.frontends.render import orthographic_depth
 
     cx = (x_lo_mm + x_hi_mm) / 2 * 1e-3
     width = round((x_hi_mm - x_lo_mm) / pixmm)
-    world_T_cam = look_at([cx, 0.0, 0.05], [cx, 0.0, 0.0], up=(0.0, 1.0, 0.0))  # image u along +x
-    depth = orthographic_depth(mesh, inverse(world_T_cam), width, 9, pixmm)
+    world_T_cam = look_at([cx, 0.0, 0.05], [cx, 0.0, 0.0], up=(0.0, 1.0, 0.0))  # image u along +x, v along -y
+    depth = orthographic_depth(mesh, inverse(world_T_cam), width, rows, pixmm)
     x_mm = cx * 1e3 + (np.arange(width) - (width - 1) / 2) * pixmm
-    return x_mm, (0.05 - depth[4].astype(np.float64)) * 1e3
+    return x_mm, (0.05 - depth.astype(np.float64)) * 1e3
+
+
+def _side_on_profile(mesh, x_lo_mm: float, x_hi_mm: float, pixmm: float = 0.02):
+    """Height of the mesh top along the x axis at y = 0."""
+    x_mm, height = _top_height_field(mesh, x_lo_mm, x_hi_mm, pixmm)
+    return x_mm, height[height.shape[0] // 2]
 
 
 def test_bolt_thread_pitch_from_rendered_height_field():
@@ -91,6 +98,17 @@ def test_bolt_thread_pitch_from_rendered_height_field():
     plain = load_object("m6_bolt", relief=False)
     _, flat_mm = _side_on_profile(plain.mesh, -5.5, 9.5)
     assert np.ptp(flat_mm) < 0.02
+
+
+def test_bolt_thread_is_right_handed():
+    """Seen from above with the axis along +x, a right-hand thread's crests lean: at y > 0 they sit at
+    smaller x. At y = ±1 mm on a 3 mm crest radius the shift is 2·asin(1/3)/2π · pitch ≈ 0.108 mm."""
+    x_mm, height = _top_height_field(load_object("m6_bolt").mesh, -5.5, 9.5, rows=101)
+    at_plus_y, at_minus_y = height[0], height[100]      # rows grow toward -y
+    phase = [np.angle(np.sum((row - row.mean()) * np.exp(-2j * np.pi * x_mm))) for row in (at_plus_y, at_minus_y)]
+    # a profile cos(2π(x - x0)) has DFT phase -2π·x0 at 1 cycle/mm
+    shift_mm = -np.angle(np.exp(1j * (phase[0] - phase[1]))) / (2 * np.pi)   # crest x at +1 mm minus at -1 mm
+    assert shift_mm == pytest.approx(-2 * np.arcsin(1 / 3) / (2 * np.pi), abs=0.03)
 
 
 def test_box_cutter_teeth_period():
