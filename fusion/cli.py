@@ -17,10 +17,13 @@ import traceback
 # name -> (module, one-line help). Add one line per command.
 COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("vtloc.fusion.cmd_inspect", "summarize an MCAP log: topics, counts, time range, rig, problems"),
+    "calibrate-gelsight": ("vtloc.fusion.cmd_calibrate_gelsight", "fit a GelSight calibration from ball presses"),
+    "tactile": ("vtloc.fusion.cmd_tactile", "reconstruct one GelSight image: depth, normals, contact mask, shaded PNG"),
 }
 
 # name -> (module, one-line help); run as `vtloc bench NAME`.
 BENCHES: dict[str, tuple[str, str]] = {
+    "tactile-real": ("vtloc.fusion.bench_tactile_real", "GelSight reconstruction on the 48 real ball presses (4-fold CV)"),
 }
 
 
@@ -38,14 +41,32 @@ def _add_verbose(parser: argparse.ArgumentParser, default) -> None:
                         help="more log output (-v info, -vv debug and tracebacks)")
 
 
-def _add_module_parser(sub, name: str, module: str, help_text: str) -> None:
+def _add_module_parser(sub, name: str, module: str, help_text: str, load: bool) -> None:
+    """A subcommand; its module is imported (for its arguments) only when it is the one being run."""
     parser = sub.add_parser(name, help=help_text, description=help_text)
     _add_verbose(parser, argparse.SUPPRESS)
-    importlib.import_module(module).add_arguments(parser)
+    if load:
+        importlib.import_module(module).add_arguments(parser)
     parser.set_defaults(_module=module)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _positionals(argv: list[str]) -> list[str]:
+    """The leading words that pick a command (root and group options take no values)."""
+    words = []
+    for token in argv:
+        if token == "--":
+            break
+        if not token.startswith("-"):
+            words.append(token)
+            if len(words) == 2:
+                break
+    return words
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser. With ``argv``, only the command it names has its module imported;
+    without, every registered command and bench is loaded (as the tests do to check them all)."""
+    words = None if argv is None else _positionals(argv)
     parser = argparse.ArgumentParser(
         prog="vtloc",
         description="Visuo-tactile object localization: hand cameras and a GelSight fused in GTSAM.")
@@ -53,14 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"vtloc {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
-        _add_module_parser(sub, name, module, help_text)
+        _add_module_parser(sub, name, module, help_text, load=words is None or words[:1] == [name])
     bench = sub.add_parser("bench", help="run a benchmark (vtloc bench lists them)",
                            description="Benchmarks: each prints a markdown table and may write JSON and plots.")
     _add_verbose(bench, argparse.SUPPRESS)
     bench_sub = bench.add_subparsers(dest="bench", metavar="BENCH")
     for name, (module, help_text) in BENCHES.items():
-        _add_module_parser(bench_sub, name, module, help_text)
-    bench.set_defaults(_bench_parser=bench)
+        _add_module_parser(bench_sub, name, module, help_text, load=words is None or words == ["bench", name])
     return parser
 
 
@@ -76,7 +96,8 @@ def _list_benches() -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     from . import log_setup
 

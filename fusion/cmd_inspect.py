@@ -49,7 +49,11 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
     missing = sorted({t for t in expected if t not in have})
     records: Counter = Counter()
     if decode:
-        for rec in reader.records(estimates=True):
+        from tqdm import tqdm
+
+        # disable=None: a progress bar on an interactive stderr only, never in pipes or CI logs
+        for rec in tqdm(reader.records(estimates=True), desc="decoding", unit=" records",
+                        disable=None, leave=False, file=sys.stderr):
             records[type(rec).__name__] += 1
     span = reader.time_range_ns
     problems = list(reader.problems)

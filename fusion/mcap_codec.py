@@ -10,29 +10,22 @@ from __future__ import annotations
 
 import json
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-from foxglove_schemas_protobuf.CircleAnnotation_pb2 import CircleAnnotation
-from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
-from foxglove_schemas_protobuf.Point2_pb2 import Point2
-from foxglove_schemas_protobuf.Point3_pb2 import Point3
-from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -68,16 +61,6 @@ class Encoded(NamedTuple):
     data: bytes
 
 
-@dataclass
-class LoggedEstimate:
-    """An estimate as logged by ``LogWriter.write_estimate``, read back exactly."""
-
-    stamp_ns: int
-    world_T_obj: np.ndarray
-    covariance: np.ndarray                     # 6x6 in the Pose3 tangent [rotation, translation]
-    diagnostics: dict[str, Any] = field(default_factory=dict)
-
-
 # ---------------------------------------------------------------- schemas
 
 _PROTO_CLASSES = {
@@ -93,61 +76,57 @@ def proto_schema(cls) -> SchemaDef:
     return SchemaDef(cls.DESCRIPTOR.full_name, "protobuf", fds.SerializeToString(), "protobuf")
 
 
-_POSE_ARRAY = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
+POSE_ARRAY_SCHEMA = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
 
 
-def _json_schema(name: str, properties: dict) -> SchemaDef:
+def json_schema(name: str, properties: dict) -> SchemaDef:
     body = {"title": name, "type": "object", "properties": properties}
     return SchemaDef(name, "jsonschema", json.dumps(body).encode(), "json")
 
 
-ROBOT_STATE_SCHEMA = _json_schema("vtloc.RobotState", {
-    "stamp_ns": {"type": "integer"}, "world_T_hand": _POSE_ARRAY,
+ROBOT_STATE_SCHEMA = json_schema("vtloc.RobotState", {
+    "stamp_ns": {"type": "integer"}, "world_T_hand": POSE_ARRAY_SCHEMA,
     "joints_rad": {"type": "array", "items": {"type": "number"}},
 })
-TRUTH_SCHEMA = _json_schema("vtloc.GroundTruth", {
-    "stamp_ns": {"type": "integer"}, "world_T_obj": _POSE_ARRAY, "world_T_hand": _POSE_ARRAY,
+TRUTH_SCHEMA = json_schema("vtloc.GroundTruth", {
+    "stamp_ns": {"type": "integer"}, "world_T_obj": POSE_ARRAY_SCHEMA, "world_T_hand": POSE_ARRAY_SCHEMA,
     "in_contact": {"type": "boolean"},
-})
-ESTIMATE_SCHEMA = _json_schema("vtloc.Estimate", {
-    "stamp_ns": {"type": "integer"}, "world_T_obj": _POSE_ARRAY, "covariance": _POSE_ARRAY,
-    "diagnostics": {"type": "object"},
 })
 
 
 # ---------------------------------------------------------------- encoding helpers
 
-def _stamp(stamp_ns: int) -> Timestamp:
+def stamp_msg(stamp_ns: int) -> Timestamp:
     return Timestamp(seconds=int(stamp_ns) // 1_000_000_000, nanos=int(stamp_ns) % 1_000_000_000)
 
 
-def _pose_msg(T: np.ndarray) -> Pose:
+def pose_msg(T: np.ndarray) -> Pose:
     w, x, y, z = poses.to_quat_wxyz(T)
     t = T[:3, 3]
     return Pose(position=Vector3(x=t[0], y=t[1], z=t[2]), orientation=Quaternion(x=x, y=y, z=z, w=w))
 
 
-def _pose_in_frame(topic: str, stamp_ns: int, T: np.ndarray, frame_id: str = WORLD_FRAME) -> Encoded:
-    msg = PoseInFrame(timestamp=_stamp(stamp_ns), frame_id=frame_id, pose=_pose_msg(T))
+def pose_in_frame(topic: str, stamp_ns: int, T: np.ndarray, frame_id: str = WORLD_FRAME) -> Encoded:
+    msg = PoseInFrame(timestamp=stamp_msg(stamp_ns), frame_id=frame_id, pose=pose_msg(T))
     return Encoded(topic, proto_schema(PoseInFrame), msg.SerializeToString())
 
 
 def _transform(stamp_ns: int, parent: str, child: str, T: np.ndarray) -> FrameTransform:
     w, x, y, z = poses.to_quat_wxyz(T)
     t = T[:3, 3]
-    return FrameTransform(timestamp=_stamp(stamp_ns), parent_frame_id=parent, child_frame_id=child,
+    return FrameTransform(timestamp=stamp_msg(stamp_ns), parent_frame_id=parent, child_frame_id=child,
                           translation=Vector3(x=t[0], y=t[1], z=t[2]),
                           rotation=Quaternion(x=x, y=y, z=z, w=w))
 
 
-def _json(topic: str, schema: SchemaDef, obj: dict) -> Encoded:
+def json_message(topic: str, schema: SchemaDef, obj: dict) -> Encoded:
     return Encoded(topic, schema, json.dumps(to_jsonable(obj), allow_nan=False).encode())
 
 
 def _raw_image(topic: str, stamp_ns: int, frame_id: str, arr: np.ndarray, encoding: str) -> Encoded:
     arr = np.ascontiguousarray(arr)
     h, w = arr.shape[:2]
-    msg = RawImage(timestamp=_stamp(stamp_ns), frame_id=frame_id, width=w, height=h, encoding=encoding,
+    msg = RawImage(timestamp=stamp_msg(stamp_ns), frame_id=frame_id, width=w, height=h, encoding=encoding,
                    step=arr.strides[0], data=arr.astype(arr.dtype.newbyteorder("<"), copy=False).tobytes())
     return Encoded(topic, proto_schema(RawImage), msg.SerializeToString())
 
@@ -159,7 +138,10 @@ def gel_frame_id(sensor_id: str) -> str:
 # ---------------------------------------------------------------- encoding records
 
 def encode_record(record, color_encoding: str = "jpeg", jpeg_quality: int = 95) -> list[Encoded]:
-    """The messages that carry one record. ``color_encoding`` is ``"jpeg"`` or ``"raw"`` (lossless)."""
+    """The messages that carry one record. ``color_encoding`` is ``"jpeg"`` or ``"raw"`` (lossless).
+
+    GelSight truth maps are stored as float32 (their documented type), so float32 input round-trips exactly.
+    """
     if isinstance(record, CameraFrame):
         return _encode_camera(record, color_encoding, jpeg_quality)
     if isinstance(record, GelSightFrame):
@@ -169,18 +151,18 @@ def encode_record(record, color_encoding: str = "jpeg", jpeg_quality: int = 95) 
         T = record.world_T_hand
         tf = FrameTransforms(transforms=[_transform(record.stamp_ns, WORLD_FRAME, HAND_FRAME, T)])
         return [
-            _json(topics.ROBOT_STATE, ROBOT_STATE_SCHEMA, {
+            json_message(topics.ROBOT_STATE, ROBOT_STATE_SCHEMA, {
                 "stamp_ns": record.stamp_ns, "world_T_hand": T, "joints_rad": record.joints_rad}),
-            _pose_in_frame(topics.ROBOT_POSE, record.stamp_ns, T),
+            pose_in_frame(topics.ROBOT_POSE, record.stamp_ns, T),
             Encoded(topics.TF, proto_schema(FrameTransforms), tf.SerializeToString()),
         ]
     if isinstance(record, GroundTruth):
         return [
-            _json(topics.TRUTH_STATE, TRUTH_SCHEMA, {
+            json_message(topics.TRUTH_STATE, TRUTH_SCHEMA, {
                 "stamp_ns": record.stamp_ns, "world_T_obj": record.world_T_obj,
                 "world_T_hand": record.world_T_hand, "in_contact": record.in_contact}),
-            _pose_in_frame(topics.TRUTH_OBJ_POSE, record.stamp_ns, record.world_T_obj),
-            _pose_in_frame(topics.TRUTH_HAND_POSE, record.stamp_ns, record.world_T_hand),
+            pose_in_frame(topics.TRUTH_OBJ_POSE, record.stamp_ns, record.world_T_obj),
+            pose_in_frame(topics.TRUTH_HAND_POSE, record.stamp_ns, record.world_T_hand),
         ]
     if isinstance(record, GelSightTruth):
         mask = np.where(np.asarray(record.mask, dtype=bool), 255, 0).astype(np.uint8)
@@ -201,7 +183,7 @@ def _encode_camera(frame: CameraFrame, color_encoding: str, jpeg_quality: int) -
                                [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
         if not ok:
             raise LogError(f"camera {frame.camera_id}: JPEG encoding failed at stamp {frame.stamp_ns}")
-        msg = CompressedImage(timestamp=_stamp(frame.stamp_ns), frame_id=frame.camera_id,
+        msg = CompressedImage(timestamp=stamp_msg(frame.stamp_ns), frame_id=frame.camera_id,
                               data=buf.tobytes(), format="jpeg")
         out.append(Encoded(topics.camera_color(frame.camera_id), proto_schema(CompressedImage),
                            msg.SerializeToString()))
@@ -220,7 +202,7 @@ def encode_calibration(camera: CameraConfig, stamp_ns: int) -> Encoded:
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     model = "rational_polynomial" if len(camera.distortion) == 8 else "plumb_bob"
     msg = CameraCalibration(
-        timestamp=_stamp(stamp_ns), frame_id=camera.name, width=camera.width, height=camera.height,
+        timestamp=stamp_msg(stamp_ns), frame_id=camera.name, width=camera.width, height=camera.height,
         distortion_model=model, D=list(camera.distortion), K=[fx, 0, cx, 0, fy, cy, 0, 0, 1],
         R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0])
     return Encoded(topics.camera_calibration(camera.name), proto_schema(CameraCalibration),
@@ -232,58 +214,6 @@ def encode_static_transforms(rig: RigConfig, stamp_ns: int) -> Encoded:
     transforms.append(_transform(stamp_ns, HAND_FRAME, GEL_FRAME, rig.gelsight.hand_T_gel.matrix()))
     msg = FrameTransforms(transforms=transforms)
     return Encoded(topics.TF_STATIC, proto_schema(FrameTransforms), msg.SerializeToString())
-
-
-def encode_estimate(stamp_ns: int, world_T_obj, cov6x6, diagnostics: dict | None) -> list[Encoded]:
-    T = poses.check_matrix4(world_T_obj, "estimate world_T_obj")
-    cov = np.asarray(cov6x6, dtype=np.float64)
-    if cov.shape != (6, 6):
-        raise LogError(f"estimate covariance: expected 6x6, got shape {cov.shape}")
-    return [
-        _pose_in_frame(topics.ESTIMATE_POSE, stamp_ns, T),
-        _json(topics.ESTIMATE_DIAGNOSTICS, ESTIMATE_SCHEMA, {
-            "stamp_ns": int(stamp_ns), "world_T_obj": T, "covariance": cov,
-            "diagnostics": diagnostics or {}}),
-    ]
-
-
-def _color(r: float, g: float, b: float, a: float = 1.0) -> Color:
-    return Color(r=r, g=g, b=b, a=a)
-
-
-def encode_poe(stamp_ns: int, camera_id: str, poe_px, goal_px=None) -> Encoded:
-    """The POE (green) and the goal (red) as circles, joined by a line, over the camera image."""
-    ts = _stamp(stamp_ns)
-    poe = np.asarray(poe_px, dtype=np.float64).reshape(2)
-    msg = ImageAnnotations(circles=[CircleAnnotation(
-        timestamp=ts, position=Point2(x=poe[0], y=poe[1]), diameter=14.0, thickness=2.0,
-        outline_color=_color(0.1, 0.9, 0.2), fill_color=_color(0, 0, 0, 0))])
-    if goal_px is not None:
-        goal = np.asarray(goal_px, dtype=np.float64).reshape(2)
-        msg.circles.append(CircleAnnotation(
-            timestamp=ts, position=Point2(x=goal[0], y=goal[1]), diameter=14.0, thickness=2.0,
-            outline_color=_color(0.95, 0.2, 0.1), fill_color=_color(0, 0, 0, 0)))
-        msg.points.append(PointsAnnotation(
-            timestamp=ts, type=PointsAnnotation.LINE_LIST, thickness=1.5,
-            points=[Point2(x=poe[0], y=poe[1]), Point2(x=goal[0], y=goal[1])],
-            outline_color=_color(1.0, 0.8, 0.1)))
-    return Encoded(topics.estimate_poe(camera_id), proto_schema(ImageAnnotations), msg.SerializeToString())
-
-
-def encode_mesh(stamp_ns: int, vertices, faces, world_T_obj) -> Encoded:
-    """The object mesh placed at ``world_T_obj``, as an indexed triangle list in the world frame."""
-    V = np.asarray(vertices, dtype=np.float64)
-    F = np.asarray(faces, dtype=np.int64)
-    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
-        raise LogError(f"mesh: expected Nx3 vertices and Mx3 faces, got {V.shape} and {F.shape}")
-    if F.size and (F.min() < 0 or F.max() >= len(V)):
-        raise LogError(f"mesh: face indices must lie in [0, {len(V)}), got [{F.min()}, {F.max()}]")
-    T = poses.check_matrix4(world_T_obj, "mesh world_T_obj")
-    triangles = TriangleListPrimitive(
-        pose=_pose_msg(T), points=[Point3(x=x, y=y, z=z) for x, y, z in V],
-        color=_color(0.85, 0.85, 0.9, 0.8), indices=F.reshape(-1).tolist())
-    entity = SceneEntity(timestamp=_stamp(stamp_ns), frame_id=WORLD_FRAME, id="object", triangles=[triangles])
-    return Encoded(topics.ESTIMATE_MESH, proto_schema(SceneUpdate), SceneUpdate(entities=[entity]).SerializeToString())
 
 
 # ---------------------------------------------------------------- decoding
@@ -392,7 +322,7 @@ def _decode_color(schema_name: str, data: bytes, log_time: int) -> tuple[int, np
     return stamp, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def _load_json(data: bytes) -> dict:
+def load_json_object(data: bytes) -> dict:
     try:
         obj = json.loads(data)
     except (ValueError, UnicodeDecodeError, RecursionError) as exc:
@@ -402,22 +332,22 @@ def _load_json(data: bytes) -> dict:
     return obj
 
 
-def _json_field(obj: dict, key: str):
+def json_field(obj: dict, key: str):
     if key not in obj:
         raise BadMessageError(f"JSON message lacks {key!r} (has {sorted(obj)})")
     return obj[key]
 
 
-def _json_stamp(obj: dict) -> int:
-    stamp = _json_field(obj, "stamp_ns")
+def json_stamp(obj: dict) -> int:
+    stamp = json_field(obj, "stamp_ns")
     if isinstance(stamp, bool) or not isinstance(stamp, int):
         raise BadMessageError(f"stamp_ns must be an integer, got {stamp!r}")
     return stamp
 
 
-def _json_matrix(obj: dict, key: str, shape: tuple[int, ...]) -> np.ndarray:
+def json_matrix(obj: dict, key: str, shape: tuple[int, ...]) -> np.ndarray:
     try:
-        arr = np.asarray(_json_field(obj, key), dtype=np.float64)
+        arr = np.asarray(json_field(obj, key), dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise BadMessageError(f"{key}: not a numeric array") from exc
     if arr.shape != shape:
@@ -434,7 +364,8 @@ def _pose_from_msg(msg: PoseInFrame) -> np.ndarray:
 
 
 def decode(role: str, sensor_id: str | None, schema_name: str, data: bytes, log_time: int):
-    """One message → a record, an ``ImagePart``, a ``LoggedEstimate``, or None for roles vtloc only writes.
+    """One message → a record, an ``ImagePart``, or None for roles that are not records (estimates are
+    decoded by ``mcap_estimates``).
 
     Raises ``BadMessageError`` for a message that cannot be decoded, including records whose own checks
     fail (``InputError`` from ``frontends.records``).
@@ -460,28 +391,19 @@ def decode(role: str, sensor_id: str | None, schema_name: str, data: bytes, log_
                 stamp, rgb = _stamp_ns(msg, log_time), raw_image_array(msg)
             return GelSightFrame(stamp, rgb, sensor_id=sensor_id or topics.DEFAULT_GELSIGHT_ID)
         if role == "robot_state":
-            obj = _load_json(data)
-            return RobotState(_json_stamp(obj), _json_matrix(obj, "world_T_hand", (4, 4)),
-                              _json_matrix(obj, "joints_rad", (6,)))
+            obj = load_json_object(data)
+            return RobotState(json_stamp(obj), json_matrix(obj, "world_T_hand", (4, 4)),
+                              json_matrix(obj, "joints_rad", (6,)))
         if role == "robot_pose":
             msg = _parse_proto(schema_name, data, ("foxglove.PoseInFrame",))
             return RobotState(_stamp_ns(msg, log_time), _pose_from_msg(msg))
         if role == "truth_state":
-            obj = _load_json(data)
+            obj = load_json_object(data)
             contact = obj.get("in_contact", False)
             if not isinstance(contact, bool):
                 raise BadMessageError(f"in_contact must be true or false, got {contact!r}")
-            return GroundTruth(_json_stamp(obj), _json_matrix(obj, "world_T_obj", (4, 4)),
-                               _json_matrix(obj, "world_T_hand", (4, 4)), contact)
-        if role == "estimate_diagnostics":
-            obj = _load_json(data)
-            diag = obj.get("diagnostics", {})
-            if not isinstance(diag, dict):
-                raise BadMessageError("diagnostics must be a JSON object")
-            T = _json_matrix(obj, "world_T_obj", (4, 4))
-            if not np.all(np.isfinite(T)):
-                raise BadMessageError("estimate world_T_obj is not finite")
-            return LoggedEstimate(_json_stamp(obj), T, _json_matrix(obj, "covariance", (6, 6)), diag)
+            return GroundTruth(json_stamp(obj), json_matrix(obj, "world_T_obj", (4, 4)),
+                               json_matrix(obj, "world_T_hand", (4, 4)), contact)
     except InputError as exc:
         raise BadMessageError(str(exc)) from exc
     return None

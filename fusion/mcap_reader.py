@@ -33,6 +33,7 @@ from vtloc.frontends.rig import RigConfig
 from . import mcap_codec as codec
 from . import topics
 from .mcap_codec import BadMessageError, ImagePart, SchemaDef
+from .mcap_estimates import decode_estimate
 from .mcap_stream import iter_events
 
 log = logging.getLogger(__name__)
@@ -259,7 +260,10 @@ class LogReader:
                 self._skip(raw.topic, f"message encoding {raw.schema.message_encoding!r}, expected {expected!r}")
                 continue
             try:
-                out = codec.decode(role, sensor, raw.schema.name, raw.data, raw.log_time)
+                if role == "estimate_diagnostics":
+                    out = decode_estimate(raw.data)
+                else:
+                    out = codec.decode(role, sensor, raw.schema.name, raw.data, raw.log_time)
             except BadMessageError as exc:
                 self._skip(raw.topic, str(exc))
                 continue

@@ -27,6 +27,7 @@ from vtloc.frontends.records import CameraFrame, GelSightFrame
 from vtloc.frontends.rig import RigConfig
 
 from . import mcap_codec as codec
+from . import mcap_estimates as estimates
 from . import topics
 from .mcap_codec import Encoded, SchemaDef
 
@@ -210,15 +211,15 @@ class LogWriter:
 
     def write_estimate(self, stamp_ns: int, world_T_obj, cov6x6, diagnostics: dict | None = None) -> None:
         """The object pose estimate (PoseInFrame) plus its exact pose, covariance and diagnostics (JSON)."""
-        self._write_all(codec.encode_estimate(stamp_ns, world_T_obj, cov6x6, diagnostics), stamp_ns)
+        self._write_all(estimates.encode_estimate(stamp_ns, world_T_obj, cov6x6, diagnostics), stamp_ns)
 
     def write_poe(self, stamp_ns: int, camera_id: str, poe_px, goal_px=None) -> None:
         """A POE overlay (and the goal's image, when given) on ``camera_id``'s color image."""
-        self._write_all([codec.encode_poe(stamp_ns, camera_id, poe_px, goal_px)], stamp_ns)
+        self._write_all([estimates.encode_poe(stamp_ns, camera_id, poe_px, goal_px)], stamp_ns)
 
     def write_mesh(self, stamp_ns: int, mesh_vertices, faces, world_T_obj) -> None:
         """The object mesh at the estimated pose, for Foxglove's 3D panel."""
-        self._write_all([codec.encode_mesh(stamp_ns, mesh_vertices, faces, world_T_obj)], stamp_ns)
+        self._write_all([estimates.encode_mesh(stamp_ns, mesh_vertices, faces, world_T_obj)], stamp_ns)
 
     def copy_from(self, reader, skip_prefixes: tuple[str, ...] = (topics.ESTIMATE_PREFIX,)) -> int:
         """Copy another log's messages unchanged (in log-time order), except topics under

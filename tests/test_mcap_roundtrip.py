@@ -17,7 +17,7 @@ from vtloc.frontends.errors import LogError
 from vtloc.frontends.records import CameraFrame, GelSightFrame, GelSightTruth, GroundTruth, RobotState
 from vtloc.frontends.rig import RigConfig, load_rig
 from vtloc.fusion import topics
-from vtloc.fusion.mcap_codec import LoggedEstimate
+from vtloc.fusion.mcap_estimates import LoggedEstimate
 from vtloc.fusion.mcap_reader import LogReader
 from vtloc.fusion.mcap_writer import LogWriter, object_metadata
 
