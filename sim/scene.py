@@ -1,0 +1,120 @@
+"""The synthetic world's pyrender scene: a matte white object on a dark textured table, under fixed
+lights (DESIGN §7.1: the paper painted its objects matte white on a black background).
+
+The table carries a seeded multi-scale blob texture so that optical flow has something to track at
+every distance of the approach.
+
+Lighting is baked: the object is static, the lights are directional and the paint is Lambertian, so each
+face's shade does not depend on the viewpoint. It is computed once per face and drawn with pyrender's
+FLAT shader, which is 4–10× faster on Mesa's CPU rasterizer than its per-pixel PBR shader with lights.
+
+Every camera gets its own scene copy and its own offscreen renderer: pyrender binds GPU buffers to one
+GL context, so one scene must not be drawn by two renderers.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+import trimesh
+
+from vtloc.frontends import render
+
+from .scenario import TableConfig
+
+log = logging.getLogger(__name__)
+
+OBJECT_RGB = np.array([0.93, 0.93, 0.91])   # matte white paint (display values)
+AMBIENT = 0.5                               # every visible face is at least this bright: above the table
+# Directional lights: (direction the light travels, in world; weight). Mostly from above, a little from
+# the sides so that the object's walls differ in shade.
+LIGHTS = (((0.0, 0.0, -1.0), 0.30), ((0.5, 0.3, -0.8), 0.15), ((-0.4, -0.5, -0.8), 0.10))
+
+
+def table_texture(seed: int, size_px: int) -> np.ndarray:
+    """A dark, seeded multi-scale blob texture (RGB uint8, about 5–70 DN), for optical flow to track."""
+    rng = np.random.default_rng(seed)
+    acc = np.zeros((size_px, size_px), np.float32)
+    weight_sum = 0.0
+    # Octaves from coarse blobs to fine grain; each is blurred white noise resized to full size.
+    for cells, weight in ((16, 0.5), (64, 0.8), (256, 1.0), (1024, 0.8), (size_px, 0.4)):
+        cells = min(cells, size_px)
+        noise = rng.standard_normal((cells, cells)).astype(np.float32)
+        noise = cv2.GaussianBlur(noise, (0, 0), 1.0)
+        layer = cv2.resize(noise, (size_px, size_px), interpolation=cv2.INTER_CUBIC)
+        acc += weight * layer / max(float(layer.std()), 1e-6)
+        weight_sum += weight
+    acc /= weight_sum
+    # The table is lit from above like the object: its baked shade is folded into the texture.
+    gray = 32.0 + 18.0 * acc
+    tint = np.array([1.0, 0.97, 0.93], np.float32)   # a faint warm tint, so channels are not identical
+    rgb = np.clip(gray[..., None] * tint, 3, 75)
+    return np.ascontiguousarray(rgb.round().astype(np.uint8))
+
+
+def _table_mesh(pr, table: TableConfig, texture: np.ndarray):
+    cx, cy = table.center_m
+    hx, hy = table.size_m[0] / 2, table.size_m[1] / 2
+    z = table.z_m
+    positions = np.array([[cx - hx, cy - hy, z], [cx + hx, cy - hy, z],
+                          [cx + hx, cy + hy, z], [cx - hx, cy + hy, z]], np.float32)
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
+    normals = np.tile(np.array([0, 0, 1], np.float32), (4, 1))
+    faces = np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
+    sampler = pr.Sampler(magFilter=pr.constants.GLTF.LINEAR,
+                         minFilter=pr.constants.GLTF.LINEAR_MIPMAP_LINEAR)
+    material = pr.MetallicRoughnessMaterial(
+        baseColorTexture=pr.Texture(source=texture, source_channels="RGB", sampler=sampler),
+        metallicFactor=0.0, roughnessFactor=1.0,
+    )
+    prim = pr.Primitive(positions=positions, normals=normals, texcoord_0=uv, indices=faces,
+                        material=material)
+    return pr.Mesh(primitives=[prim])
+
+
+def face_shades(world_normals: np.ndarray) -> np.ndarray:
+    """Lambertian shade in [0, 1] of faces with these unit world normals under the fixed lights."""
+    shade = np.full(len(world_normals), AMBIENT)
+    for direction, weight in LIGHTS:
+        to_light = -np.asarray(direction, np.float64) / np.linalg.norm(direction)
+        shade += weight * np.clip(world_normals @ to_light, 0.0, None)
+    return np.clip(shade, 0.0, 1.0)
+
+
+def _object_mesh(pr, visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray):
+    plain = trimesh.Trimesh(vertices=visual_mesh.vertices, faces=visual_mesh.faces, process=False)
+    normals_world = plain.face_normals @ np.asarray(world_T_obj)[:3, :3].T
+    rgb = face_shades(normals_world)[:, None] * OBJECT_RGB
+    colors = np.column_stack([np.round(255 * rgb), np.full(len(rgb), 255)]).astype(np.uint8)
+    plain.visual = trimesh.visual.ColorVisuals(plain, face_colors=colors)
+    return pr.Mesh.from_trimesh(plain, smooth=False)
+
+
+class CameraView:
+    """One camera's own copy of the scene, its pinhole camera node and its offscreen renderer."""
+
+    def __init__(self, visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray, table: TableConfig,
+                 texture: np.ndarray, K: np.ndarray, width: int, height: int,
+                 znear: float = 0.005, zfar: float = 5.0):
+        pr = render.pyrender()
+        self.width, self.height = int(width), int(height)
+        self._flags = pr.RenderFlags.FLAT
+        self.scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 1.0])
+        self.scene.add(_table_mesh(pr, table, texture))
+        self.object_node = self.scene.add(_object_mesh(pr, visual_mesh, world_T_obj),
+                                          pose=np.asarray(world_T_obj))
+        self.camera_node = self.scene.add(render.intrinsics_camera(K, znear, zfar), pose=np.eye(4))
+        self.renderer = pr.OffscreenRenderer(viewport_width=self.width, viewport_height=self.height)
+
+    def render(self, world_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """RGB uint8 and depth (m along the optical axis, 0 where empty) from ``world_T_cam`` (OpenCV)."""
+        self.scene.set_pose(self.camera_node, render.gl_pose(world_T_cam))
+        color, depth = self.renderer.render(self.scene, flags=self._flags)
+        return np.ascontiguousarray(color[..., :3]), depth
+
+    def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.delete()
+            self.renderer = None
