@@ -32,13 +32,13 @@ FINE_STEP_MM = 0.12    # fine sampling on touchable patches: ≈4 GelSight pixel
 COARSE_STEP_MM = 1.0
 
 # ---------------------------------------------------------------------------------------------------
-# Box cutter: 130 × 24 × 14.2 mm. A ridged slider (textured), a 40 mm rack of teeth with a 1.5 mm
+# Box cutter: 130 × 24 × 14.2 mm. A ridged slider (textured), a 38 mm rack of teeth with a 1.5 mm
 # period (repetitive), a single rib on the blade holder (ridge), and a plain rear handle (flat).
 
 CUTTER_SLIDER = (-25.0, -9.0, -4.5, 4.5)     # x0, x1, y0, y1 of the slider pad
 CUTTER_SLIDER_RISE = 1.2                      # gross shape: stays in the visual mesh
 CUTTER_SLIDER_RIDGES = (1.0, 0.3)             # period, depth
-CUTTER_TEETH = (0.0, 40.0, -2.5, 2.5)
+CUTTER_TEETH = (-2.0, 36.0, -2.5, 2.5)
 CUTTER_TEETH_PERIOD, CUTTER_TEETH_DEPTH = 1.5, 0.4
 CUTTER_RIB_X, CUTTER_RIB_HEIGHT = 46.0, 0.35
 
@@ -86,7 +86,7 @@ def build_box_cutter(relief: bool = True, fine: bool = True) -> trimesh.Trimesh:
 # screw (textured), a scored line along the front scale (ridge), and a plain rear end (flat). Relief is
 # cut into the top, so it never changes the bounding box.
 
-KNIFE_GRIP = (-36.0, -6.0, -6.0, 6.0)
+KNIFE_GRIP = (-30.0, -8.0, -6.0, 6.0)
 KNIFE_GRIP_DEPTH = 0.2
 KNIFE_LINE = (2.0, 30.0, 0.0)                 # x0, x1, y of the scored line
 KNIFE_LINE_DEPTH = 0.3

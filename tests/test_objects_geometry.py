@@ -17,7 +17,8 @@ def test_every_procedural_object_is_configured():
         cfg = load_object(name).config
         assert cfg.source == f"procedural:{name}"
         assert cfg.description
-        assert len(cfg.contacts) >= 2
+        assert len(cfg.contacts) >= 1
+        assert cfg.contacts[0].point_m == cfg.contact_point_m   # the default contact is the first
 
 
 @pytest.mark.parametrize("name", PROCEDURAL)

@@ -8,8 +8,7 @@ import pytest
 from vtloc.frontends.poses import inverse, look_at
 from vtloc.sim.object_library import BUILDERS, add_contact_relief, load_object
 
-WINDOW_MM = {"m6_bolt": 3.0}   # half-size of the patch examined; the bolt's head flat is only 4 mm long
-DEFAULT_WINDOW_MM = 6.0        # about the GelSight's half field (18.9 x 14.2 mm)
+WINDOW_MM = 6.0   # half-size of the patch examined: about the GelSight's half field (18.9 x 14.2 mm)
 PIXMM = 0.05
 
 
@@ -25,7 +24,7 @@ def _patch_depth(mesh, point, normal, half_mm: float) -> np.ndarray:
 
 
 def _measured_relief_mm(name: str, contact) -> float:
-    half = WINDOW_MM.get(name, DEFAULT_WINDOW_MM)
+    half = WINDOW_MM
     textured = _patch_depth(load_object(name).mesh, contact.point_m, contact.normal, half)
     plain = _patch_depth(load_object(name, relief=False).mesh, contact.point_m, contact.normal, half)
     # the touchable surface only: within 2 mm of the contact (the gel presses at most 1.5 mm), and where

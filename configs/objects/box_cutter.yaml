@@ -7,7 +7,7 @@ contact_point_m: [-0.017, 0.0, 0.0142]   # the slider
 contact_normal: [0.0, 0.0, 1.0]
 symmetry: none
 description: >-
-  A utility knife, 130 x 24 x 14 mm: a ridged slider (textured), a 40 mm rack of teeth with a 1.5 mm period (repetitive: candidates repeat by the period), a rib on the blade holder (ridge) and a plain rear handle (flat).
+  A utility knife, 130 x 24 x 14 mm: a ridged slider (textured), a 38 mm rack of teeth with a 1.5 mm period (repetitive: candidates repeat by the period), a rib on the blade holder (ridge) and a plain rear handle (flat).
 contacts:
   - name: slider
     kind: textured

@@ -28,6 +28,6 @@ contacts:
     relief_mm: 0.08
   - name: bare_corner
     kind: flat
-    point_m: [0.01, -0.008, 0.0016]
+    point_m: [0.009, -0.008, 0.0016]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.0

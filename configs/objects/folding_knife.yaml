@@ -3,7 +3,7 @@
 name: folding_knife
 source: procedural:folding_knife
 bbox_m: [0.11, 0.022, 0.012]
-contact_point_m: [-0.021, 0.0, 0.012]   # the grip
+contact_point_m: [-0.019, 0.0, 0.012]   # the grip
 contact_normal: [0.0, 0.0, 1.0]
 symmetry: none
 description: >-
@@ -11,7 +11,7 @@ description: >-
 contacts:
   - name: grip
     kind: textured
-    point_m: [-0.021, 0.0, 0.012]
+    point_m: [-0.019, 0.0, 0.012]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.2
   - name: pivot
@@ -26,6 +26,6 @@ contacts:
     relief_mm: 0.3
   - name: rear_end
     kind: flat
-    point_m: [-0.047, 0.0, 0.012]
+    point_m: [-0.042, 0.0, 0.012]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.0

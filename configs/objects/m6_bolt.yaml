@@ -7,7 +7,7 @@ contact_point_m: [0.002, 0.0, 0.00776]   # the thread
 contact_normal: [0.0, 0.0, 1.0]
 symmetry: none
 description: >-
-  An M6 x 18 hex bolt lying on a flat of its 10 mm head, axis along x: a right-hand thread of 1.00 mm pitch, 0.48 mm deep (repetitive along the axis) and a plain head flat (flat). Nearly C6-symmetric about its axis; the head flat on the table fixes the roll.
+  An M6 x 18 hex bolt lying on a flat of its 10 mm head, axis along x: a right-hand thread of 1.00 mm pitch, 0.48 mm deep (repetitive along the axis). Its head flats are only 4 mm long, too small to be featureless for a GelSight, so the bolt has no flat contact. Nearly C6-symmetric about its axis; the head flat on the table fixes the roll.
 contacts:
   - name: thread
     kind: repetitive
@@ -16,8 +16,3 @@ contacts:
     relief_mm: 0.48
     period_mm: 1.0
     period_dir: [1.0, 0.0, 0.0]
-  - name: head_flat
-    kind: flat
-    point_m: [-0.009, 0.0, 0.01]
-    normal: [0.0, 0.0, 1.0]
-    relief_mm: 0.0

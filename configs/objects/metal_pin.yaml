@@ -18,7 +18,7 @@ contacts:
     period_dir: [1.0, 0.0, 0.0]
   - name: groove
     kind: ridge
-    point_m: [0.0406, 0.0, 0.00675]
+    point_m: [0.0386, 0.0, 0.00675]
     normal: [0.0, 0.0, 1.0]
     relief_mm: 0.4
   - name: shank
