@@ -28,7 +28,10 @@ def _unit(v, key: str) -> None:
 
 @dataclass(frozen=True)
 class ContactConfig:
-    """A named touch point for tests and benchmarks, on the object's surface in the obj frame."""
+    """A named touch point for tests and benchmarks, in the obj frame.
+
+    ``point_m`` lies on the relief-free surface; the relief there stays within ``relief_mm`` of it.
+    """
 
     name: str
     point_m: tuple[float, float, float]
@@ -57,7 +60,7 @@ class ObjectConfig:
     contact_normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # outward normal there
     symmetry: Symmetry = "none"
     description: str = ""
-    contacts: tuple[ContactConfig, ...] = ()      # extra named touch points (benchmark patches)
+    contacts: tuple[ContactConfig, ...] = ()      # named touch points (benchmark patches), default first
 
     def __post_init__(self):
         if any(not e > 0 for e in self.bbox_m):
