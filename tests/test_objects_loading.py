@@ -141,3 +141,19 @@ def test_loaded_models_are_independent_copies():
     b = load_object("m6_bolt")
     assert abs(b.mesh.bounds[0, 2]) < 1e-9 and b.mesh.bounds[1, 0] < 0.02
     np.testing.assert_allclose(b.visual_mesh.extents, b.config.bbox_m, rtol=0.01)
+
+
+def test_contact_entries_are_checked(tmp_path):
+    base = "name: b\nsource: procedural:m6_bolt\nbbox_m: [0.022, 0.011547, 0.01]\ncontact_point_m: [0, 0, 0.01]\n"
+    dup = tmp_path / "dup.yaml"
+    dup.write_text(base + "contacts:\n  - {name: a, point_m: [0, 0, 0.01]}\n  - {name: a, point_m: [0, 0, 0.01]}\n")
+    with pytest.raises(ConfigError, match=r"dup\.yaml: contacts: names must be unique"):
+        load_object(str(dup))
+    kind = tmp_path / "kind.yaml"
+    kind.write_text(base + "contacts:\n  - {name: a, point_m: [0, 0, 0.01], kind: bumpy}\n")
+    with pytest.raises(ConfigError, match=r"contacts\[0\]\.kind: 'bumpy' is not one of"):
+        load_object(str(kind))
+    normal = tmp_path / "normal.yaml"
+    normal.write_text(base + "contacts:\n  - {name: a, point_m: [0, 0, 0.01], normal: [0, 0, 2]}\n")
+    with pytest.raises(ConfigError, match=r"contacts\.a\.normal: must be a unit vector"):
+        load_object(str(normal))
