@@ -210,7 +210,7 @@ class LogReader:
                 schema = self._schemas.get(channel.schema_id)
                 sdef = SchemaDef(schema.name, schema.encoding, schema.data, channel.message_encoding) if schema \
                     else SchemaDef("", "", b"", channel.message_encoding)
-                raw = RawMessage(channel.topic, sdef, msg.log_time, msg.publish_time, msg.sequence, msg.data)
+                raw = RawMessage(channel.topic, sdef, msg.log_time, msg.publish_time, msg.sequence, bytes(msg.data))
                 heapq.heappush(heap, (msg.log_time, next(order), raw))
                 buffered += len(msg.data)
                 while buffered > self.max_reorder_bytes and len(heap) > 1:

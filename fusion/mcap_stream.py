@@ -34,7 +34,8 @@ _PIECE = 1 << 20
 class Event:
     """One thing found in the stream.
 
-    kind is ``schema``, ``channel``, ``metadata`` or ``message`` (``record`` holds the mcap record;
+    kind is ``schema``, ``channel``, ``metadata`` or ``message`` (``record`` holds the mcap record; a
+    message's ``data`` is a memoryview into its chunk;
     ``unit`` numbers the chunk, or the loose message, that it came from, in file order), ``unit`` (a
     chunk or a loose message starts: ``start_ns``/``end_ns``), ``problem`` (a skipped record or chunk,
     described in ``text``), or ``end`` (``complete`` says whether the footer and closing magic were
@@ -59,6 +60,13 @@ def _decompress(chunk: Chunk) -> bytes:
     elif chunk.compression == "zstd":
         import zstandard
 
+        try:
+            declared = zstandard.frame_content_size(chunk.data)
+        except zstandard.ZstdError:
+            declared = -1
+        if declared == size:          # the usual case: one frame that states its size, decoded in one go
+            data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=size)
+            return _checked(chunk, data)
         reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data), read_across_frames=True)
         pieces, total = [], 0
         while total <= size:                # read one byte past the claim to catch a longer payload
@@ -74,6 +82,11 @@ def _decompress(chunk: Chunk) -> bytes:
         data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size + 1)
     else:
         raise ValueError(f"unsupported compression {chunk.compression!r}")
+    return _checked(chunk, data)
+
+
+def _checked(chunk: Chunk, data: bytes) -> bytes:
+    size = chunk.uncompressed_size
     if len(data) != size:
         raise ValueError(f"holds {len(data)} bytes where its header says {size}")
     if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
@@ -81,8 +94,12 @@ def _decompress(chunk: Chunk) -> bytes:
     return data
 
 
-def _frames(buf: bytes) -> Iterator[tuple[int, bytes]]:
-    """(opcode, body) for each record in a byte buffer; ValueError when a length runs past the end."""
+def _frames(buf: bytes) -> Iterator[tuple[int, memoryview]]:
+    """(opcode, body) for each record in a byte buffer; ValueError when a length runs past the end.
+
+    Bodies are memoryviews into the buffer, so framing copies nothing.
+    """
+    view = memoryview(buf)
     pos, end = 0, len(buf)
     while pos < end:
         if end - pos < 9:
@@ -91,17 +108,22 @@ def _frames(buf: bytes) -> Iterator[tuple[int, bytes]]:
         pos += 9
         if length > end - pos:
             raise ValueError(f"a record of {length} bytes runs past its end")
-        yield opcode, buf[pos:pos + length]
+        yield opcode, view[pos:pos + length]
         pos += length
 
 
-def _parse(opcode: int, body: bytes):
-    """An mcap record from its body, or None for records the reader does not use."""
-    stream = ReadDataStream(io.BytesIO(body))
+def _parse(opcode: int, body):
+    """An mcap record from its body (bytes or memoryview), or None for records the reader does not use."""
     if opcode == Opcode.MESSAGE:
         if len(body) < _MESSAGE_PREFIX:
             raise ValueError(f"message record of {len(body)} bytes is too short")
-        return Message.read(stream, len(body))
+        channel_id, sequence, log_time, publish_time = struct.unpack_from("<HIQQ", body, 0)
+        # data stays a view into the chunk: the scan never copies payloads, the reader copies what it keeps
+        return Message(channel_id=channel_id, log_time=log_time, data=body[_MESSAGE_PREFIX:],
+                       publish_time=publish_time, sequence=sequence)
+    if opcode not in _PARSED:
+        return None
+    stream = ReadDataStream(io.BytesIO(body))
     if opcode == Opcode.CHANNEL:
         return Channel.read(stream)
     if opcode == Opcode.SCHEMA:
@@ -116,6 +138,7 @@ def _parse(opcode: int, body: bytes):
 
 
 _KINDS = {Schema: "schema", Channel: "channel", Metadata: "metadata", Message: "message"}
+_PARSED = {Opcode.CHANNEL, Opcode.SCHEMA, Opcode.METADATA, Opcode.CHUNK, Opcode.FOOTER}
 
 
 def _chunk_events(chunk: Chunk, unit: int, offset: int) -> list[Event]:
