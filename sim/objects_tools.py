@@ -2,7 +2,7 @@
 
 Every builder takes ``relief`` (add the sub-millimetre texture a GelSight resolves) and ``fine`` (sample
 finely where the sensor touches; coarse for the camera's visual mesh) and returns a mesh in metres, in
-the object frame: z up, z = 0 on the table, origin at the footprint centre. Dimensions are in mm here.
+the object frame: z up, z = 0 on the table, origin at the bounding box's xy centre. Dimensions are in mm.
 Relief heights are peak-to-valley and stay within 0.05–0.5 mm; the contacts in ``configs/objects/``
 point at the patches built below.
 """
