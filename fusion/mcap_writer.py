@@ -3,8 +3,10 @@
 ``LogWriter`` writes metadata (vtloc version, rig config, object reference) on open, the rig's camera
 calibrations and static transforms with the first record, and then one or more messages per record
 (``mcap_codec``). It flushes the open chunk to disk every ``flush_interval_s`` seconds or
-``flush_every_records`` records, so a crash loses at most that much, and it finishes the file (index and
-footer) on every way out: ``close()``, the context manager, garbage collection and interpreter exit.
+``flush_every_records`` records, from a background thread too when no records come, so a crash loses at
+most that much; and it finishes the file (index and footer) on every way out: ``close()``, the context
+manager, garbage collection and interpreter exit (a process killed by a signal it does not handle
+keeps what was flushed).
 """
 
 from __future__ import annotations
@@ -56,8 +58,19 @@ def object_metadata(name: str, path: str | Path | None = None) -> dict[str, str]
     return entry
 
 
-def _finish_quietly(mcap: Writer, stream, path: Path) -> None:
+def _flush_loop(writer_ref: weakref.ref, stop: threading.Event, interval_s: float) -> None:
+    """Background flusher: records written just before the session goes quiet reach the disk too."""
+    while not stop.wait(interval_s):
+        writer = writer_ref()
+        if writer is None:
+            return
+        writer._flush_if_due()
+        del writer                      # hold no reference while waiting, so the writer can be collected
+
+
+def _finish_quietly(mcap: Writer, stream, path: Path, stop: threading.Event) -> None:
     """Last-resort close from the finalizer: finish the file so it has an index, never raise at exit."""
+    stop.set()
     try:
         mcap.finish()
     except Exception as exc:  # at interpreter exit a failure can only be logged
@@ -75,7 +88,8 @@ class LogWriter:
 
     def __init__(self, path: str | Path, rig: RigConfig | None = None, metadata: dict | None = None,
                  color_encoding: str = "jpeg", *, jpeg_quality: int = 95, compression: str = "zstd",
-                 chunk_size: int = 1 << 20, flush_interval_s: float = 1.0, flush_every_records: int = 1000):
+                 chunk_size: int = 1 << 20, flush_interval_s: float = 1.0, flush_every_records: int = 1000,
+                 background_flush: bool = True):
         if color_encoding not in ("jpeg", "raw"):
             raise LogError(f"color_encoding must be 'jpeg' or 'raw', got {color_encoding!r}")
         if compression not in _COMPRESSION:
@@ -95,7 +109,8 @@ class LogWriter:
         self._mcap = Writer(self._stream, chunk_size=1 << 62, compression=_COMPRESSION[compression])
         self.chunk_size = int(chunk_size)
         self._mcap.start(profile="", library=f"vtloc/{vtloc_version()}")
-        self._finalizer = weakref.finalize(self, _finish_quietly, self._mcap, self._stream, self.path)
+        self._stop = threading.Event()
+        self._finalizer = weakref.finalize(self, _finish_quietly, self._mcap, self._stream, self.path, self._stop)
         self._lock = threading.Lock()
         self._schema_ids: dict[SchemaDef, int] = {}
         self._channel_ids: dict[str, tuple[int, SchemaDef]] = {}
@@ -106,6 +121,10 @@ class LogWriter:
         self._last_flush = time.monotonic()
         self.messages_written = 0
         self._write_metadata(metadata or {})
+        self._stream.flush()            # a session that dies at once still leaves a readable, empty log
+        if background_flush and self.flush_interval_s > 0:
+            threading.Thread(target=_flush_loop, args=(weakref.ref(self), self._stop, self.flush_interval_s),
+                             name=f"LogWriter flush {self.path.name}", daemon=True).start()
 
     # ------------------------------------------------------------ metadata and statics
 
@@ -173,6 +192,12 @@ class LogWriter:
                 self._write_encoded(enc, stamp_ns)
             self._since_flush += 1
             self._maybe_flush_locked()
+
+    def _flush_if_due(self) -> None:
+        with self._lock:
+            if (self._finalizer.alive and self._since_flush
+                    and time.monotonic() - self._last_flush >= self.flush_interval_s):
+                self._flush_locked()
 
     def _flush_locked(self) -> None:
         self._mcap.flush()      # finishes the open chunk and flushes the file
@@ -260,6 +285,7 @@ class LogWriter:
 
     def close(self) -> None:
         """Finish the file (chunk, index, footer) and close it. Safe to call more than once."""
+        self._stop.set()
         with self._lock:
             if not self._finalizer.detach():
                 return

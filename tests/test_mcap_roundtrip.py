@@ -290,6 +290,24 @@ def test_badly_ordered_log_beyond_the_reorder_buffer_is_read_with_a_warning(tmp_
     assert sorted(capped) == sorted(in_order) and "out of time order" in caplog.text
 
 
+def test_background_flush_writes_records_while_the_session_is_idle(tmp_path):
+    """One record and then silence: the flusher thread still puts it on disk before close()."""
+    import time
+
+    path = tmp_path / "idle.mcap"
+    log = LogWriter(path, flush_interval_s=0.05, flush_every_records=10**6)
+    log.write(RobotState(42, np.eye(4)))
+    seen = []
+    for _ in range(200):                     # poll (up to ~10 s on a loaded machine), no timing assertion
+        seen = [r.stamp_ns for r in LogReader(path).records()]
+        if seen:
+            break
+        time.sleep(0.05)
+    assert seen == [42]
+    log.close()
+    assert LogReader(path).complete
+
+
 def test_an_uncaught_exception_at_exit_still_leaves_a_complete_log(tmp_path):
     """No close(), no context manager: the process dies of an exception and the finalizer finishes the file."""
     import subprocess
