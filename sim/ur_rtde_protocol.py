@@ -21,6 +21,12 @@ SETUP_INPUTS = 73               # 'I'
 START = 83                      # 'S'
 PAUSE = 80                      # 'P'
 
+# Controller states as RTDE reports them
+RUNTIME_STOPPED, RUNTIME_PLAYING = 1, 2
+ROBOT_MODE_RUNNING = 7
+SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP = 1, 3
+SAFETY_BIT_NORMAL, SAFETY_BIT_PROTECTIVE_STOPPED = 1 << 0, 1 << 2
+
 CONTROLLER_VERSION = (5, 11, 0, 0)   # an e-Series controller: ur-rtde then defaults to 500 Hz
 
 FORMATS = {
