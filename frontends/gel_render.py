@@ -230,6 +230,26 @@ def renderer_for(mesh) -> GelRenderer:
         return r
 
 
+def crop_to_view(mesh, gel_T_obj: np.ndarray, view: GelView, margin_mm: float = 3.0):
+    """The faces of ``mesh`` with a vertex inside ``view`` (grown by ``margin_mm``) at ``gel_T_obj``.
+
+    Rasterizing a whole object to look at a few mm² costs most of a render; an aligner that moves the
+    pose by less than the margin can render this smaller mesh instead.
+    """
+    import trimesh
+
+    T = np.asarray(gel_T_obj, dtype=np.float64)
+    v_mm = (np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3]) * 1000.0
+    half_w = view.width * view.pixmm / 2 + margin_mm
+    half_h = view.height * view.pixmm / 2 + margin_mm
+    inside = ((np.abs(v_mm[:, 0] - view.cx_mm) < half_w) & (np.abs(v_mm[:, 1] - view.cy_mm) < half_h)
+              & (v_mm[:, 2] > ZNEAR_M * 1000))
+    keep = inside[mesh.faces].any(axis=1)
+    if not keep.any():
+        raise MeshError(f"crop_to_view: no face of the mesh lies within {margin_mm} mm of the view")
+    return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)[keep], process=False)
+
+
 def render_gel_geometry(mesh, gel_T_obj: np.ndarray, gel_cfg: GelSightConfig, level: int = 0,
                         roi: tuple[int, int, int, int] | None = None) -> GelGeometry:
     """Depth and normals of ``mesh`` at ``gel_T_obj`` (metres) through the GelSight viewport.

@@ -1,0 +1,230 @@
+"""Improved tactile alignment: contact-masked point-to-plane Gauss-Newton, coarse to fine (DESIGN §5.4).
+
+The paper's residuals (depth and normal differences), but only over the contact mask, where the gel
+really touches; minimized by Gauss-Newton with analytic Jacobians (``tactile_heightmap``) on pyramid
+levels 3 → 2 → 1, one render per level. Steps are taken only in the observed subspace
+(``tactile_info``), so a flat patch never moves the pose along directions it cannot see; and whatever a
+search moved there is put back to the prior at the end. A coarse correlation search
+(``tactile_candidates``) widens the basin to the vision prior's few mm and gives several candidates on
+repetitive texture. The result is a ``Tactile`` with the rank-aware information matrix.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import MeshError
+from .gel_render import GelRenderer, GelView, crop_to_view
+from .measurements import Tactile, TactileCandidate
+from .poses import check_matrix4
+from .rig import GelSightConfig
+from .tactile_candidates import rank_candidates, shift_peaks, translate_in_gel
+from .tactile_heightmap import HeightModel, Linearization, linearize, measured_points
+from .tactile_info import Observability, local, observability, quality_for_rank, retract, tangent_scale
+from .tactile_inputs import TouchMaps, at_level, check_touch
+
+log = logging.getLogger(__name__)
+
+METHOD = "improved"
+
+
+@dataclass(frozen=True)
+class AlignSettings:
+    levels: tuple[int, ...] = (3, 2, 1)       # coarse to fine
+    iterations: tuple[int, ...] = (8, 5, 4)
+    search: bool = True                       # correlation search for in-plane shifts at levels[0]
+    search_margin_mm: float = 6.0
+    max_peaks: int = 5
+    model_margin_mm: tuple[float, ...] = (2.0, 0.8, 0.4)   # reference map beyond the contact, per level
+    crop_margin_mm: float = 3.0               # the mesh kept around the contact for rendering
+    huber_sigmas: float = 3.0
+    depth_sigma_floor_mm: float = 0.003
+    normal_sigma_floor: float = 0.01
+    correlation_px: float = 3.0               # level-0 pixels per independent sample (gel low-pass)
+    max_step_mm: float = 1.0                  # trust region of one step, scaled tangent
+    cost_clip_mm: float = 0.05                # truncated-quadratic cost used to rank candidates
+    min_hit_fraction: float = 0.6             # of the mask that the mesh must cover at the estimate
+    prune_ratio: float = 3.0                  # starts this much worse than the best after levels[0] stop
+    tie_ratio: float = 1.5
+    max_candidates: int = 5
+
+
+def robust_sigma(r: np.ndarray, floor: float) -> float:
+    if r.size == 0:
+        return floor
+    return max(floor, 1.4826 * float(np.median(np.abs(r - np.median(r)))))
+
+
+class Problem:
+    """Whitened, Huber-weighted normal equations of one linearization, in the scaled tangent."""
+
+    def __init__(self, lin: Linearization, level: int, lever_mm: float, st: AlignSettings):
+        self.sigma_d = robust_sigma(lin.r_d, st.depth_sigma_floor_mm)
+        self.sigma_n = robust_sigma(lin.r_n.ravel(), st.normal_sigma_floor)
+        k = st.huber_sigmas * self.sigma_d
+        a = np.abs(lin.r_d)
+        wd = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12)) / self.sigma_d**2
+        wn = 1.0 / self.sigma_n**2
+        S = tangent_scale(lever_mm)
+        Jd = lin.J_d / S
+        Jn = (lin.J_n / S).reshape(-1, 6)
+        # Neighbouring pixels are not independent (the gel low-passes): one sample per correlation area.
+        corr = max(1.0, (st.correlation_px / 2**level) ** 2)
+        self.H_s = (Jd.T @ (wd[:, None] * Jd) + wn * (Jn.T @ Jn)) / corr
+        self.g_s = (Jd.T @ (wd * lin.r_d) + wn * (Jn.T @ lin.r_n.ravel())) / corr
+        self.obs: Observability = observability(self.H_s, S)
+
+
+def truncated_cost(lin: Linearization, clip_mm: float) -> float:
+    """Mean over the contact of min(r_d², clip²), uncovered contact pixels counted at the clip (mm²)."""
+    c2 = clip_mm**2
+    return (float(np.minimum(lin.r_d**2, c2).sum()) + (lin.n_mask - lin.n_hit) * c2) / max(1, lin.n_mask)
+
+
+@dataclass
+class LevelResult:
+    T: np.ndarray
+    lin: Linearization
+    problem: Problem | None
+    cost: float
+
+
+class Aligner:
+    """One touch against one mesh: the pyramid, the cropped renderers and the per-level solver."""
+
+    def __init__(self, mesh, base: TouchMaps, gel_cfg: GelSightConfig, st: AlignSettings):
+        self.mesh, self.base, self.st = mesh, base, st
+        self.levels = {lv: at_level(base, gel_cfg, lv) for lv in st.levels}
+        self.points = {lv: measured_points(m) for lv, m in self.levels.items()}
+        self.lever_mm = max(1.0, float(np.sqrt(base.area_mm2 / np.pi)))
+        self.contact_view = base.view.crop(*base.bbox())
+        self.renders = 0
+
+    def renderer_near(self, T: np.ndarray, margin_mm: float) -> GelRenderer:
+        return GelRenderer(crop_to_view(self.mesh, T, self.contact_view, margin_mm))
+
+    def model(self, renderer: GelRenderer, T: np.ndarray, level: int, margin_mm: float) -> HeightModel:
+        maps = self.levels[level]
+        pad = int(np.ceil(margin_mm / maps.view.pixmm)) + 1
+        u0, v0, w, h = maps.bbox()
+        crop = maps.view.crop(u0, v0, w, h)
+        self.renders += 1
+        return HeightModel(renderer, T, GelView(w + 2 * pad, h + 2 * pad, crop.pixmm, crop.cx_mm, crop.cy_mm))
+
+    def solve_level(self, renderer: GelRenderer, T: np.ndarray, level: int, iterations: int,
+                    margin_mm: float) -> LevelResult:
+        """Trust-region Gauss-Newton in the observed subspace against one rendered reference map."""
+        st = self.st
+        model = self.model(renderer, T, level, margin_mm)
+        pts, nrm = self.points[level]
+        lin = linearize(model, T, pts, nrm)
+        best = LevelResult(T, lin, self._problem(lin, level), truncated_cost(lin, st.cost_clip_mm))
+        radius = min(st.max_step_mm, margin_mm)
+        for _ in range(iterations):
+            if best.problem is None:
+                break
+            step = best.problem.obs.solve(best.problem.H_s, best.problem.g_s)
+            norm = float(np.linalg.norm(step * best.problem.obs.scale))
+            if norm > radius:
+                step *= radius / norm
+            T_try = retract(best.T, step)
+            lin = linearize(model, T_try, pts, nrm)
+            cost = truncated_cost(lin, st.cost_clip_mm)
+            if cost <= best.cost:
+                best = LevelResult(T_try, lin, self._problem(lin, level), cost)
+                if norm < 1e-4:
+                    break
+            else:
+                radius = 0.5 * min(radius, norm)
+                if radius < 1e-4:
+                    break
+        return best
+
+    def _problem(self, lin: Linearization, level: int) -> Problem | None:
+        return Problem(lin, level, self.lever_mm, self.st) if lin.n_hit >= 6 else None
+
+    def refine(self, T: np.ndarray, prior: np.ndarray, best_cost: float | None) -> LevelResult | None:
+        """Coarse to fine from T; None when the coarse level already shows a clearly worse start."""
+        st = self.st
+        renderer = self.renderer_near(T, st.crop_margin_mm)
+        res = None
+        for i, (lv, n_it) in enumerate(zip(st.levels, st.iterations)):
+            res = self.solve_level(renderer, T, lv, n_it, st.model_margin_mm[i])
+            T = res.T
+            if i == 0 and best_cost is not None and res.cost > st.prune_ratio * best_cost + 1e-9:
+                return None
+        if res is None or res.problem is None:
+            return res
+        # Only what the patch observes may differ from the prior; then one polishing pass at the finest level.
+        xi = res.problem.obs.project_observed(local(prior, res.T))
+        return self.solve_level(renderer, retract(prior, xi), st.levels[-1], 2, st.model_margin_mm[-1])
+
+
+def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfig, stamp_ns: int = 0,
+          settings: AlignSettings | None = None) -> Tactile:
+    """The improved alignment of a touch to the mesh, starting from the vision prior ``prior_gel_T_obj``.
+
+    ``depth_mm``, ``normals`` and ``mask`` are the reconstruction's maps (indentation, sensor-facing unit
+    normals in the gel frame, contact); poses are in metres. Bad input gives ``quality="no_contact"``
+    with a reason, never a pose.
+    """
+    st = settings or AlignSettings()
+    t0 = time.perf_counter()
+    base, reason = check_touch(depth_mm, normals, mask, gel_cfg)
+    if base is None:
+        return no_contact(stamp_ns, reason)
+    try:
+        prior = check_matrix4(prior_gel_T_obj, "prior_gel_T_obj")
+    except ValueError as exc:
+        return no_contact(stamp_ns, str(exc))
+    aligner = Aligner(mesh, base, gel_cfg, st)
+    if not aligner.levels[st.levels[0]].mask.any():
+        return no_contact(stamp_ns, f"no contact: the mask vanishes at pyramid level {st.levels[0]}")
+    try:
+        # Distance and tilt first (their basin is wide), then the in-plane search from there.
+        near = aligner.renderer_near(prior, st.crop_margin_mm)
+        first = aligner.solve_level(near, prior, st.levels[0], 4, st.model_margin_mm[0])
+        starts = [first.T]
+        if st.search and first.problem is not None:
+            wide = aligner.renderer_near(first.T, st.search_margin_mm + st.crop_margin_mm)
+            aligner.renders += 1
+            peaks = shift_peaks(wide, first.T, aligner.levels[st.levels[0]], st.search_margin_mm, st.max_peaks)
+            starts = [translate_in_gel(first.T, pk.shift_mm) for pk in peaks]
+        results: list[LevelResult] = []
+        for T in starts:
+            best_cost = min((r.cost for r in results), default=None)
+            res = aligner.refine(T, prior, best_cost)
+            if res is not None and res.problem is not None:
+                results.append(res)
+    except MeshError as exc:
+        return no_contact(stamp_ns, f"the mesh is not under the contact near the prior: {exc}")
+    if not results:
+        return no_contact(stamp_ns, "alignment failed: the mesh does not cover the contact from any start")
+    ranked = rank_candidates([r.T for r in results], [r.cost for r in results], prior,
+                             tie_ratio=st.tie_ratio, max_candidates=st.max_candidates)
+    best = next(r for r in results if r.T is ranked[0][0])
+    elapsed_ms = (time.perf_counter() - t0) * 1000.0
+    log.debug("tactile %s: %d starts, %d renders, %.0f ms", METHOD, len(starts), aligner.renders, elapsed_ms)
+    return _measurement(stamp_ns, best, ranked, base, st)
+
+
+def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: AlignSettings) -> Tactile:
+    lin, prob = best.lin, best.problem
+    if lin.hit_fraction < st.min_hit_fraction:
+        return no_contact(stamp_ns, f"alignment failed: the mesh covers only {lin.hit_fraction:.0%} of the contact")
+    quality = quality_for_rank(prob.obs.rank)
+    if quality == "no_contact":
+        return no_contact(stamp_ns, f"under-constrained: only {prob.obs.rank} directions observed")
+    rms = float(np.sqrt(np.mean(lin.r_d**2)))
+    cands = [TactileCandidate(P, float(c)) for P, c in ranked]
+    return Tactile(stamp_ns, best.T, prob.obs.information(), quality, base.area_mm2, rms, METHOD, cands)
+
+
+def no_contact(stamp_ns: int, reason: str, method: str = METHOD) -> Tactile:
+    log.info("tactile %s: no estimate (%s)", method, reason)
+    return Tactile(stamp_ns, np.full((4, 4), np.nan), np.zeros((6, 6)), "no_contact", 0.0, float("nan"), method,
+                   [], reason)

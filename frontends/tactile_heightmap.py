@@ -1,0 +1,116 @@
+"""Point-to-plane residuals of a touch against a rendered height map, with analytic Jacobians (DESIGN §5.4).
+
+Rendering costs tens of ms on a CPU rasterizer, so each Gauss-Newton level renders the mesh once, at a
+reference pose T0, into a height map (and normal map) a little larger than the contact. For a trial pose
+T, each measured surface point p (gel frame) is carried to where it sits relative to the mesh at T0,
+p' = T0 · T⁻¹ · p, and compared with the reference surface q at p'’s (x, y):
+
+- depth, point-to-plane: r_d = n · (p' − q), with n the reference normal there (mm);
+- normal: r_n = R R0ᵀ N0(p') − N_S, the model normal turned to T minus the measured one,
+  so |r_n|² = 2(1 − ⟨N_R, N_S⟩), the paper's normal term.
+
+Jacobians are for GTSAM's right perturbation T·Exp(ξ), ξ = [ω (rad), v (m)]. With o = T⁻¹p (obj frame,
+mm), dp' = −R0 (ω × o + 1000 v), so dr_d = −[(o × m)ᵀ, 1000 mᵀ] ξ with m = R0ᵀ n; the normal turns with
+the object and slides along the reference normal field's gradient.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .gel_render import GelRenderer, GelView
+from .tactile_inputs import TouchMaps
+
+
+@dataclass
+class Linearization:
+    r_d: np.ndarray          # N depth residuals (mm)
+    r_n: np.ndarray          # N×3 normal residuals
+    J_d: np.ndarray | None   # N×6, mm per [rad, m]
+    J_n: np.ndarray | None   # N×3×6
+    n_mask: int              # contact pixels
+    n_hit: int               # of those, how many the model covers
+
+    @property
+    def hit_fraction(self) -> float:
+        return self.n_hit / max(1, self.n_mask)
+
+
+class HeightModel:
+    """The mesh rendered once at ``T0`` over ``view``: height, normals and their in-plane gradients."""
+
+    def __init__(self, renderer: GelRenderer, T0: np.ndarray, view: GelView):
+        geo = renderer.render(T0, view)
+        self.T0 = np.asarray(T0, dtype=np.float64)
+        self.view = view
+        self.z = geo.z_mm.astype(np.float64)
+        self.N = geo.normals.astype(np.float64)
+        self.hit = geo.hit
+        dNdy, dNdx = np.gradient(self.N, view.pixmm, axis=(0, 1))
+        self.dNdx, self.dNdy = np.nan_to_num(dNdx), np.nan_to_num(dNdy)
+
+    def sample(self, x: np.ndarray, y: np.ndarray):
+        """Bilinear z, N, ∂N/∂x, ∂N/∂y at gel (x, y) mm, and where all four neighbours are on the mesh."""
+        v = self.view
+        fu = (x - v.cx_mm) / v.pixmm + (v.width - 1) / 2
+        fv = (y - v.cy_mm) / v.pixmm + (v.height - 1) / 2
+        u0 = np.floor(fu).astype(np.int64)
+        v0 = np.floor(fv).astype(np.int64)
+        inside = (u0 >= 0) & (v0 >= 0) & (u0 < v.width - 1) & (v0 < v.height - 1)
+        u0c, v0c = np.clip(u0, 0, v.width - 2), np.clip(v0, 0, v.height - 2)
+        a, b = (fu - u0c)[:, None], (fv - v0c)[:, None]
+        corners = [(v0c, u0c), (v0c, u0c + 1), (v0c + 1, u0c), (v0c + 1, u0c + 1)]
+        weights = [(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b]
+        ok = inside.copy()
+        for r, c in corners:
+            ok &= self.hit[r, c]
+
+        def lerp(img):
+            out = 0.0
+            for (r, c), w in zip(corners, weights):
+                val = img[r, c]
+                out = out + (w[:, 0] if val.ndim == 1 else w) * np.nan_to_num(val)
+            return out
+
+        N = lerp(self.N)
+        N /= np.maximum(np.linalg.norm(N, axis=-1, keepdims=True), 1e-12)
+        return lerp(self.z), N, lerp(self.dNdx), lerp(self.dNdy), ok
+
+
+def measured_points(maps: TouchMaps) -> tuple[np.ndarray, np.ndarray]:
+    """Contact pixels as gel-frame surface points (N×3 mm) and their measured normals (N×3)."""
+    x, y = maps.view.xy_mm()
+    m = maps.mask
+    return np.column_stack([x[m], y[m], maps.z_mm[m]]), maps.normals[m]
+
+
+def linearize(model: HeightModel, T: np.ndarray, points: np.ndarray, normals_meas: np.ndarray,
+              jacobians: bool = True) -> Linearization:
+    """Residuals (and Jacobians) of the measured points against the model, the mesh at pose ``T``."""
+    T = np.asarray(T, dtype=np.float64)
+    R, t_mm = T[:3, :3], T[:3, 3] * 1000.0
+    R0, t0_mm = model.T0[:3, :3], model.T0[:3, 3] * 1000.0
+    o = (points - t_mm) @ R                      # Tᵀ p: the points in the obj frame (mm)
+    p_ref = o @ R0.T + t0_mm                     # T0 · o
+    z, n, dNdx, dNdy, ok = model.sample(p_ref[:, 0], p_ref[:, 1])
+    o, p_ref, z, n, dNdx, dNdy = o[ok], p_ref[ok], z[ok], n[ok], dNdx[ok], dNdy[ok]
+    r_d = n[:, 2] * (p_ref[:, 2] - z)            # n · (p' − q); q shares p'’s x, y
+    B = R @ R0.T
+    N_model = n @ B.T
+    r_n = N_model - normals_meas[ok]
+    if not jacobians:
+        return Linearization(r_d, r_n, None, None, len(points), int(ok.sum()))
+    m = n @ R0                                   # R0ᵀ n
+    J_d = -np.column_stack([np.cross(o, m), 1000.0 * m])
+    # In-plane rows of dp' = −R0 (ω × o + 1000 v): ω-part (R0[i] × o)·ω, v-part −1000 R0[i].
+    dpx = np.column_stack([np.cross(R0[0], o), np.broadcast_to(-1000.0 * R0[0], o.shape)])
+    dpy = np.column_stack([np.cross(R0[1], o), np.broadcast_to(-1000.0 * R0[1], o.shape)])
+    # The normal in T's gel frame is R·m0 with m0 = R0ᵀ N0(p'); turning: R(ω × m0) = −R [m0]× ω.
+    m0 = n @ R0
+    J_n = np.zeros((len(r_d), 3, 6))
+    for k in range(3):
+        J_n[:, :, k] = np.cross(R[:, k], m0 @ R.T)   # R(e_k × m0) = (R e_k) × (R m0)
+    J_n += (dNdx @ B.T)[:, :, None] * dpx[:, None, :] + (dNdy @ B.T)[:, :, None] * dpy[:, None, :]
+    return Linearization(r_d, r_n, J_d, J_n, len(points), int(ok.sum()))

@@ -1,0 +1,105 @@
+"""Honest information from a tactile alignment: rank-aware JᵀJ, its observed subspace and a verdict (DESIGN §5.4).
+
+Tangent convention: GTSAM's right perturbation of ``gel_T_obj``, ξ = [ω (rad), v (m)], so
+``gel_T_obj · Exp(ξ)`` (to first order R·exp(ω), t + R·v). To compare rotations with translations, the
+solvers work in a scaled tangent ξ_s = S·ξ with S = diag(L, L, L, 1000, 1000, 1000): ω times the contact's
+lever L (mm) and v in mm, so every scaled unit moves some contact point by about one mm.
+
+A direction is observed only when its eigenvalue is a fair share of the strongest one and its standard
+deviation is small in mm; every other direction gets exactly zero information, never a tiny one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+REL_EIG_TOL = 1e-4        # eigenvalues below this share of the largest are numerical noise
+MAX_OBSERVED_STD_MM = 0.5  # a direction known worse than this (scaled mm) is not claimed
+QUALITY_BY_RANK = {6: "textured", 5: "ridge", 4: "ridge", 3: "flat"}
+
+
+def tangent_scale(lever_mm: float) -> np.ndarray:
+    """S of ξ_s = S·ξ (see the module docstring)."""
+    L = max(float(lever_mm), 1e-3)
+    return np.array([L, L, L, 1000.0, 1000.0, 1000.0])
+
+
+def retract(T: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """T · Exp(ξ) with ξ = [ω, v] (rad, m), rotation by the exponential map, translation R·v."""
+    out = np.array(T, dtype=np.float64)
+    out[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(xi[:3]).as_matrix()
+    out[:3, 3] = T[:3, 3] + T[:3, :3] @ xi[3:]
+    return out
+
+
+def local(T0: np.ndarray, T1: np.ndarray) -> np.ndarray:
+    """The ξ with retract(T0, ξ) = T1 (exact inverse of ``retract``)."""
+    R0 = T0[:3, :3]
+    w = Rotation.from_matrix(R0.T @ T1[:3, :3]).as_rotvec()
+    return np.concatenate([w, R0.T @ (T1[:3, 3] - T0[:3, 3])])
+
+
+@dataclass
+class Observability:
+    """The eigen-split of a scaled normal matrix H_s = J_sᵀ J_s (whitened residuals)."""
+
+    eigvals: np.ndarray        # ascending
+    eigvecs: np.ndarray        # columns, scaled tangent
+    observed: np.ndarray       # bool per eigenpair
+    scale: np.ndarray          # S
+
+    @property
+    def rank(self) -> int:
+        return int(self.observed.sum())
+
+    @property
+    def observed_basis(self) -> np.ndarray:
+        return self.eigvecs[:, self.observed]
+
+    @property
+    def unobserved_basis(self) -> np.ndarray:
+        return self.eigvecs[:, ~self.observed]
+
+    def information(self) -> np.ndarray:
+        """6×6 information in the unscaled tangent [rad, m]; exactly zero along unobserved directions."""
+        U = self.observed_basis
+        H_s = U @ np.diag(self.eigvals[self.observed]) @ U.T
+        S = np.diag(self.scale)
+        info = S @ H_s @ S
+        return 0.5 * (info + info.T)
+
+    def project_observed(self, xi: np.ndarray) -> np.ndarray:
+        """The part of a tangent step that lies in the observed subspace (unobserved part removed)."""
+        xs = self.scale * xi
+        U = self.observed_basis
+        return (U @ (U.T @ xs)) / self.scale
+
+    def solve(self, H_s: np.ndarray, g_s: np.ndarray, damping: float = 0.0) -> np.ndarray:
+        """Gauss-Newton/LM step −(H + μ)⁻¹ g restricted to the observed subspace, in the unscaled tangent."""
+        U = self.observed_basis
+        lam = self.eigvals[self.observed]
+        step_s = -U @ ((U.T @ g_s) / (lam + damping * lam.max() if lam.size else 1.0))
+        return step_s / self.scale
+
+
+def observability(H_s: np.ndarray, scale: np.ndarray, *, noise_scale: float = 1.0,
+                  rel_tol: float = REL_EIG_TOL, max_std_mm: float = MAX_OBSERVED_STD_MM) -> Observability:
+    """Split H_s (already whitened, so that H_s⁻¹ is a covariance in scaled mm) into observed and not.
+
+    ``noise_scale`` inflates the covariance (e.g. for correlated pixels) before the std test.
+    """
+    H = 0.5 * (np.asarray(H_s, dtype=np.float64) + np.asarray(H_s, dtype=np.float64).T)
+    lam, vec = np.linalg.eigh(H)
+    top = max(float(lam[-1]), 1e-300)
+    with np.errstate(divide="ignore"):
+        std = np.sqrt(noise_scale / np.maximum(lam, 1e-300))
+    observed = (lam > rel_tol * top) & (std < max_std_mm)
+    return Observability(np.maximum(lam, 0.0), vec, observed, np.asarray(scale, dtype=np.float64))
+
+
+def quality_for_rank(rank: int) -> str:
+    """The verdict for a patch that observes ``rank`` directions (below 3 nothing is trusted)."""
+    return QUALITY_BY_RANK.get(rank, "no_contact")
