@@ -128,11 +128,12 @@ def depth_edges(depth_m: np.ndarray, min_jump_m: float = 0.005, rel_jump: float 
         return EdgeImage.invalid(d.shape, "depth", f"only {int(valid.sum())} valid depth pixels in range")
     far = np.where(valid, d, np.inf)
     mask = np.zeros(d.shape, bool)
-    for axis in (0, 1):
-        for shift in (1, -1):
-            neighbour = np.roll(far, shift, axis=axis)
-            jump = neighbour - far
-            mask |= valid & (jump > np.maximum(min_jump_m, rel_jump * np.where(valid, d, 0.0)))
+    threshold = np.maximum(min_jump_m, rel_jump * np.where(valid, d, 0.0))
+    with np.errstate(invalid="ignore"):   # inf − inf between two empty pixels is no edge
+        for axis in (0, 1):
+            for shift in (1, -1):
+                jump = np.roll(far, shift, axis=axis) - far
+                mask |= valid & (jump > threshold)
     # Orientation from the gradient of the depth with the empty background filled in far behind.
     filled = np.where(valid, d, np.nanmax(np.where(valid, d, np.nan)) + 0.5).astype(np.float32)
     filled = cv2.GaussianBlur(filled, (5, 5), 1.0)

@@ -99,6 +99,20 @@ class EdgeModel:
         scene.set_pose(node, np.asarray(cam_T_obj, dtype=np.float64))
         return render.render_depth(scene, width, height)
 
+    def silhouette(self, idx: np.ndarray, cam_T_obj: np.ndarray) -> np.ndarray:
+        """Which of the samples ``idx`` lie on the outline at this pose (one face toward the camera and
+        one away, or an open boundary), as opposed to a crease between two visible faces.
+
+        On a white object against black, the outline always shows; a crease shows only where the
+        lighting makes its two faces differ, so the solver can trust it less.
+        """
+        s = self.samples
+        R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]
+        p_cam = s.points[idx] @ R.T + t
+        fa = np.einsum("ij,ij->i", s.normals_a[idx] @ R.T, p_cam) < 0
+        fb = np.einsum("ij,ij->i", s.normals_b[idx] @ R.T, p_cam) < 0
+        return (fa ^ fb) | (s.kinds[idx] == BOUNDARY)
+
     def visible(self, cam_T_obj: np.ndarray, K: np.ndarray, width: int, height: int,
                 depth: np.ndarray | None = None, depth_scale: float = 0.25, tol_m: float = 0.003,
                 occlusion: bool = True, renderer: str = "splat") -> np.ndarray:

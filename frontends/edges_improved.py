@@ -44,7 +44,8 @@ class ImprovedSettings:
     refresh_every: int = 5            # iterations between visibility checks; refreshed only if the pose
     refresh_rad: float = 0.03         # moved by more than these since the last depth buffer
     refresh_m: float = 0.004
-    screen_iterations: int = 6        # each start gets this many; only the best start goes on
+    screen_iterations: int = 6        # each start gets this many; only the best start goes on,
+    close_ratio: float = 1.5          # with the runner-up when its cost is within this factor
     max_samples: int = 300            # per view, evenly thinned beyond this
     min_inlier_fraction: float = 0.5
     min_samples: int = 30
@@ -52,9 +53,12 @@ class ImprovedSettings:
     step_tol_m: float = 2e-6
     cost_tol: float = 1e-3
     finish_iterations: int = 10
+    crease_weight: float = 0.3        # creases may not show (lighting); the outline always does
     finish_huber_px: float = 1.0
     finish_gate_px: float = 3.0
-    correlation_px: float = 3.0       # residual correlation length along an edge
+    finish_prior_px: float = 2.0      # the same in the finish
+    up_prior_px: float = 5.0          # a tilt of one up-prior sigma weighs like this residual (px)
+    correlation_px: float = 20.0       # residual correlation length along an edge
     floor_rot_rad: float = 2e-4       # covariance eigenvalue floors (std), applied in a unit-scaled space
     floor_trans_m: float = 5e-5
 
@@ -142,9 +146,10 @@ def _huber_weights(r: np.ndarray, k: float) -> np.ndarray:
     return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
 
 
-def _huber_cost(r: np.ndarray, k: float) -> float:
+def _huber_cost(r: np.ndarray, k: float, weights: np.ndarray | None = None) -> float:
     a = np.abs(r)
-    return float(np.sum(np.where(a <= k, 0.5 * a**2, k * (a - 0.5 * k))))
+    rho = np.where(a <= k, 0.5 * a**2, k * (a - 0.5 * k))
+    return float(np.sum(rho if weights is None else rho * weights))
 
 
 def _invalid(stamp_ns: int, camera_id: str, reason: str) -> CamPose:
@@ -156,9 +161,27 @@ def _invalid(stamp_ns: int, camera_id: str, reason: str) -> CamPose:
 class _Fit:
     """One LM run from one start; holds the result and its diagnostics."""
 
-    def __init__(self, tensor, model, K, width, height, settings):
+    def __init__(self, tensor, model, K, width, height, settings, up_prior=None):
         self.tensor, self.model, self.K, self.w, self.h, self.s = tensor, model, K, width, height, settings
         self.renders = 0
+        self.up_prior = up_prior   # None or (up_cam unit 3-vector, sigma rad)
+
+    def prior_terms(self, T: np.ndarray, scale: float | None = None):
+        """The table-normal prior as a 2-D residual and its 2×6 Jacobian, in units of ``scale``/σ.
+
+        The residual is the object's z axis in the camera frame minus the known table normal, on the
+        plane perpendicular to that normal; ∂(R Exp(ω) e_z)/∂ω = −R [e_z]×.
+        """
+        if self.up_prior is None:
+            return np.zeros(0), np.zeros((0, 6))
+        up, sigma = self.up_prior
+        k = (self.s.up_prior_px if scale is None else scale) / sigma
+        B = _perpendicular_basis(up)
+        R = T[:3, :3]
+        r = B @ (R[:, 2] - up) * k
+        J = np.zeros((2, 6))
+        J[:, :3] = B @ (-R @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])) * k
+        return r, J
 
     def _visible(self, T, occlusion: bool = True):
         if occlusion:
@@ -166,7 +189,13 @@ class _Fit:
         idx = self.model.visible(T, self.K, self.w, self.h, occlusion=occlusion)
         if len(idx) > self.s.max_samples:
             idx = idx[np.linspace(0, len(idx) - 1, self.s.max_samples).round().astype(int)]
+        self.idx = idx
         return self.model.samples.points[idx], self.model.samples.directions[idx]
+
+    def sample_weights(self, T) -> np.ndarray:
+        """Per-sample weights: 1 on the outline, ``crease_weight`` on creases (they may not show)."""
+        outline = self.model.silhouette(self.idx, T)
+        return np.where(outline, 1.0, self.s.crease_weight)
 
     def run(self, T0: np.ndarray, max_iterations: int, occlusion: bool = True):
         """LM on the distance tensor from T0: (pose, samples, directions, converged, iterations, reason).
@@ -190,10 +219,12 @@ class _Fit:
                     return T, P, D, False, it, f"only {len(P)} model edge samples visible"
             angles = projected_line_angle(P, D, T, self.K)
             r, J = residuals_and_jacobian(self.tensor, P, D, T, self.K, angles)
-            cost = _huber_cost(r, s.huber_px)
-            w = _huber_weights(r, s.huber_px)
-            H = J.T @ (w[:, None] * J)
-            g = J.T @ (w * r)
+            rp, Jp = self.prior_terms(T)
+            sw = self.sample_weights(T)
+            cost = _huber_cost(r, s.huber_px, sw) + 0.5 * float(rp @ rp)
+            w = _huber_weights(r, s.huber_px) * sw
+            H = J.T @ (w[:, None] * J) + Jp.T @ Jp
+            g = J.T @ (w * r) + Jp.T @ rp
             accepted = False
             while lam < 1e8:
                 A = H + lam * np.diag(np.diag(H) + 1e-9)
@@ -204,7 +235,8 @@ class _Fit:
                     continue
                 T_new = T @ se3_exp(delta)
                 r_new, _ = self.tensor.lookup(project(P, T_new, self.K), angles)
-                cost_new = _huber_cost(r_new, s.huber_px)
+                rp_new, _ = self.prior_terms(T_new)
+                cost_new = _huber_cost(r_new, s.huber_px, sw) + 0.5 * float(rp_new @ rp_new)
                 if cost_new < cost:
                     T, lam, accepted = T_new, max(lam / 10, 1e-7), True
                     break
@@ -236,15 +268,19 @@ class _Fit:
             r, J, found = self._point_to_line(T, P, D)
             if found.sum() < s.min_samples:
                 break
-            w = _huber_weights(r, s.finish_huber_px) * found
-            H = J.T @ (w[:, None] * J)
-            g = J.T @ (w * r)
+            sw = self.sample_weights(T) * found
+            w = _huber_weights(r, s.finish_huber_px) * sw
+            rp, Jp = self.prior_terms(T, s.finish_prior_px)
+            H = J.T @ (w[:, None] * J) + Jp.T @ Jp
+            g = J.T @ (w * r) + Jp.T @ rp
             delta = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
             T_new = T @ se3_exp(delta)
             r_new, _, found_new = self._point_to_line(T_new, P, D)
+            rp_new, _ = self.prior_terms(T_new, s.finish_prior_px)
             # Compare on the samples matched both times, so a changed association cannot fake a gain.
             both = found & found_new
-            if _huber_cost(r_new[both], s.finish_huber_px) >= _huber_cost(r[both], s.finish_huber_px):
+            if (_huber_cost(r_new[both], s.finish_huber_px, sw[both]) + 0.5 * float(rp_new @ rp_new)
+                    >= _huber_cost(r[both], s.finish_huber_px, sw[both]) + 0.5 * float(rp @ rp)):
                 lam *= 10
                 if lam > 1e4:
                     break
@@ -264,24 +300,37 @@ class _Fit:
         return np.where(found, r, 0.0), np.where(found[:, None], J, 0.0), found
 
 
+def _perpendicular_basis(n: np.ndarray) -> np.ndarray:
+    """2×3 orthonormal rows spanning the plane perpendicular to unit vector n."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    b1 = np.cross(n, a)
+    b1 /= np.linalg.norm(b1)
+    return np.vstack([b1, np.cross(n, b1)])
+
+
 def _moved(A: np.ndarray, B: np.ndarray, rad: float, m: float) -> bool:
     dR = A[:3, :3].T @ B[:3, :3]
     angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
     return bool(angle > rad or np.linalg.norm(A[:3, 3] - B[:3, 3]) > m)
 
 
-def _covariance(J: np.ndarray, r: np.ndarray, inliers: np.ndarray, spacing_px: float,
-                settings: ImprovedSettings) -> np.ndarray:
-    Ji, ri = J[inliers], r[inliers]
-    dof = max(1, len(ri) - 6)
-    sigma2 = float(ri @ ri) / dof
+def _covariance(J: np.ndarray, r: np.ndarray, weights: np.ndarray, spacing_px: float,
+                settings: ImprovedSettings, prior_info: np.ndarray | None = None) -> np.ndarray:
+    """σ̂²(JᵀWJ)⁻¹ over the weighted inliers (weight 0 = outlier), inflated for correlated samples, plus
+    any prior's information, with eigenvalues floored at the floor stds (in a space scaled so that both
+    floors are 1)."""
+    dof = max(1.0, float(weights.sum()) - 6)
+    sigma2 = max(float(weights @ r**2) / dof, 1e-6)
     # Neighbouring samples closer than the correlation length see the same pixels: count them once.
     inflation = max(1.0, settings.correlation_px / max(spacing_px, 1e-6))
+    info = (J.T @ (weights[:, None] * J)) / (sigma2 * inflation)
+    if prior_info is not None:
+        info = info + prior_info
     scale = np.array([settings.floor_rot_rad] * 3 + [settings.floor_trans_m] * 3)
-    Hs = (Ji.T @ Ji) * np.outer(scale, scale)
-    evals, evecs = np.linalg.eigh(Hs)
+    Hs = info * np.outer(scale, scale)
+    evals, evecs = np.linalg.eigh(0.5 * (Hs + Hs.T))
     evals = np.maximum(evals, 1e-12)
-    cov_s = (evecs / evals) @ evecs.T * sigma2 * inflation
+    cov_s = (evecs / evals) @ evecs.T
     # Floor the eigenvalues at the floor stds (1 in the scaled space).
     ce, cv = np.linalg.eigh(0.5 * (cov_s + cov_s.T))
     cov_s = (cv * np.maximum(ce, 1.0)) @ cv.T
@@ -291,9 +340,15 @@ def _covariance(J: np.ndarray, r: np.ndarray, inliers: np.ndarray, spacing_px: f
 
 def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarray | None = None,
           depth_m: np.ndarray | None = None, up_cam=(0.0, 0.0, -1.0), default_depth_m: float | None = None,
-          settings: ImprovedSettings = ImprovedSettings(), stamp_ns: int = 0,
-          camera_id: str = "rgbd") -> EdgeSolve:
-    """Estimate ``cam_T_obj`` from an edge image; from ``prior`` when given, else from the coarse poses."""
+          up_sigma_rad: float | None = None, settings: ImprovedSettings = ImprovedSettings(),
+          stamp_ns: int = 0, camera_id: str = "rgbd") -> EdgeSolve:
+    """Estimate ``cam_T_obj`` from an edge image; from ``prior`` when given, else from the coarse poses.
+
+    ``up_cam`` is the table normal in the camera frame (from kinematics). With ``up_sigma_rad`` it also
+    becomes a soft prior that the object rests flat (its z axis along the normal, within that sigma):
+    the paper's guess assumes exactly that, and it pins the tilts an outline alone leaves weak. The
+    covariance then includes that prior's information.
+    """
     t0 = time.perf_counter()
 
     def done(pose, iterations=0, renders=0, costs=()):
@@ -313,40 +368,59 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     except InputError as exc:
         return done(_invalid(stamp_ns, camera_id, str(exc)))
 
-    fit = _Fit(tensor, model, K, w, h, settings)
-    best = None
+    up_prior = None
+    if up_sigma_rad is not None:
+        up = np.asarray(up_cam, dtype=np.float64)
+        if not (up_sigma_rad > 0 and up.shape == (3,) and np.all(np.isfinite(up)) and np.linalg.norm(up) > 0):
+            return done(_invalid(stamp_ns, camera_id, f"up prior needs a finite up_cam and sigma > 0, got "
+                                 f"{up_cam!r}, {up_sigma_rad!r}"))
+        up_prior = (up / np.linalg.norm(up), float(up_sigma_rad))
+    fit = _Fit(tensor, model, K, w, h, settings, up_prior)
+
+    def mean_cost(T, P, D):
+        r, _ = residuals_and_jacobian(tensor, P, D, T, K)
+        sw = fit.sample_weights(T)
+        return _huber_cost(r, settings.huber_px, sw) / max(float(sw.sum()), 1e-9)
+
     iterations = 0
     costs = []
     screened = []
+    multi = len(starts) > 1
     for T0 in starts:
-        screening = len(starts) > 1
-        budget = settings.screen_iterations if screening else settings.max_iterations
-        T, P, D, ok, it, reason = fit.run(T0, budget, occlusion=not screening)
+        T, P, D, ok, it, reason = fit.run(T0, settings.screen_iterations if multi else settings.max_iterations,
+                                          occlusion=not multi)
         iterations += it
         if len(P) < settings.min_samples:
             costs.append(float("inf"))
             continue
-        r, _ = residuals_and_jacobian(tensor, P, D, T, K)
-        mean_cost = _huber_cost(r, settings.huber_px) / len(r)
-        costs.append(mean_cost)
-        screened.append((mean_cost, T, P, D, ok, reason))
-    if screened:
-        mean_cost, T, P, D, ok, reason = min(screened, key=lambda c: c[0])
-        if len(starts) > 1:
+        c = mean_cost(T, P, D)
+        costs.append(c)
+        screened.append((c, T, P, D, fit.idx, ok, reason))
+    screened.sort(key=lambda c: c[0])
+    # Continue the best start; when the runner-up is close (a near-symmetric outline), continue it too
+    # and keep whichever ends lower: a short screen cannot tell θ from θ + π there.
+    finalists = screened[:1] + [c for c in screened[1:2] if c[0] < settings.close_ratio * screened[0][0]]
+    best = None
+    for c, T, P, D, idx, ok, reason in finalists:
+        if multi:
             T, P, D, ok, it, reason = fit.run(T, settings.max_iterations)
             iterations += it
-            if len(P) >= settings.min_samples:
-                r, _ = residuals_and_jacobian(tensor, P, D, T, K)
-                mean_cost = _huber_cost(r, settings.huber_px) / len(r)
-        best = (mean_cost, T, P, D, ok, reason)
+            idx = fit.idx
+            if len(P) < settings.min_samples:
+                continue
+            c = mean_cost(T, P, D)
+        if best is None or c < best[0]:
+            best = (c, T, P, D, idx, ok, reason)
     if best is None:
         return done(_invalid(stamp_ns, camera_id, "no start pose left enough visible model edges"),
                     iterations, fit.renders, costs)
-    mean_cost, T, P, D, ok, reason = best
+    final_cost, T, P, D, fit.idx, ok, reason = best
+    weights = np.zeros(len(P))
     if ok:
         T, r, J, found, it = fit.finish(T, P, D)
         iterations += it
         inliers = found & (np.abs(r) <= settings.inlier_px)
+        weights = fit.sample_weights(T) * inliers
     else:
         inliers = np.zeros(len(P), bool)
     inlier_fraction = float(inliers.mean()) if len(P) else 0.0
@@ -361,8 +435,12 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     uv = project(P, T, K)
     spacing_px = float(np.median(np.linalg.norm(np.diff(uv, axis=0), axis=1))) if len(uv) > 1 else 1.0
     try:
-        cov = _covariance(J, r, inliers, spacing_px, settings)
-        pose = CamPose(stamp_ns, camera_id, T, cov, mean_cost, inlier_fraction, True, "improved")
+        prior_info = None
+        if up_prior is not None:
+            _, Jp = fit.prior_terms(T, 1.0)        # in rad/σ units: JᵀJ is the prior's information
+            prior_info = Jp.T @ Jp
+        cov = _covariance(J, r, weights, spacing_px, settings, prior_info)
+        pose = CamPose(stamp_ns, camera_id, T, cov, final_cost, inlier_fraction, True, "improved")
     except MeasurementError as exc:
         pose = _invalid(stamp_ns, camera_id, f"non-finite result: {exc}")
     return done(pose, iterations, fit.renders, costs)

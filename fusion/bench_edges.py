@@ -78,12 +78,19 @@ def _symmetry_rotations(symmetry: str, R_true: np.ndarray, R_est: np.ndarray) ->
 
 
 def pose_errors(cam_T_est: np.ndarray, cam_T_true: np.ndarray, cov: np.ndarray | None,
-                symmetry: str = "none") -> dict:
-    """Lateral / depth (camera frame, m), rotation (rad) errors and the NEES, modulo the symmetry."""
+                symmetry: str = "none", centre_obj=(0.0, 0.0, 0.0)) -> dict:
+    """Lateral / depth (camera frame, m), rotation (rad) errors and the NEES, modulo the symmetry.
+
+    The symmetry axis is taken through ``centre_obj`` (the mesh's bounding-box centre: a pin lying on
+    the table has its axis above the obj origin, which sits on the table).
+    """
     import gtsam
 
+    c = np.asarray(centre_obj, dtype=np.float64)
+    Rs = _symmetry_rotations(symmetry, cam_T_true[:3, :3], cam_T_est[:3, :3])
     S = np.eye(4)
-    S[:3, :3] = _symmetry_rotations(symmetry, cam_T_true[:3, :3], cam_T_est[:3, :3])
+    S[:3, :3] = Rs
+    S[:3, 3] = c - Rs @ c          # rotate about the axis through the centre
     truth = cam_T_true @ S
     dt = cam_T_est[:3, 3] - truth[:3, 3]
     xi = gtsam.Pose3.Logmap(gtsam.Pose3(truth).between(gtsam.Pose3(cam_T_est)))
@@ -103,7 +110,7 @@ def pose_errors(cam_T_est: np.ndarray, cam_T_true: np.ndarray, cov: np.ndarray |
 
 
 def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, methods=("improved", "paper"),
-              range_m=(0.20, 0.40), progress: bool = True) -> dict:
+              range_m=(0.20, 0.40), progress: bool = True, up_sigma_deg: float | None = 1.0) -> dict:
     """Run the seeded trials; returns {"methods": {name: summary}, "trials": [...]}."""
     from tqdm import tqdm
 
@@ -121,19 +128,22 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
     for name, k in tqdm(jobs, desc="bench edges", disable=not progress, file=sys.stderr):
         if name not in models:
             obj = load_object(name, relief=False)
-            models[name] = (EdgeModel(obj.visual_mesh), obj.config.symmetry)
-        model, symmetry = models[name]
+            models[name] = (EdgeModel(obj.visual_mesh), obj.config.symmetry, obj.visual_mesh.bounds.mean(axis=0))
+        model, symmetry, centre = models[name]
         trial = make_trial(model.mesh, camera, rng, float(rng.uniform(*range_m)))
         # Colour edges in every trial: the comparison is of the solvers on the same edges.
         edges = color_edges(trial.rgb, expected_shape=(camera.height, camera.width))
         for method in methods:
-            solver = edges_improved.solve if method == "improved" else edges_paper.solve
-            res = solver(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam)
+            if method == "improved":
+                res = edges_improved.solve(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam,
+                                           up_sigma_rad=np.radians(up_sigma_deg) if up_sigma_deg else None)
+            else:
+                res = edges_paper.solve(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam)
             row = {"object": name, "trial": k, "method": method, "range_m": trial.range_m,
                    "solve_ms": res.solve_ms, "converged": res.pose.converged, "reason": res.pose.reason,
                    "renders": res.renders}
             if res.pose.converged:
-                row.update(pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, symmetry))
+                row.update(pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, symmetry, centre))
             rows.append(row)
     return {"methods": {m: summarize([r for r in rows if r["method"] == m]) for m in methods},
             "trials": rows, "seed": seed, "trials_per_object": trials_per_object,

@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 # name -> (module, one-line help); run as `vtloc bench NAME`.
 BENCHES: dict[str, tuple[str, str]] = {
     "tactile-real": ("vtloc.fusion.bench_tactile_real", "GelSight reconstruction on the 48 real ball presses (4-fold CV)"),
+    "edges": ("vtloc.fusion.bench_edges", "edge-based object pose: the paper's method against the improved one"),
 }
 
 
