@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("vtloc.fusion.cmd_inspect", "summarize an MCAP log: topics, counts, time range, rig, problems"),
     "calibrate-gelsight": ("vtloc.fusion.cmd_calibrate_gelsight", "fit a GelSight calibration from ball presses"),
     "tactile": ("vtloc.fusion.cmd_tactile", "reconstruct one GelSight image: depth, normals, contact mask, shaded PNG"),
+    "sim": ("vtloc.fusion.cmd_sim", "simulate one approach (cameras, robot, GelSight, ground truth) into an MCAP log"),
+    "demo": ("vtloc.fusion.cmd_demo", "the default synthetic approach: a log and a contact sheet PNG, no downloads"),
 }
 
 # name -> (module, one-line help); run as `vtloc bench NAME`.

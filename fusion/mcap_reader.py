@@ -1,7 +1,8 @@
 """Streaming reader of vtloc MCAP logs, and of logs from other recorders with the same content.
 
-``LogReader(path)`` scans the file once on open (no message decoding): schemas, channels, metadata,
-message counts and the problems found (truncation, skipped chunks). ``records()`` then streams the file
+``LogReader(path)`` learns on open what the log holds: from the summary section of a complete, indexed
+file (``mcap_summary``, nothing decompressed), or else by scanning it once without decoding messages:
+schemas, channels, metadata, message counts and the problems found (truncation, skipped chunks). ``records()`` then streams the file
 again and yields ``frontends.records`` objects in log-time order with bounded memory:
 
 - the scan knows every chunk's start time, so a message is released as soon as no later chunk can hold
@@ -35,6 +36,7 @@ from . import topics
 from .mcap_codec import BadMessageError, ImagePart, SchemaDef
 from .mcap_estimates import decode_estimate
 from .mcap_stream import iter_events
+from .mcap_summary import read_summary
 
 log = logging.getLogger(__name__)
 
@@ -65,9 +67,13 @@ class RawMessage:
 
 
 class LogReader:
-    """Read a vtloc log (or a compatible one). Opening scans the file; ``records()`` streams it."""
+    """Read a vtloc log (or a compatible one). ``records()`` streams it.
 
-    def __init__(self, path: str | Path, *, max_reorder_bytes: int = 256 << 20):
+    ``use_summary=False`` scans the whole file on open even when it has a summary, so that damage inside
+    chunks is reported before any record is read.
+    """
+
+    def __init__(self, path: str | Path, *, max_reorder_bytes: int = 256 << 20, use_summary: bool = True):
         self.path = Path(path)
         self.max_reorder_bytes = int(max_reorder_bytes)
         self.metadata: dict[str, dict[str, str]] = {}
@@ -80,7 +86,12 @@ class LogReader:
         self._info: dict[str, TopicInfo] = {}
         self._rig: RigConfig | None = None
         self._rig_parsed = False
-        self._scan()
+        summary = read_summary(self.path) if use_summary else None
+        self._scanned = summary is None
+        if summary is None:
+            self._scan()
+        else:
+            self._use_summary(summary)
 
     # ------------------------------------------------------------ scan
 
@@ -119,6 +130,21 @@ class LogReader:
             what = "truncated or damaged" if not self.complete else "damaged"
             log.warning("%s: log is %s; reading what is intact (%d problem%s): %s", self.path, what,
                         len(self.problems), "" if len(self.problems) == 1 else "s", "; ".join(self.problems[:5]))
+
+    def _use_summary(self, summary) -> None:
+        """Take what a scan would find from the summary section of a complete, indexed log."""
+        self.complete = True
+        self._schemas = dict(summary.schemas)
+        self._channels = dict(summary.channels)
+        self.metadata = dict(summary.metadata)
+        self._unit_starts.extend(min(t, (1 << 63) - 1) for t in summary.chunk_starts)
+        for channel in self._channels.values():
+            info = self._topic_info_for(channel.id)
+            info.messages += summary.counts.get(channel.id, 0)
+            if channel.id in summary.first_last:
+                lo, hi = summary.first_last[channel.id]
+                info.first_ns = lo if info.first_ns is None else min(info.first_ns, lo)
+                info.last_ns = hi if info.last_ns is None else max(info.last_ns, hi)
 
     def _topic_info_for(self, channel_id: int) -> TopicInfo | None:
         channel = self._channels.get(channel_id)
@@ -196,7 +222,14 @@ class LogReader:
         buffered = 0
         warned_order = False
         for ev in iter_events(self.path):
-            if ev.kind == "unit":
+            if ev.kind in ("problem", "end") and not self._scanned:
+                # opened from the summary: damage inside the data shows up only now
+                if ev.kind == "problem" or not ev.complete:
+                    text = ev.text if ev.kind == "problem" else f"incomplete: {ev.text}"
+                    if text not in self.problems:
+                        self.problems.append(text)
+                        log.warning("%s: %s; reading what is intact", self.path, text)
+            elif ev.kind == "unit":
                 bound = int(later_min[ev.unit]) if ev.unit < later_min.size else ev.start_ns
                 while heap and heap[0][0] < bound:
                     item = heapq.heappop(heap)

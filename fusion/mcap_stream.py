@@ -94,7 +94,7 @@ def _checked(chunk: Chunk, data: bytes) -> bytes:
     return data
 
 
-def _frames(buf: bytes) -> Iterator[tuple[int, memoryview]]:
+def frames(buf: bytes) -> Iterator[tuple[int, memoryview]]:
     """(opcode, body) for each record in a byte buffer; ValueError when a length runs past the end.
 
     Bodies are memoryviews into the buffer, so framing copies nothing.
@@ -142,17 +142,18 @@ _PARSED = {Opcode.CHANNEL, Opcode.SCHEMA, Opcode.METADATA, Opcode.CHUNK, Opcode.
 
 
 def _chunk_events(chunk: Chunk, unit: int, offset: int) -> list[Event]:
+    # the unit event comes first even for a damaged chunk, so units keep their file-order numbers
+    events = [Event("unit", unit=unit, start_ns=chunk.message_start_time, end_ns=chunk.message_end_time)]
     try:
         data = _decompress(chunk)
-        events = [Event("unit", unit=unit, start_ns=chunk.message_start_time, end_ns=chunk.message_end_time)]
-        for opcode, body in _frames(data):
+        for opcode, body in frames(data):
             rec = _parse(opcode, body)
             if type(rec) in _KINDS:
                 events.append(Event(_KINDS[type(rec)], rec, unit=unit))
         return events
     except Exception as exc:  # any failure inside a chunk discards exactly that chunk
-        return [Event("problem", text=f"chunk at byte {offset} skipped: it {exc}" if isinstance(exc, ValueError)
-                      else f"chunk at byte {offset} skipped: {type(exc).__name__}: {exc}")]
+        why = f"it {exc}" if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+        return [events[0], Event("problem", text=f"chunk at byte {offset} skipped: {why}")]
 
 
 def iter_events(path: str | Path) -> Iterator[Event]:

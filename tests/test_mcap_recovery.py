@@ -200,9 +200,11 @@ def test_bad_frames_are_skipped_with_a_warning_and_counted(tmp_path, caplog):
     assert "skipped a bad message on /gelsight/image" in caplog.text
 
 
-def _unchunked_copy(src, dst):
-    """The same messages without chunks, compression or CRCs: garbage reaches the decoders."""
-    writer = Writer(str(dst), use_chunking=False, compression=CompressionType.NONE, enable_crcs=False)
+def _copy_without_crcs(src, dst, chunked: bool = False):
+    """The same messages without CRCs (and, unless ``chunked``, without chunks or compression), so that
+    garbage reaches the message decoders and an unchecked summary is trusted."""
+    writer = Writer(str(dst), use_chunking=chunked, chunk_size=1500,
+                    compression=CompressionType.ZSTD if chunked else CompressionType.NONE, enable_crcs=False)
     writer.start()
     reader = LogReader(src)
     schema_ids, channel_ids = {}, {}
@@ -242,9 +244,10 @@ def test_1000_random_mutations_raise_only_vtloc_errors(tmp_path):
     records = make_records(rig, frames=2, seed=4)
     # tiny images: the point is the byte layout, not the pixels
     src = write_log(tmp_path / "seed.mcap", records, rig=rig, color_encoding="jpeg", chunk_size=1500)
-    flat = tmp_path / "flat.mcap"
-    _unchunked_copy(src, flat)
-    seeds = [src.read_bytes(), flat.read_bytes()]
+    flat, unchecked = tmp_path / "flat.mcap", tmp_path / "unchecked.mcap"
+    _copy_without_crcs(src, flat)
+    _copy_without_crcs(src, unchecked, chunked=True)
+    seeds = [src.read_bytes(), flat.read_bytes(), unchecked.read_bytes()]
     rng = np.random.default_rng(12345)
     target = tmp_path / "mutant.mcap"
     outcomes = {"read": 0, "vtloc_error": 0}
@@ -253,7 +256,7 @@ def test_1000_random_mutations_raise_only_vtloc_errors(tmp_path):
     try:
         with deadline(120):
             for i in range(1000):
-                target.write_bytes(_mutate(seeds[i % 2], rng))
+                target.write_bytes(_mutate(seeds[i % 3], rng))
                 try:
                     reader = LogReader(target)
                     for _ in reader.records(estimates=True):
@@ -307,3 +310,34 @@ def test_images_that_disagree_with_the_rig_are_refused_on_write_and_skipped_on_r
     reader = LogReader(path)
     assert reader.rig == rig
     assert [r.stamp_ns for r in reader.records()] == [6] and reader.skipped == {"/cam/rgbd/color": 1}
+
+
+def test_summary_and_full_scan_agree(chunked_log, tmp_path):
+    path, _records, _chunks = chunked_log
+    foreign = tmp_path / "foreign.mcap"
+    _foreign_log(foreign, True, True, CompressionType.LZ4, True, True)
+    for log in (path, foreign):
+        fast, slow = LogReader(log), LogReader(log, use_summary=False)
+        assert not fast._scanned and slow._scanned          # the fast path was really taken
+        assert fast.topic_info() == slow.topic_info() and fast.metadata == slow.metadata
+        assert list(fast._unit_starts) == list(slow._unit_starts) and fast.complete and slow.complete
+
+
+def test_damaged_chunk_in_a_complete_log_is_skipped_and_reported(chunked_log, tmp_path, caplog):
+    path, _records, chunks = chunked_log
+    data = bytearray(path.read_bytes())
+    target = (chunks[1][0] + chunks[2][0]) // 2          # inside the third chunk's payload
+    data[target] ^= 0xFF
+    bad = tmp_path / "bad_chunk.mcap"
+    bad.write_bytes(bytes(data))
+    with caplog.at_level(logging.WARNING, logger="vtloc.fusion.mcap_reader"):
+        reader = LogReader(bad)
+        got = list(reader.records())
+    assert reader.complete and "skipped" in caplog.text
+    assert any("chunk at byte" in p for p in reader.problems)
+    full = {key(r): r for r in LogReader(path).records()}
+    assert 0 < len(got) < len(full)
+    for rec in got:
+        assert_same(full[key(rec)], rec)
+    scanned = LogReader(bad, use_summary=False)           # the full scan finds it before reading
+    assert any("chunk at byte" in p for p in scanned.problems)
