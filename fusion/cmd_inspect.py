@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--require", metavar="TOPIC", action="append", default=[],
                         help="report TOPIC as missing if the log lacks it (repeatable)")
     parser.add_argument("--no-decode", action="store_true",
-                        help="skip decoding the messages (faster; bad frames are then not counted)")
+                        help="skip decoding the messages (faster; bad frames, and damaged chunks of a log "
+                             "that has a summary, are then not found)")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 when any problem is found")
 
 

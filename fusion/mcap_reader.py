@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from vtloc.frontends import typed_config
-from vtloc.frontends.errors import LogError, MissingTopicError
+from vtloc.frontends.errors import MissingTopicError
 from vtloc.frontends.rig import RigConfig
 
 from . import mcap_codec as codec
@@ -273,6 +273,7 @@ class LogReader:
         return self._records(estimates)
 
     def _records(self, estimates: bool) -> Iterator:
+        self.skipped = {}                # counts describe the latest pass
         roles = set(_RECORD_ROLES)
         if topics.ROBOT_STATE not in self._info:
             roles.add("robot_pose")      # a log from another recorder: take the pose from PoseInFrame
@@ -358,5 +359,3 @@ class LogReader:
     def __exit__(self, *exc) -> None:
         return None
 
-
-__all__ = ["LogError", "LogReader", "RawMessage", "TopicInfo"]
