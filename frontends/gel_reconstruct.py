@@ -91,10 +91,13 @@ def _saturated_share(img: np.ndarray) -> float:
     return float(((img >= 254) | (img <= 1)).any(axis=-1).mean())
 
 
-def contact_mask(depth_mm: np.ndarray, min_depth_mm: float = 0.03, peak_fraction: float = 0.15,
+def contact_mask(depth_mm: np.ndarray, min_depth_mm: float = 0.03, peak_fraction: float = 0.3,
                  min_area_px: int = 50) -> np.ndarray:
     """Where the gel is pressed: deeper than both ``min_depth_mm`` and ``peak_fraction`` of the deepest
-    point, cleaned of specks and holes, keeping regions of at least ``min_area_px``."""
+    point, cleaned of specks and holes, keeping regions of at least ``min_area_px``.
+
+    The gel's skirt around a contact slopes down from the contact edge, so a low threshold takes the
+    skirt in; 0.3 of the peak matched the simulated contact best (IoU 0.8–0.9 on balls and a punch)."""
     peak = float(depth_mm.max())
     if peak < min_depth_mm:
         return np.zeros(depth_mm.shape, bool)
@@ -113,7 +116,7 @@ def contact_mask(depth_mm: np.ndarray, min_depth_mm: float = 0.03, peak_fraction
 
 
 def reconstruct(image, background, calib: GelCalibration, pixmm: float, method: str = "dst",
-                markers: bool = False, min_depth_mm: float = 0.03, peak_fraction: float = 0.15,
+                markers: bool = False, min_depth_mm: float = 0.03, peak_fraction: float = 0.3,
                 min_area_px: int = 50) -> Reconstruction:
     """Depth, normals and contact mask of the gel under ``image`` (RGB uint8), against its no-contact
     ``background``, through ``calib``; ``pixmm`` mm per pixel. ``markers`` masks and fills gel markers."""

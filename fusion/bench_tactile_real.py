@@ -32,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=("both", "mlp", "lut"), default="both")
     parser.add_argument("--max-iter", type=int, default=300, help="L-BFGS iterations of each MLP fit")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--limit", type=int, default=None, help="use only the first N presses (quick runs)")
     parser.add_argument("--json", default=None, metavar="PATH", help="write the figures as JSON ('-' = stdout)")
 
 
@@ -113,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
 
     path = args.presses or taxim_calib_dir() / "dataPack.npz"
     presses = load_presses(path, args.ball_radius_mm, args.pixmm)
+    if args.limit:
+        presses = presses.subset(np.arange(min(args.limit, len(presses))))
     methods = ("mlp", "lut") if args.method == "both" else (args.method,)
     results = {}
     with tqdm(total=args.folds * len(methods), desc="tactile-real folds") as bar:

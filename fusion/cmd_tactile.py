@@ -33,6 +33,8 @@ def read_rgb(path: Path) -> np.ndarray:
 
     from vtloc.frontends.errors import InputError
 
+    if not path.is_file():
+        raise InputError(f"cannot read {path}: no such file")
     if path.suffix.lower() == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)

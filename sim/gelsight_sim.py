@@ -19,7 +19,7 @@ import functools
 import importlib.resources
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -56,6 +56,7 @@ class OpticalModel:
     background: np.ndarray    # H × W × 3 float32, the processed no-contact frame
     raw_background: np.ndarray  # H × W × 3 uint8, the no-contact frame as recorded (RGB)
     num_bins: int
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -64,14 +65,41 @@ class OpticalModel:
     def shade(self, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
         """The colour change (H×W×3, in [0, 1] units) that surface gradients (gx, gy) cause."""
         h, w = gx.shape
-        mag = np.arctan(np.hypot(gx, gy))
-        direction = np.arctan2(gy, gx)
+        feats, flat = self._cached_maps(h, w)
+        out = flat.copy()
+        # Only deformed pixels need their own bin; the flat gel's colour is computed once per size.
+        moving = (gx != 0) | (gy != 0)
+        rows, cols = np.flatnonzero(moving.any(axis=1)), np.flatnonzero(moving.any(axis=0))
+        if rows.size == 0:
+            return out
+        win = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        wx, wy = gx[win], gy[win]
+        mag = np.arctan(np.hypot(wx, wy))
+        direction = np.arctan2(wy, wx)  # 0 where the gel is flat, as in Taxim
         nb = self.num_bins
         idx_mag = np.clip(np.floor(mag / (0.5 * np.pi / (nb - 1))).astype(np.int64), 0, nb - 1)
         idx_dir = np.clip(np.floor((direction + np.pi) / (2 * np.pi / (nb - 1))).astype(np.int64), 0, nb - 1)
-        feats = _position_features(h, w, *self.shape)                         # H × W × 6
-        coeff = self.poly[:, idx_mag, idx_dir]                                  # 3 × H × W × 6
-        return np.einsum("chwk,hwk->hwc", coeff, feats, optimize=True).astype(np.float32)
+        coeff = self._bin_major()[idx_mag * nb + idx_dir]                               # h' × w' × 6 × 3
+        fw = feats[win]
+        out[win] = sum(fw[..., k, None] * coeff[..., k, :] for k in range(6))  # einsum is 5× slower here
+        return out
+
+    def _bin_major(self) -> np.ndarray:
+        if "bin_major" not in self._cache:
+            nb = self.num_bins
+            self._cache["bin_major"] = np.ascontiguousarray(
+                self.poly.reshape(3, nb * nb, 6).transpose(1, 2, 0))                  # bins × 6 × 3
+        return self._cache["bin_major"]
+
+    def _cached_maps(self, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+        """Position features and the flat gel's colour change for an h × w image."""
+        key = ("maps", h, w)
+        if key not in self._cache:
+            feats = _position_features(h, w, *self.shape)
+            flat_bin = (self.num_bins - 1) // 2                 # direction 0 → the middle direction bin
+            coeff = self.poly[:, 0, flat_bin]                   # 3 × 6
+            self._cache[key] = (feats, (feats @ coeff.T).astype(np.float32))
+        return self._cache[key]
 
 
 def _position_features(h: int, w: int, native_h: int, native_w: int) -> np.ndarray:
@@ -186,8 +214,11 @@ class GelSightSimulator:
         return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
 
     def background(self, stamp_ns: int) -> GelSightFrame:
-        """A no-contact frame: the processed real background plus noise."""
-        return GelSightFrame(stamp_ns, self._to_uint8(self.optics.background, stamp_ns))
+        """A no-contact frame: the flat gel through the same optical model (the processed real background
+        plus the table's colour for zero slope), plus noise."""
+        h, w = self.cfg.height, self.cfg.width
+        flat = self.optics.background + self.optics.shade(np.zeros((h, w), np.float32), np.zeros((h, w), np.float32))
+        return GelSightFrame(stamp_ns, self._to_uint8(np.clip(flat, 0.0, 1.0), stamp_ns))
 
     def render_indentation(self, indentation_mm: np.ndarray, stamp_ns: int) -> tuple[GelSightFrame, GelSightTruth]:
         """A frame from the object's indentation map (mm toward the camera, 0 where it does not touch)."""
