@@ -61,8 +61,14 @@ def coarse_poses(edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m: np.
     f = 0.5 * (K[0, 0] + K[1, 1])
 
     z = _aligned_depth(edges, depth_m)
+    anchor = c_model                     # the model point placed at depth z on the centroid's ray
     if z is None:
         z = default_depth_m if default_depth_m is not None else f * spread_model / max(spread_img, 1e-6)
+    else:
+        # Measured depth sees the upward-facing surface, not the edge centroid: anchor at its height.
+        top = model.surface_normals[:, 2] > 0.5
+        if top.any():
+            anchor = np.array([c_model[0], c_model[1], float(np.median(model.surface[top, 2]))])
     if not (np.isfinite(z) and z > 0):
         raise InputError(f"coarse pose: depth estimate {z!r} is not positive")
     ray = np.linalg.solve(K, np.array([c_img[0], c_img[1], 1.0]))
@@ -71,7 +77,7 @@ def coarse_poses(edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m: np.
 
     def model_axis_angle(theta: float) -> float:
         R = R_base @ Rotation.from_rotvec([0.0, 0.0, theta]).as_matrix()
-        t = target - R @ c_model
+        t = target - R @ anchor
         a = _project(K, R @ c_model + t)
         b = _project(K, R @ (c_model + 0.01 * axis_model) + t)
         return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
@@ -87,7 +93,7 @@ def coarse_poses(edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m: np.
         R = R_base @ Rotation.from_rotvec([0.0, 0.0, theta]).as_matrix()
         T = np.eye(4)
         T[:3, :3] = R
-        T[:3, 3] = target - R @ c_model
+        T[:3, 3] = target - R @ anchor
         poses.append(T)
     return poses
 

@@ -57,7 +57,8 @@ class EdgeModel:
             raise MeshError("mesh has no sharp, smooth or boundary edges to sample")
         self._scenes: dict[tuple[int, int], list] = {}
         # Surface points for the splatted depth buffer (seeded, so that visibility repeats).
-        self.surface = trimesh.sample.sample_surface(mesh, surface_points, seed=0)[0]
+        self.surface, faces = trimesh.sample.sample_surface(mesh, surface_points, seed=0)
+        self.surface_normals = mesh.face_normals[faces]
         log.debug("edge model: %d samples (%d sharp, %d smooth, %d boundary)", len(self.samples),
                   *(int(np.sum(self.samples.kinds == k)) for k in (SHARP, SMOOTH, BOUNDARY)))
 

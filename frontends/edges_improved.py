@@ -21,7 +21,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .edge_coarse import coarse_poses
 from .edge_images import EdgeImage
@@ -44,7 +43,7 @@ class ImprovedSettings:
     refresh_every: int = 5            # iterations between visibility checks; refreshed only if the pose
     refresh_rad: float = 0.03         # moved by more than these since the last depth buffer
     refresh_m: float = 0.004
-    screen_iterations: int = 6        # each start gets this many; only the best start goes on,
+    screen_iterations: int = 4        # each start gets this many; only the best start goes on,
     close_ratio: float = 1.5          # with the runner-up when its cost is within this factor
     max_samples: int = 300            # per view, evenly thinned beyond this
     min_inlier_fraction: float = 0.5
@@ -75,17 +74,19 @@ class EdgeSolve:
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """4×4 Exp of a [ω, v] twist (GTSAM's Pose3.Expmap convention)."""
+    """4×4 Exp of a [ω, v] twist (GTSAM's Pose3.Expmap convention), by Rodrigues' formula."""
     w, v = np.asarray(xi[:3], float), np.asarray(xi[3:], float)
-    th = np.linalg.norm(w)
+    th2 = float(w @ w)
     W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    if th < 1e-9:
-        V = np.eye(3) + 0.5 * W
+    W2 = W @ W
+    if th2 < 1e-18:
+        a, b, c = 1.0, 0.5, 1.0 / 6.0
     else:
-        V = np.eye(3) + (1 - np.cos(th)) / th**2 * W + (th - np.sin(th)) / th**3 * (W @ W)
+        th = np.sqrt(th2)
+        a, b, c = np.sin(th) / th, (1 - np.cos(th)) / th2, (th - np.sin(th)) / (th2 * th)
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(w).as_matrix()
-    T[:3, 3] = V @ v
+    T[:3, :3] = np.eye(3) + a * W + b * W2
+    T[:3, 3] = (np.eye(3) + b * W + c * W2) @ v
     return T
 
 

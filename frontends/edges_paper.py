@@ -194,8 +194,9 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, depth_m: np.ndar
         return float(np.abs(edt_s - _binned_edts(renderer.edges(T), window, settings.n_bins,
                                                   settings.edt_truncate_px)).mean())
 
+    # The sparse cost cannot tell θ from θ + π (an axis has no sign): the dense cost picks the start.
     costs = [c for c, _ in sparse]
-    _, T_sparse = min(sparse, key=lambda s: s[0])
+    T_sparse = min((T for _, T in sparse), key=dense_cost)
     steps = np.array([settings.fd_trans_px * T_sparse[2, 3] / f_px] * 2 + [settings.fd_depth_m]
                      + [settings.fd_rot_rad] * 3)
     T, cost = _descend(dense_cost, T_sparse, [0, 1, 2, 3, 4, 5], steps, settings.dense_iterations,
