@@ -33,7 +33,7 @@ def checked_error_and_jacobians(
     error = np.asarray(error, dtype=np.float64)
     if error.shape != (dim,):
         raise FactorShapeError(f"{name}: error has shape {error.shape}, expected ({dim},)")
-    if not np.all(np.isfinite(error)):
+    if not np.isfinite(error.sum()):
         raise FactorShapeError(f"{name}: error is not finite: {error.tolist()}")
     if not want_jacobians:
         return error, None
@@ -45,7 +45,7 @@ def checked_error_and_jacobians(
         J = np.asarray(J, dtype=np.float64)
         if J.shape != (dim, POSE_DIM):
             raise FactorShapeError(f"{name}: Jacobian {i} has shape {J.shape}, expected ({dim}, {POSE_DIM})")
-        if not np.all(np.isfinite(J)):
+        if not np.isfinite(J.sum()):
             raise FactorShapeError(f"{name}: Jacobian {i} is not finite")
         checked.append(J)
     return error, checked

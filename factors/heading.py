@@ -56,23 +56,25 @@ def heading_error(
     want_jacobians: bool,
 ):
     """Residual Bᵀ·normalize(p) with p = camera-a-frame travel to camera b, and Jacobians wrt X_a, X_b."""
-    Ra, ta = X_a.rotation().matrix(), X_a.translation()
-    Rb, tb = X_b.rotation().matrix(), X_b.translation()
+    Ta, Tb = X_a.matrix(), X_b.matrix()   # one conversion each: this runs per linearization
+    Ra, Rb = Ta[:3, :3], Tb[:3, :3]
     RMa, tMa = hand_T_cam_a[:3, :3], hand_T_cam_a[:3, 3]
     tMb = hand_T_cam_b[:3, 3]
     # q: camera b's origin in hand frame a; p: the same in camera frame a.
-    q = Ra.T @ (tb + Rb @ tMb - ta)
+    q = Ra.T @ (Tb[:3, 3] + Rb @ tMb - Ta[:3, 3])
     p = RMa.T @ (q - tMa)
     norm = np.sqrt(p @ p + _MIN_TRAVEL_M**2)
     n = p / norm
     e = B.T @ n
     if not want_jacobians:
         return e, None
-    dr_dp = B.T @ (np.eye(3) - np.outer(n, n)) / norm @ RMa.T  # 2×3, acting on dq
-    RaRb = Ra.T @ Rb
-    dq_a = np.hstack([skew(q), -np.eye(3)])
-    dq_b = np.hstack([-RaRb @ skew(tMb), RaRb])
-    return e, [dr_dp @ dq_a, dr_dp @ dq_b]
+    dr_dq = (B.T - np.outer(e, n)) @ RMa.T / norm  # 2×3: d(Bᵀ·p/|p|)/dq
+    H = np.empty((2, 12))
+    H[:, 0:3] = dr_dq @ skew(q)              # dq/dω_a = [q]×
+    H[:, 3:6] = -dr_dq                       # dq/dv_a = −I
+    H[:, 9:12] = dr_dq @ (Ra.T @ Rb)         # dq/dv_b = Raᵀ Rb
+    H[:, 6:9] = -H[:, 9:12] @ skew(tMb)      # dq/dω_b = −Raᵀ Rb [t_Mb]×
+    return e, [H[:, :6], H[:, 6:]]
 
 
 def heading_factor(
@@ -84,11 +86,19 @@ def heading_factor(
     poe_px,
     cov_px2,
     robust_wrap=None,
+    min_sigma_rad: float = 0.0,
 ) -> gtsam.CustomFactor:
-    """Bearing factor on (X_a, X_b). ``hand_T_cam_*`` may differ when a frame is offset from its keyframe."""
+    """Bearing factor on (X_a, X_b). ``hand_T_cam_*`` may differ when a frame is offset from its keyframe.
+
+    ``min_sigma_rad`` floors the bearing's angular sigma: a POE far outside the image with a pixel-sized
+    covariance would otherwise claim a near-exact direction (its angular error shrinks as 1/r²).
+    """
     if key_a == key_b:
         raise MeasurementError(f"heading: both frames map to the same keyframe {key_a}")
     _, B, cov_t = bearing_from_pixel(K, poe_px, cov_px2)
+    if min_sigma_rad > 0:
+        eigval, eigvec = np.linalg.eigh(cov_t)
+        cov_t = eigvec @ np.diag(np.maximum(eigval, min_sigma_rad**2)) @ eigvec.T
     noise = gaussian_from_covariance(cov_t, "heading tangent covariance")
     if robust_wrap is not None:
         noise = robust_wrap(noise)

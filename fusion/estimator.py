@@ -121,6 +121,9 @@ class Estimator:
         self._states: deque[tuple[int, np.ndarray]] = deque(maxlen=c.robot_state_buffer)
         # every factor the estimator owns, by slot (rejected touches never enter; trials run on copies)
         self._factors: dict[int, gtsam.NonlinearFactor] = {}
+        # what iSAM2 holds: the factors of live keyframes, plus linear marginals of the marginalized ones
+        self._live: dict[int, gtsam.NonlinearFactor] = {}
+        self._first_live = 0                  # index of the oldest keyframe still in iSAM2
         self._pending: list[int] = []
         self._pending_values = gtsam.Values()
         self._initial = gtsam.Values()       # first guesses, the batch solver's starting point
@@ -136,7 +139,8 @@ class Estimator:
         self._counts: Counter[str] = Counter()
         self._skipped: list[dict] = []
         self._decisions: list[GateDecision] = []
-        self._update_ms: list[float] = []     # iSAM2 update alone
+        self._update_ms: list[float] = []     # iSAM2 update alone, wall clock
+        self._update_cpu_ms: list[float] = []  # the same in process CPU time (robust to a busy machine)
         self._estimate_ms: list[float] = []   # marginal covariance and contact prediction after it
         self._sequential: tuple[np.ndarray, np.ndarray, _Keyframe] | None = None
 
@@ -208,7 +212,8 @@ class Estimator:
         c = self.config
         try:
             factor = heading_factor(place_a.keyframe.key, place_b.keyframe.key, cam.K, Ma, Mb, poe, cov,
-                                    robust_wrap=lambda n: robust(n, c.heading_robust, c.heading_huber_k))
+                                    robust_wrap=lambda n: robust(n, c.heading_robust, c.heading_huber_k),
+                                    min_sigma_rad=c.heading_min_sigma_rad)
         except MeasurementError as exc:
             return self._skip("heading", meas.stamp0_ns, str(exc))
         self._add_factor(factor)
@@ -229,13 +234,15 @@ class Estimator:
         ``relinearize_all`` relinearizes every factor at the current estimate (one O(N) rebuild), as done
         after a touch; use it for a final estimate that must match ``batch()`` closely.
         """
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         self._push()
         if relinearize_all:
             self._relinearize_all()
-        t1 = time.perf_counter()
-        estimate = self._estimate("isam2", self._isam_pose, self._isam_marginal)
+        self._marginalize_old_keyframes()
+        t1, c1 = time.perf_counter(), time.process_time()
         self._update_ms.append(1e3 * (t1 - t0))
+        self._update_cpu_ms.append(1e3 * (c1 - c0))
+        estimate = self._estimate("isam2", self._isam_pose, self._isam_marginal)
         self._estimate_ms.append(1e3 * (time.perf_counter() - t1))
         return estimate
 
@@ -269,6 +276,7 @@ class Estimator:
             "keyframes": len(self._keyframes),
             "factors": dict(self._counts),
             "active_factors": len(self._factors),
+            "live_keyframes": len(self._keyframes) - self._first_live,
             "gating": [d.as_dict() for d in self._decisions],
             "skipped": list(self._skipped),
             "timings": {
@@ -282,7 +290,13 @@ class Estimator:
 
     @property
     def update_times_ms(self) -> list[float]:
+        """Wall-clock time of every iSAM2 update (the ``update()`` calls), in ms."""
         return list(self._update_ms)
+
+    @property
+    def update_cpu_times_ms(self) -> list[float]:
+        """Process CPU time of every iSAM2 update, in ms (gtsam is single-threaded)."""
+        return list(self._update_cpu_ms)
 
     def hand_estimate(self, index: int = -1) -> np.ndarray:
         """Current ``world_T_hand`` estimate of a keyframe (the latest by default)."""
@@ -295,7 +309,10 @@ class Estimator:
     # ----------------------------------------------------------------------------------- internals
 
     def _skip(self, kind: str, stamp_ns: int, reason: str) -> bool:
-        log.warning("skipped %s at %d: %s", kind, stamp_ns, reason)
+        # warn once per kind; every skip is in diagnostics["skipped"] with its reason
+        level = logging.DEBUG if self._counts[f"skipped_{kind}"] else logging.WARNING
+        log.log(level, "skipped %s at %d: %s (later skips of this kind are logged at debug level)",
+                kind, stamp_ns, reason)
         self._skipped.append({"kind": kind, "stamp_ns": int(stamp_ns), "reason": reason})
         self._counts[f"skipped_{kind}"] += 1
         return False
@@ -304,6 +321,7 @@ class Estimator:
         slot = self._next_slot
         self._next_slot += 1
         self._factors[slot] = factor
+        self._live[slot] = factor
         self._pending.append(slot)
         return slot
 
@@ -341,6 +359,8 @@ class Estimator:
             near = [j for j in (i - 1, i) if 0 <= j < len(self._kf_stamps)]
             j = min(near, key=lambda j: abs(self._kf_stamps[j] - stamp_ns))
             if abs(self._kf_stamps[j] - stamp_ns) <= tol:
+                if j < self._first_live:
+                    return f"keyframe {j} at stamp {stamp_ns} is already marginalized (older than the lag)"
                 return _Placement(self._keyframes[j], np.eye(4))
         state = self._state_at(stamp_ns)
         if state is None:
@@ -349,6 +369,8 @@ class Estimator:
             # a measured frame between keyframes: promote its robot state so the measurement is exact
             self._counts["promoted_keyframes"] += 1
             return _Placement(self._new_keyframe(stamp_ns, state), np.eye(4))
+        if j < self._first_live:
+            return f"keyframe {j} near stamp {stamp_ns} is already marginalized (older than the lag)"
         kf = self._keyframes[j]
         self._counts["offset_measurements"] += 1
         return _Placement(kf, inverse(kf.world_T_hand_fk) @ state)
@@ -363,9 +385,9 @@ class Estimator:
     def _push(self) -> None:
         """Send pending factors and values to iSAM2 and run one update."""
         graph = gtsam.NonlinearFactorGraph()
-        slots = [s for s in self._pending if s in self._factors]
+        slots = [s for s in self._pending if s in self._live]
         for s in slots:
-            graph.add(self._factors[s])
+            graph.add(self._live[s])
         self._isam.update(graph, self._pending_values)
         self._pending = []
         self._pending_values = gtsam.Values()
@@ -447,20 +469,27 @@ class Estimator:
         self._relinearize_all()
         cost_before = self._total_cost(self._isam)
 
+        trials: dict[int, tuple[gtsam.ISAM2, gtsam.NonlinearFactor]] = {}
+
         def chi2_of(i: int) -> float:
             trial = gtsam.ISAM2(self._isam)   # a deep copy: trials never touch the live solver
+            factor = make(i)
             graph = gtsam.NonlinearFactorGraph()
-            graph.add(make(i))
+            graph.add(factor)
             trial.update(graph, gtsam.Values())
             for _ in range(self.config.gate_extra_updates):
                 trial.update()
+            trials[i] = (trial, factor)
             return 2.0 * (self._total_cost(trial) - cost_before)
 
         decision = gate_candidates(stamp, whitening.rank, costs, chi2_of, self.config.gate_probability)
         if decision.accepted:
-            self._add_factor(make(decision.chosen))
-            self._push()
-            self._relinearize_all()
+            # the kept candidate's trial was linearized at the converged estimate and already holds the
+            # factor: it becomes the live solver; rejected trials are dropped, so their factors are removed
+            self._isam, factor = trials[decision.chosen]
+            self._factors[self._next_slot] = factor
+            self._live[self._next_slot] = factor
+            self._next_slot += 1
             self._counts["tactile_accepted"] += 1
         else:
             self._counts["tactile_rejected"] += 1
@@ -479,14 +508,48 @@ class Estimator:
         poses keep their FK linearization point. A touch is rare and is the moment the estimate must be as
         exact as a batch solve, so the O(N) rebuild is paid then (and on request), not per keyframe.
         """
-        values = self._isam.calculateEstimate()
+        self._rebuild(self._isam.calculateEstimate())
+
+    def _rebuild(self, values: gtsam.Values) -> None:
         graph = gtsam.NonlinearFactorGraph()
-        for factor in self._factors.values():
+        for factor in self._live.values():
             graph.add(factor)
         self._isam = gtsam.ISAM2(self._isam_params)
         self._isam.update(graph, values)
         for _ in range(self.config.gate_extra_updates):
             self._isam.update()
+
+    def _marginalize_old_keyframes(self) -> None:
+        """Fixed lag: fold the oldest keyframes into a linear marginal on what they touch (O, the next X).
+
+        With O linked to every keyframe, each iSAM2 update re-sums cached factors on O from the whole tree,
+        so the cost grows with the graph. Past ``max_live_keyframes``, the oldest ``marginalize_chunk``
+        keyframes are eliminated at the current estimate and iSAM2 is rebuilt on the rest (amortized
+        constant; also a full relinearization). ``batch()`` still solves every original factor.
+        """
+        c = self.config
+        live = len(self._keyframes) - self._first_live
+        if c.max_live_keyframes == 0 or live <= c.max_live_keyframes:
+            return
+        new_first = self._first_live + min(c.marginalize_chunk, live - 1)
+        old = {kf.key for kf in self._keyframes[self._first_live:new_first]}
+        values = self._isam.calculateEstimate()
+        linear = gtsam.GaussianFactorGraph()
+        for slot in [s for s, f in self._live.items() if any(k in old for k in f.keys())]:
+            linear.push_back(self._live.pop(slot).linearize(values))
+        _, marginal = linear.eliminatePartialMultifrontal(sorted(old))
+        for i in range(marginal.size()):
+            factor = marginal.at(i)
+            if factor is not None and len(factor.keys()) > 0:
+                self._live[self._next_slot] = gtsam.LinearContainerFactor(factor, values)
+                self._next_slot += 1
+        kept = gtsam.Values()
+        for key in values.keys():
+            if key not in old:
+                kept.insert(key, values.atPose3(key))
+        self._first_live = new_first
+        self._rebuild(kept)
+        self._counts["marginalized_keyframes"] += len(old)
 
     @staticmethod
     def _total_cost(isam: gtsam.ISAM2) -> float:

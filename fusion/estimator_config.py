@@ -31,6 +31,7 @@ class EstimatorConfig:
     underconstrained_sigma: float = 1e3       # reported sigma (m, rad) when nothing has seen the object
     # factors
     heading_min_baseline_m: float = 0.002     # FK camera travel below which a heading says nothing
+    heading_min_sigma_rad: float = 1e-3       # floor on a bearing's angular sigma (POEs far off-image)
     camera_robust: RobustKind = "none"
     camera_huber_k: float = 3.0
     heading_robust: RobustKind = "huber"
@@ -45,6 +46,8 @@ class EstimatorConfig:
     # iSAM2
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
+    max_live_keyframes: int = 150             # fixed lag: older keyframes are marginalized (0 = keep all)
+    marginalize_chunk: int = 50               # how many of the oldest are marginalized at once
     # batch LM
     batch_max_iterations: int = 100
     batch_relative_error_tol: float = 1e-10
@@ -64,11 +67,15 @@ class EstimatorConfig:
             raise ValueError(f"gate_probability: must be in (0.5, 1), got {self.gate_probability}")
         if self.stamp_tolerance_ns < 0:
             raise ValueError(f"stamp_tolerance_ns: must be non-negative, got {self.stamp_tolerance_ns}")
-        for key in ("robot_state_buffer", "relinearize_skip", "batch_max_iterations"):
+        if self.max_live_keyframes < 0:
+            raise ValueError(f"max_live_keyframes: must be non-negative, got {self.max_live_keyframes}")
+        for key in ("robot_state_buffer", "relinearize_skip", "batch_max_iterations", "marginalize_chunk"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}: must be at least 1, got {getattr(self, key)}")
         if self.gate_extra_updates < 0:
             raise ValueError(f"gate_extra_updates: must be non-negative, got {self.gate_extra_updates}")
+        if self.heading_min_sigma_rad < 0:
+            raise ValueError(f"heading_min_sigma_rad: must be non-negative, got {self.heading_min_sigma_rad}")
         if self.heading_min_baseline_m < 0:
             raise ValueError(f"heading_min_baseline_m: must be non-negative, got {self.heading_min_baseline_m}")
 

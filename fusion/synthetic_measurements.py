@@ -124,9 +124,10 @@ def make_descent(
             if i > 0:
                 prev = truths[i - 1] @ M
                 p = inverse(prev)[:3, :3] @ ((true @ M)[:3, 3] - prev[:3, 3])
-                if p[2] > 1e-6:
-                    uvw = cam.K @ p
-                    poe = uvw[:2] / uvw[2] + rng.normal(scale=poe_sigma_px, size=2)
+                uvw = cam.K @ p
+                poe = uvw[:2] / max(uvw[2], 1e-12) + rng.normal(scale=poe_sigma_px, size=2)
+                # like the frontends, no POE when the play pushes it out of the image (DESIGN §5.1)
+                if p[2] > 0 and 0 <= poe[0] < cam.width and 0 <= poe[1] < cam.height:
                     heads.append(Heading(states[i - 1].stamp_ns, stamp, name, poe,
                                          np.eye(2) * poe_sigma_px**2, True, "synthetic"))
         cams_all.append(cams)

@@ -52,3 +52,28 @@ def test_keyframes_are_decimated_by_travel():
     for state in sc.robot_states:
         est.add_robot_state(state)
     assert est.diagnostics["keyframes"] == 10  # every third state: 0, 3, ..., 27
+
+
+def test_fixed_lag_marginalization_keeps_agreement_with_batch():
+    """Older keyframes folded into a linear marginal: O stays, the graph is bounded, batch still agrees."""
+    from dataclasses import replace
+
+    from vtloc.fusion.estimator_config import EstimatorConfig
+
+    sc = make_descent(RIG, n_states=40, seed=5)
+    cfg = replace(EstimatorConfig(), max_live_keyframes=12, marginalize_chunk=5)
+    est = Estimator(RIG, cfg, mode="fused")
+    online = feed(est, sc)[-1]
+    diag = online.diagnostics
+    assert diag["factors"]["marginalized_keyframes"] >= 25 and diag["live_keyframes"] <= 12
+    assert diag["gating"][0]["accepted"]
+    offline = est.batch()  # all original factors, none marginalized
+    dt, dr = pose_error(online.world_T_obj, offline.world_T_obj)
+    assert dt < 1e-4 and np.degrees(dr) < 0.05
+    # a late measurement for a marginalized keyframe is refused with a reason, not attached wrongly
+    assert not est.add_cam_pose(sc.cam_poses[0][0])
+    assert "marginalized" in diag_reason(est)
+
+
+def diag_reason(est):
+    return est.diagnostics["skipped"][-1]["reason"]

@@ -77,3 +77,14 @@ def test_same_keyframe_and_bad_covariance_refused():
         heading_factor(3, 3, CAM.K, M, M, [320.0, 240.0], np.eye(2))
     with pytest.raises(MeasurementError, match="not symmetric"):
         heading_factor(0, 1, CAM.K, M, M, [320.0, 240.0], np.array([[1.0, 0.5], [0.0, 1.0]]))
+
+
+def test_far_off_image_poe_is_floored():
+    """A POE 100k px out with a 1 px sigma would claim ~1e-7 rad; the floor keeps it at min_sigma_rad."""
+    far = [1e5, 240.0]
+    raw = heading_factor(0, 1, CAM.K, M, M, far, np.eye(2))
+    floored = heading_factor(0, 1, CAM.K, M, M, far, np.eye(2), min_sigma_rad=1e-3)
+    raw_sigma = np.sqrt(np.linalg.eigvalsh(raw.noiseModel().covariance()))
+    floored_sigma = np.sqrt(np.linalg.eigvalsh(floored.noiseModel().covariance()))
+    assert raw_sigma.min() < 1e-5
+    np.testing.assert_allclose(floored_sigma.min(), 1e-3, rtol=1e-6)

@@ -13,6 +13,7 @@ weak_object_prior_rotation_sigma_rad: 3.0
 weak_object_prior_translation_sigma_m: 3.0
 underconstrained_sigma: 1000.0
 heading_min_baseline_m: 0.002
+heading_min_sigma_rad: 0.001      # ~0.06°: a POE far outside the image never claims more than this
 camera_robust: none
 camera_huber_k: 3.0
 heading_robust: huber
@@ -25,5 +26,7 @@ gate_probability: 0.999           # chi-square quantile per rank: 22.46 for 6 Do
 gate_extra_updates: 2
 relinearize_threshold: 0.01
 relinearize_skip: 1
+max_live_keyframes: 150           # fixed lag keeps each update's cost flat; O is never marginalized
+marginalize_chunk: 50
 batch_max_iterations: 100
 batch_relative_error_tol: 1.0e-10
