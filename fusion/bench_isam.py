@@ -71,6 +71,7 @@ def run_size(n_keyframes: int, seed: int) -> dict:
         "error_mm": 1e3 * e_t,
         "error_deg": float(np.degrees(e_r)),
         "touch_accepted": bool(online.diagnostics["gating"][-1]["accepted"]),
+        "factors": online.diagnostics["factors"],
     }
 
 
