@@ -151,6 +151,11 @@ def load_calibration(path_or_default: str | Path = "default", expect_shape: tupl
     return calib
 
 
+def calibration_for(gel_cfg) -> GelCalibration:
+    """The calibration a rig's ``GelSightConfig`` points to ("default" or a path), checked against its size."""
+    return load_calibration(gel_cfg.calibration, expect_shape=(gel_cfg.height, gel_cfg.width))
+
+
 # --- fitting -----------------------------------------------------------------------------------------
 
 def training_samples(presses: BallPresses, smooth_px: float = 1.0, n_inside: int = 2000, n_far: int = 500,

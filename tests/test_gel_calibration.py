@@ -8,9 +8,15 @@ import pytest
 
 from vtloc.frontends import gel_mlp
 from vtloc.frontends.errors import InputError
-from vtloc.frontends.gel_calibration import DEFAULT_CALIBRATION, fit_calibration, load_calibration
+from vtloc.frontends.gel_calibration import (
+    DEFAULT_CALIBRATION,
+    calibration_for,
+    fit_calibration,
+    load_calibration,
+)
 from vtloc.frontends.gel_presses import BallPresses, load_presses, sphere_cap
 from vtloc.frontends.gel_reconstruct import normals_from_slopes
+from vtloc.frontends.rig import GelSightConfig
 from vtloc.sim.gelsight_sim import taxim_calib_dir
 
 TRAIN = np.arange(0, 48, 4)        # 12 presses spread over the pad
@@ -89,6 +95,9 @@ def test_default_calibration_ships_and_wrong_resolution_fails_at_load(tmp_path):
     assert DEFAULT_CALIBRATION.is_file() and DEFAULT_CALIBRATION.stat().st_size < 200_000
     calib = load_calibration("default", expect_shape=(480, 640))
     assert calib.shape == (480, 640) and calib.method == "mlp"
+    assert calibration_for(GelSightConfig()).shape == (480, 640)
+    with pytest.raises(InputError, match="320x240"):
+        calibration_for(GelSightConfig(width=320, height=240))
     with pytest.raises(InputError, match="640x480"):
         load_calibration("default", expect_shape=(240, 320))
     with pytest.raises(InputError):

@@ -66,10 +66,15 @@ def test_noise_level_and_determinism():
     assert np.array_equal(a.image, b.image)
     c = sim.background(2000)
     assert not np.array_equal(a.image, c.image)
-    resid = a.image.astype(np.float64) / 255 - sim.optics.background
+    zero = np.zeros((480, 640), np.float32)
+    flat = sim.optics.background + sim.optics.shade(zero, zero)   # the flat gel, noise-free
+    resid = a.image.astype(np.float64) / 255 - flat
     inner = resid[20:-20, 20:-20]  # away from any clipping
     assert abs(inner.std() - 7 / 255) < 0.05 * 7 / 255
     other = gs.GelSightSimulator(GelSightConfig(), seed=4).background(1000)
+    # A no-contact frame is exactly the flat gel through the same model, so ΔRGB of no contact is noise only.
+    flat_frame, truth = sim.render_indentation(zero, 1000)
+    assert np.array_equal(flat_frame.image, a.image) and not truth.mask.any()
     assert not np.array_equal(a.image, other.image)
 
 
