@@ -15,6 +15,9 @@ Usage::
         estimate = est.update()                     # Estimate: world_T_obj, cov, constrained, ...
     final = est.batch()                             # optional: LM over everything
 
+Feed records in time order, and a robot state before the measurements taken at its stamp: a measurement
+is placed on the keyframe at its stamp, or on a buffered robot state (see ``keyframes.py``).
+
 Modes: ``vision`` ignores touches; ``fused`` adds gated tactile factors to the graph; ``sequential`` is the
 paper's pipeline (the vision estimate, then replaced by the touch alone: FK at contact · hand_T_gel ·
 gel_T_obj, ungated). Bad measurements are never raised out of the estimator: they are skipped, with the
@@ -23,10 +26,9 @@ reason recorded in ``diagnostics["skipped"]``.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import time
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -40,23 +42,21 @@ from vtloc.factors.noise import diagonal_sigmas, gaussian_from_covariance, robus
 from vtloc.factors.tactile import TactileWhitening, tactile_factor, tactile_whitening
 from vtloc.frontends.errors import EstimatorError, MeasurementError
 from vtloc.frontends.measurements import CamPose, Heading, Tactile, check_matrix
-from vtloc.frontends.poses import adjoint, check_matrix4, from_pose3, inverse, matrix_to_rotvec, to_pose3
+from vtloc.frontends.poses import adjoint, check_matrix4, from_pose3, inverse, to_pose3
 from vtloc.frontends.records import RobotState
 from vtloc.frontends.rig import RigConfig
 
 from .contact_point import predicted_contact_obj
 from .estimator_config import EstimatorConfig
+from .fixed_lag import marginalize
 from .gating import GateDecision, gate_candidates
+from .keyframes import Keyframe, KeyframeTrack, Placement
 
 log = logging.getLogger(__name__)
 
 Mode = Literal["fused", "vision", "sequential"]
 MODES = ("fused", "vision", "sequential")
 OBJ_KEY = gtsam.symbol("o", 0)
-
-
-def hand_key(index: int) -> int:
-    return gtsam.symbol("x", index)
 
 
 @dataclass
@@ -71,23 +71,6 @@ class Estimate:
     solver: str                            # "isam2", "batch", "sequential" or "none"
     stamp_ns: int | None                   # stamp of the latest keyframe
     diagnostics: dict = field(default_factory=dict)
-
-
-@dataclass
-class _Keyframe:
-    index: int
-    stamp_ns: int
-    world_T_hand_fk: np.ndarray
-
-    @property
-    def key(self) -> int:
-        return hand_key(self.index)
-
-
-@dataclass
-class _Placement:
-    keyframe: _Keyframe
-    hand_kf_T_hand: np.ndarray             # FK offset from the keyframe to the measurement's stamp
 
 
 class Estimator:
@@ -116,14 +99,12 @@ class Estimator:
         self._odometry_noise = diagonal_sigmas(
             [np.radians(c.odometry_rotation_sigma_deg)] * 3 + [c.odometry_translation_sigma_m] * 3, "odometry sigmas"
         )
-        self._keyframes: list[_Keyframe] = []
-        self._kf_stamps: list[int] = []
-        self._states: deque[tuple[int, np.ndarray]] = deque(maxlen=c.robot_state_buffer)
+        self._track = KeyframeTrack(c.keyframe_travel_m, c.keyframe_rotation_deg, c.stamp_tolerance_ns,
+                                    c.robot_state_buffer)
         # every factor the estimator owns, by slot (rejected touches never enter; trials run on copies)
         self._factors: dict[int, gtsam.NonlinearFactor] = {}
         # what iSAM2 holds: the factors of live keyframes, plus linear marginals of the marginalized ones
         self._live: dict[int, gtsam.NonlinearFactor] = {}
-        self._first_live = 0                  # index of the oldest keyframe still in iSAM2
         self._pending: list[int] = []
         self._pending_values = gtsam.Values()
         self._initial = gtsam.Values()       # first guesses, the batch solver's starting point
@@ -142,7 +123,7 @@ class Estimator:
         self._update_ms: list[float] = []     # iSAM2 update alone, wall clock
         self._update_cpu_ms: list[float] = []  # the same in process CPU time (robust to a busy machine)
         self._estimate_ms: list[float] = []   # marginal covariance and contact prediction after it
-        self._sequential: tuple[np.ndarray, np.ndarray, _Keyframe] | None = None
+        self._sequential: tuple[np.ndarray, np.ndarray, Keyframe] | None = None
 
     # ----------------------------------------------------------------------------------- inputs
 
@@ -152,16 +133,11 @@ class Estimator:
             fk = check_matrix4(state.world_T_hand, "RobotState.world_T_hand")
         except ValueError as exc:
             return self._skip("robot_state", state.stamp_ns, str(exc))
-        if self._states and state.stamp_ns <= self._states[-1][0]:
-            return self._skip("robot_state", state.stamp_ns, "out of order or duplicate stamp")
-        self._states.append((state.stamp_ns, fk))
-        if self._keyframes:
-            last = self._keyframes[-1].world_T_hand_fk
-            delta = inverse(last) @ fk
-            travel = np.linalg.norm(delta[:3, 3])
-            turn = np.degrees(np.linalg.norm(matrix_to_rotvec(delta[:3, :3])))
-            if travel < self.config.keyframe_travel_m and turn < self.config.keyframe_rotation_deg:
-                return False
+        refused = self._track.buffer_state(state.stamp_ns, fk)
+        if refused:
+            return self._skip("robot_state", state.stamp_ns, refused)
+        if not self._track.wants_keyframe(fk):
+            return False
         self._new_keyframe(state.stamp_ns, fk)
         return True
 
@@ -273,10 +249,10 @@ class Estimator:
         est_ms = np.asarray(self._estimate_ms) if self._estimate_ms else np.array([np.nan])
         return {
             "mode": self.mode,
-            "keyframes": len(self._keyframes),
+            "keyframes": len(self._track),
             "factors": dict(self._counts),
             "active_factors": len(self._factors),
-            "live_keyframes": len(self._keyframes) - self._first_live,
+            "live_keyframes": self._track.live_count,
             "gating": [d.as_dict() for d in self._decisions],
             "skipped": list(self._skipped),
             "timings": {
@@ -300,9 +276,9 @@ class Estimator:
 
     def hand_estimate(self, index: int = -1) -> np.ndarray:
         """Current ``world_T_hand`` estimate of a keyframe (the latest by default)."""
-        if not self._keyframes:
+        if not self._track.keyframes:
             raise EstimatorError("no keyframes yet: add robot states first")
-        kf = self._keyframes[index]
+        kf = self._track.keyframes[index]
         pose = self._isam_pose(kf.key)
         return kf.world_T_hand_fk.copy() if pose is None else from_pose3(pose)
 
@@ -330,15 +306,13 @@ class Estimator:
         self._pending_values.insert(key, p)
         self._initial.insert(key, p)
 
-    def _new_keyframe(self, stamp_ns: int, fk: np.ndarray) -> _Keyframe:
-        kf = _Keyframe(len(self._keyframes), stamp_ns, fk)
+    def _new_keyframe(self, stamp_ns: int, fk: np.ndarray) -> Keyframe:
+        prev = self._track.keyframes[-1] if self._track.keyframes else None
+        kf = self._track.append(stamp_ns, fk)
         self._insert_value(kf.key, fk)
         self._add_factor(kinematics_prior(kf.key, fk, self._prior_noise))
-        if self._keyframes and self.config.odometry:
-            prev = self._keyframes[-1]
+        if prev is not None and self.config.odometry:
             self._add_factor(kinematics_odometry(prev.key, kf.key, prev.world_T_hand_fk, fk, self._odometry_noise))
-        self._keyframes.append(kf)
-        self._kf_stamps.append(stamp_ns)
         return kf
 
     def _init_object(self, guess: np.ndarray, noise) -> None:
@@ -351,36 +325,19 @@ class Estimator:
         self._add_factor(gtsam.PriorFactorPose3(OBJ_KEY, to_pose3(guess), noise))
         self._obj_initialized = True
 
-    def _place(self, stamp_ns: int) -> _Placement | str:
-        """The keyframe a measurement at ``stamp_ns`` attaches to, or the reason there is none."""
-        tol = self.config.stamp_tolerance_ns
-        if self._kf_stamps:
-            i = bisect.bisect_left(self._kf_stamps, stamp_ns)
-            near = [j for j in (i - 1, i) if 0 <= j < len(self._kf_stamps)]
-            j = min(near, key=lambda j: abs(self._kf_stamps[j] - stamp_ns))
-            if abs(self._kf_stamps[j] - stamp_ns) <= tol:
-                if j < self._first_live:
-                    return f"keyframe {j} at stamp {stamp_ns} is already marginalized (older than the lag)"
-                return _Placement(self._keyframes[j], np.eye(4))
-        state = self._state_at(stamp_ns)
-        if state is None:
-            return f"no robot state within {tol / 1e6:.1f} ms of stamp {stamp_ns}"
-        if not self._kf_stamps or stamp_ns > self._kf_stamps[-1]:
-            # a measured frame between keyframes: promote its robot state so the measurement is exact
+    def _place(self, stamp_ns: int) -> Placement | str:
+        """The keyframe a measurement at ``stamp_ns`` attaches to (promoting one if needed), or why not."""
+        place = self._track.locate(stamp_ns)
+        if isinstance(place, str):
+            return place
+        if place.promote_fk is not None:
+            # a measured frame newer than the last keyframe: promote its robot state so it is exact
             self._counts["promoted_keyframes"] += 1
-            return _Placement(self._new_keyframe(stamp_ns, state), np.eye(4))
-        if j < self._first_live:
-            return f"keyframe {j} near stamp {stamp_ns} is already marginalized (older than the lag)"
-        kf = self._keyframes[j]
-        self._counts["offset_measurements"] += 1
-        return _Placement(kf, inverse(kf.world_T_hand_fk) @ state)
-
-    def _state_at(self, stamp_ns: int) -> np.ndarray | None:
-        tol = self.config.stamp_tolerance_ns
-        best = min(self._states, key=lambda s: abs(s[0] - stamp_ns), default=None)
-        if best is None or abs(best[0] - stamp_ns) > tol:
-            return None
-        return best[1]
+            place.keyframe = self._new_keyframe(stamp_ns, place.promote_fk)
+            place.promote_fk = None
+        elif not np.array_equal(place.hand_kf_T_hand, np.eye(4)):
+            self._counts["offset_measurements"] += 1
+        return place
 
     def _push(self) -> None:
         """Send pending factors and values to iSAM2 and run one update."""
@@ -403,7 +360,8 @@ class Estimator:
 
     def _estimate(self, solver: str, pose_of, marginal) -> Estimate:
         c = self.config
-        stamp = self._keyframes[-1].stamp_ns if self._keyframes else None
+        last = self._track.keyframes[-1] if self._track.keyframes else None
+        stamp = last.stamp_ns if last else None
         diagnostics = self.diagnostics
         if self.mode == "sequential" and self._sequential is not None:
             world_T_obj, cov, kf = self._sequential
@@ -421,7 +379,7 @@ class Estimator:
             cov = np.asarray(marginal(OBJ_KEY), dtype=np.float64)
         else:
             cov = self._object_prior[1].copy() if self._object_prior else huge
-        hand = pose_of(self._keyframes[-1].key) if self._keyframes else None
+        hand = pose_of(last.key) if last else None
         contact = self._contact(world_T_obj, from_pose3(hand)) if (hand is not None and constrained) else None
         return Estimate(world_T_obj, 0.5 * (cov + cov.T), constrained, contact, self.mode, solver, stamp,
                         diagnostics)
@@ -495,12 +453,6 @@ class Estimator:
             self._counts["tactile_rejected"] += 1
         return decision
 
-    def _settle(self) -> None:
-        """Push pending work, then the extra iSAM2 updates DESIGN §6.4 asks for around a touch."""
-        self._push()
-        for _ in range(self.config.gate_extra_updates):
-            self._isam.update()
-
     def _relinearize_all(self) -> None:
         """Rebuild iSAM2 linearized at the current estimate, then settle it.
 
@@ -520,34 +472,19 @@ class Estimator:
             self._isam.update()
 
     def _marginalize_old_keyframes(self) -> None:
-        """Fixed lag: fold the oldest keyframes into a linear marginal on what they touch (O, the next X).
+        """Past ``max_live_keyframes``, fold the oldest ``marginalize_chunk`` into a marginal (fixed lag).
 
-        With O linked to every keyframe, each iSAM2 update re-sums cached factors on O from the whole tree,
-        so the cost grows with the graph. Past ``max_live_keyframes``, the oldest ``marginalize_chunk``
-        keyframes are eliminated at the current estimate and iSAM2 is rebuilt on the rest (amortized
-        constant; also a full relinearization). ``batch()`` still solves every original factor.
+        iSAM2 is rebuilt on the rest (an amortized-constant cost that also relinearizes everything);
+        ``batch()`` still solves every original factor.
         """
-        c = self.config
-        live = len(self._keyframes) - self._first_live
-        if c.max_live_keyframes == 0 or live <= c.max_live_keyframes:
+        c, track = self.config, self._track
+        if c.max_live_keyframes == 0 or track.live_count <= c.max_live_keyframes:
             return
-        new_first = self._first_live + min(c.marginalize_chunk, live - 1)
-        old = {kf.key for kf in self._keyframes[self._first_live:new_first]}
-        values = self._isam.calculateEstimate()
-        linear = gtsam.GaussianFactorGraph()
-        for slot in [s for s, f in self._live.items() if any(k in old for k in f.keys())]:
-            linear.push_back(self._live.pop(slot).linearize(values))
-        _, marginal = linear.eliminatePartialMultifrontal(sorted(old))
-        for i in range(marginal.size()):
-            factor = marginal.at(i)
-            if factor is not None and len(factor.keys()) > 0:
-                self._live[self._next_slot] = gtsam.LinearContainerFactor(factor, values)
-                self._next_slot += 1
-        kept = gtsam.Values()
-        for key in values.keys():
-            if key not in old:
-                kept.insert(key, values.atPose3(key))
-        self._first_live = new_first
+        new_first = track.first_live + min(c.marginalize_chunk, track.live_count - 1)
+        old = [kf.key for kf in track.keyframes[track.first_live:new_first]]
+        self._live, kept, self._next_slot = marginalize(self._live, self._isam.calculateEstimate(), old,
+                                                        self._next_slot)
+        track.first_live = new_first
         self._rebuild(kept)
         self._counts["marginalized_keyframes"] += len(old)
 
@@ -555,7 +492,7 @@ class Estimator:
     def _total_cost(isam: gtsam.ISAM2) -> float:
         return float(isam.getFactorsUnsafe().error(isam.calculateEstimate()))
 
-    def _sequential_touch(self, stamp: int, kf: _Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
+    def _sequential_touch(self, stamp: int, kf: Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
                           costs: list[float], whitening: TactileWhitening) -> GateDecision:
         """The paper's pipeline: the touch alone replaces the visual estimate (no gating, frontend's best)."""
         best = int(np.argmin(costs))

@@ -6,8 +6,8 @@ robot_state_buffer: 512
 play_deg: 0.3                     # wrist play per axis; match the scenario's play.play_deg
 play_pivot_hand_m: [0.0, 0.0, -0.17]  # the wrist centre, 17 cm behind the TCP (scenario play.lever_m)
 fk_translation_sigma_m: 0.0001
-odometry: true
-odometry_rotation_sigma_deg: 0.6
+odometry: true                    # FK-delta between factors; with per-frame play they overlap the priors,
+odometry_rotation_sigma_deg: 0.6  # so their sigma is looser than sqrt(2) x play
 odometry_translation_sigma_m: 0.0005
 weak_object_prior_rotation_sigma_rad: 3.0
 weak_object_prior_translation_sigma_m: 3.0

@@ -1,0 +1,115 @@
+"""Keyframes of the hand pose and where a measurement's stamp attaches to them (DESIGN §6.1).
+
+Robot states arrive in time order. One becomes a keyframe after enough travel (or rotation) since the
+last; the others are buffered, so a measurement at a stamp between keyframes can be placed:
+- at a keyframe, when the stamps agree within the tolerance;
+- by promoting its robot state to a new keyframe, when it is newer than the last keyframe;
+- at the nearest keyframe with the FK offset between the two, when it is older;
+- nowhere (with the reason), when no robot state is that close or its keyframe left the fixed lag.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from vtloc.frontends.poses import inverse, matrix_to_rotvec
+
+
+def hand_key(index: int) -> int:
+    return gtsam.symbol("x", index)
+
+
+@dataclass
+class Keyframe:
+    index: int
+    stamp_ns: int
+    world_T_hand_fk: np.ndarray
+
+    @property
+    def key(self) -> int:
+        return hand_key(self.index)
+
+
+@dataclass
+class Placement:
+    """Where a measurement goes: a keyframe and the FK offset to the measurement's own stamp.
+
+    With ``promote_fk`` set, the caller must first create a keyframe at ``stamp_ns`` with that FK pose.
+    """
+
+    keyframe: Keyframe | None
+    hand_kf_T_hand: np.ndarray
+    stamp_ns: int = 0
+    promote_fk: np.ndarray | None = None
+
+
+class KeyframeTrack:
+    def __init__(self, travel_m: float, rotation_deg: float, stamp_tolerance_ns: int, buffer_size: int):
+        self.travel_m = travel_m
+        self.rotation_deg = rotation_deg
+        self.tolerance_ns = stamp_tolerance_ns
+        self.keyframes: list[Keyframe] = []
+        self.first_live = 0                     # keyframes before this one were marginalized
+        self._stamps: list[int] = []
+        self._states: deque[tuple[int, np.ndarray]] = deque(maxlen=buffer_size)
+
+    def __len__(self) -> int:
+        return len(self.keyframes)
+
+    @property
+    def live_count(self) -> int:
+        return len(self.keyframes) - self.first_live
+
+    def buffer_state(self, stamp_ns: int, world_T_hand_fk: np.ndarray) -> str | None:
+        """Remember a robot state; returns the reason when it is refused (out of order)."""
+        if self._states and stamp_ns <= self._states[-1][0]:
+            return "out of order or duplicate stamp"
+        self._states.append((stamp_ns, world_T_hand_fk))
+        return None
+
+    def wants_keyframe(self, world_T_hand_fk: np.ndarray) -> bool:
+        """True for the first state, or after keyframe_travel_m / keyframe_rotation_deg since the last."""
+        if not self.keyframes:
+            return True
+        delta = inverse(self.keyframes[-1].world_T_hand_fk) @ world_T_hand_fk
+        turn = np.degrees(np.linalg.norm(matrix_to_rotvec(delta[:3, :3])))
+        return bool(np.linalg.norm(delta[:3, 3]) >= self.travel_m or turn >= self.rotation_deg)
+
+    def append(self, stamp_ns: int, world_T_hand_fk: np.ndarray) -> Keyframe:
+        kf = Keyframe(len(self.keyframes), stamp_ns, world_T_hand_fk)
+        self.keyframes.append(kf)
+        self._stamps.append(stamp_ns)
+        return kf
+
+    def locate(self, stamp_ns: int) -> Placement | str:
+        """The placement of a measurement at ``stamp_ns``, or the reason there is none."""
+        j = None
+        if self._stamps:
+            i = bisect.bisect_left(self._stamps, stamp_ns)
+            j = min((k for k in (i - 1, i) if 0 <= k < len(self._stamps)),
+                    key=lambda k: abs(self._stamps[k] - stamp_ns))
+            if abs(self._stamps[j] - stamp_ns) <= self.tolerance_ns:
+                return self._live(j, stamp_ns) or Placement(self.keyframes[j], np.eye(4), stamp_ns)
+        state = self._state_at(stamp_ns)
+        if state is None:
+            return f"no robot state within {self.tolerance_ns / 1e6:.1f} ms of stamp {stamp_ns}"
+        if j is None or stamp_ns > self._stamps[-1]:
+            return Placement(None, np.eye(4), stamp_ns, promote_fk=state)
+        kf = self.keyframes[j]
+        return self._live(j, stamp_ns) or Placement(kf, inverse(kf.world_T_hand_fk) @ state, stamp_ns)
+
+    def _live(self, j: int, stamp_ns: int) -> str | None:
+        if j < self.first_live:
+            return f"keyframe {j} near stamp {stamp_ns} is already marginalized (older than the fixed lag)"
+        return None
+
+    def _state_at(self, stamp_ns: int) -> np.ndarray | None:
+        best = min(self._states, key=lambda s: abs(s[0] - stamp_ns), default=None)
+        if best is None or abs(best[0] - stamp_ns) > self.tolerance_ns:
+            return None
+        return best[1]
