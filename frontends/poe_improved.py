@@ -87,6 +87,15 @@ def grid_correspondences(flow: np.ndarray, step: int, border: int) -> tuple[np.n
     return p0[keep], p0[keep] + f[keep]
 
 
+def plane_normal_away(normal_cam0) -> np.ndarray:
+    """The unit plane normal pointing away from the camera (n_z > 0 for a plane in front), so that the
+    plane is nᵀX = d with d > 0 and u = t/d has a fixed sign; table "up" in a down-looking camera is
+    (0, 0, −1) and flips here."""
+    n = np.asarray(normal_cam0, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    return -n if n[2] < 0 else n
+
+
 def rotation_from_homography(H: np.ndarray, K: np.ndarray, normal_cam0: np.ndarray):
     """``cam1_R_cam0`` and u = t/d from a pixel homography of a plane whose normal in camera 0 is known.
 
@@ -94,8 +103,7 @@ def rotation_from_homography(H: np.ndarray, K: np.ndarray, normal_cam0: np.ndarr
     Solutions come in pairs (R, t, n) and (R, −t, −n) sharing R; u is signed to go with the known normal.
     """
     _, rotations, translations, normals = cv2.decomposeHomographyMat(H, K)
-    n_ref = np.asarray(normal_cam0, dtype=np.float64)
-    n_ref = n_ref / np.linalg.norm(n_ref)
+    n_ref = plane_normal_away(normal_cam0)
     dots = [float(np.ravel(n) @ n_ref) for n in normals]
     best = int(np.argmax(np.abs(dots)))
     u = np.ravel(translations[best]) * np.sign(dots[best])
@@ -114,8 +122,7 @@ def refine_with_known_normal(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, norm
     """
     from scipy.spatial.transform import Rotation
 
-    n = np.asarray(normal_cam0, dtype=np.float64)
-    n = n / np.linalg.norm(n)
+    n = plane_normal_away(normal_cam0)
     if len(p0) > max_points:
         idx = np.linspace(0, len(p0) - 1, max_points).astype(int)
         p0, p1 = p0[idx], p1[idx]

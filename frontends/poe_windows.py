@@ -62,16 +62,41 @@ def average_headings(headings: Sequence[Heading], method: str = "paper") -> Head
 
 
 def _camera_centre_from_homography(H: np.ndarray, K: np.ndarray, normal: np.ndarray, grid: np.ndarray):
-    """Camera j's centre in frame-0 coordinates, in units of frame 0's plane distance: c = −Rᵀu."""
+    """Camera j's centre in frame-0 coordinates (units of frame 0's plane distance), c = −Rᵀu, and
+    ``camj_R_cam0``."""
     ph = np.column_stack([grid, np.ones(len(grid))]) @ H.T
     R, u, _ = rotation_from_homography(H, K, normal)
     R, u, *_ = refine_with_known_normal(grid, ph[:, :2] / ph[:, 2:3], K, normal, R, u)
-    return -R.T @ u
+    return -R.T @ u, R
+
+
+@dataclass
+class HeadingLine:
+    """The improved window result: the POE plus the fitted line of camera centres.
+
+    Both are expressed in the camera frame of ``frames[reference]`` (the heading's ``stamp0_ns``).
+    ``offset_m`` is the vector from that frame's camera centre to the nearest point of the fitted line,
+    in metres (the plane distance taken as the first frame's ``range_m``): the part of that frame's
+    position that is play, not path.
+    """
+
+    heading: Heading
+    direction: np.ndarray | None = None
+    offset_m: np.ndarray | None = None
+    reference: int = 0
 
 
 def improved_window(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str, *, dist_coeffs=None,
                     max_scale: float = 1.1, stride: int = 1,
                     config: ImprovedPOEConfig | None = None) -> Heading:
+    """The improved POE over frames[0] → frames[-1] (see ``improved_line``)."""
+    return improved_line(frames, K, camera_id, dist_coeffs=dist_coeffs, max_scale=max_scale, stride=stride,
+                         config=config).heading
+
+
+def improved_line(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str, *, dist_coeffs=None,
+                  max_scale: float = 1.1, stride: int = 1, config: ImprovedPOEConfig | None = None,
+                  reference: str = "first") -> HeadingLine:
     """The improved POE over frames[0] → frames[-1]: a line fitted through the chained camera centres.
 
     Every ``stride``-th frame is registered to the current keyframe by flow (a new keyframe starts when
@@ -79,8 +104,11 @@ def improved_window(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str
     the known normal, each gives the camera centre in frame 0. The heading is the direction of the line
     through those centres, so the unmeasured wrist play, which moves each frame's camera by a fraction of
     a millimetre, averages out instead of tilting a two-point chord. Its covariance comes from the
-    scatter about the line.
+    scatter about the line. ``reference="middle"`` expresses the result in the registered frame nearest
+    the middle of the window, where the fitted line is best determined (a servo extrapolates from there).
     """
+    if reference not in ("first", "middle"):
+        raise ValueError(f"reference: must be 'first' or 'middle', got {reference!r}")
     method = "improved"
     config = config or ImprovedPOEConfig()
     K = np.asarray(K, dtype=np.float64)
@@ -94,7 +122,7 @@ def improved_window(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str
     grid = np.column_stack([us.ravel(), vs.ravel()]).astype(np.float64)
     key, H_key = 0, np.eye(3)                       # keyframe index and its homography from frame 0
     prev, H_prev = 0, np.eye(3)
-    centres, last_cov = [np.zeros(3)], None
+    centres, rotations, indices, last_cov = [np.zeros(3)], [np.eye(3)], [0], None
     for j in picks:
         r_key, r_j = frames[key].range_m, frames[j].range_m
         if max(r_key, r_j) / max(min(r_key, r_j), 1e-9) > max_scale and prev != key:
@@ -102,28 +130,40 @@ def improved_window(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str
         m = pair_motion(frames[key].image, frames[j].image, K, table_normal_cam0=frames[key].normal_cam,
                         dist_coeffs=dist_coeffs, config=config)
         if not m.valid or m.homography is None:
-            return Heading.invalid(s0, s1, camera_id, method, f"frames {key}->{j}: {m.reason or 'no homography'}")
+            return HeadingLine(Heading.invalid(s0, s1, camera_id, method,
+                                               f"frames {key}->{j}: {m.reason or 'no homography'}"))
         prev, H_prev = j, m.homography @ H_key
-        centres.append(_camera_centre_from_homography(H_prev, K, normal, grid))
+        c, R = _camera_centre_from_homography(H_prev, K, normal, grid)
+        centres.append(c)
+        rotations.append(R)
+        indices.append(j)
         last_cov = m.cov_px2
     C = np.array(centres)
     if len(C) == 2:                                 # a single pair: its own derotated POE and covariance
         p = K @ C[1]
         if abs(p[2]) < 1e-12:
-            return Heading.invalid(s0, s1, camera_id, method, "motion is parallel to the image plane")
-        return Heading(s0, s1, camera_id, p[:2] / p[2], last_cov, True, method)
+            return HeadingLine(Heading.invalid(s0, s1, camera_id, method, "motion is parallel to the image plane"))
+        return HeadingLine(Heading(s0, s1, camera_id, p[:2] / p[2], last_cov, True, method),
+                           C[1] / np.linalg.norm(C[1]), np.zeros(3), 0)
     centred = C - C.mean(axis=0)
-    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
     direction = vt[0] * np.sign(vt[0] @ (C[-1] - C[0]))
-    p = K @ direction
+    r = 0 if reference == "first" else int(np.argmin(np.abs(np.array(indices) - indices[-1] / 2)))
+    R_ref = rotations[r]
+    dir_ref = R_ref @ direction
+    p = K @ dir_ref
     if abs(p[2]) < 1e-9 * np.linalg.norm(p):
-        return Heading.invalid(s0, s1, camera_id, method, "motion is parallel to the image plane")
+        return HeadingLine(Heading.invalid(s0, s1, camera_id, method, "motion is parallel to the image plane"))
     poe = p[:2] / p[2]
-    cov = _line_direction_pixel_cov(K, direction, centred, vt, sv, last_cov)
-    return Heading(s0, s1, camera_id, poe, cov, True, method)
+    cov = _line_direction_pixel_cov(K, dir_ref, centred @ R_ref.T, vt @ R_ref.T, last_cov)
+    mean = C.mean(axis=0)
+    nearest = mean + ((C[r] - mean) @ direction) * direction
+    offset_m = R_ref @ (nearest - C[r]) * frames[0].range_m
+    heading = Heading(frames[indices[r]].stamp_ns, s1, camera_id, poe, cov, True, method)
+    return HeadingLine(heading, dir_ref, offset_m, indices[r])
 
 
-def _line_direction_pixel_cov(K, direction, centred, vt, sv, pair_cov) -> np.ndarray:
+def _line_direction_pixel_cov(K, direction, centred, vt, pair_cov) -> np.ndarray:
     """Pixel covariance of the POE of a fitted line: σ⊥² / Σ s² per perpendicular axis, projected."""
     n = len(centred)
     along = centred @ vt[0]

@@ -31,7 +31,7 @@ import numpy as np
 from vtloc.frontends.errors import InputError
 from vtloc.frontends.poe_improved import ImprovedPOEConfig
 from vtloc.frontends.poe_paper import PaperPOEConfig, estimate_poe_paper
-from vtloc.frontends.poe_windows import WindowFrame, improved_window
+from vtloc.frontends.poe_windows import WindowFrame, improved_line
 from vtloc.frontends.poses import inverse
 from vtloc.frontends.records import CameraFrame, GroundTruth, RobotState
 from vtloc.frontends.rig import CameraConfig, RigConfig
@@ -135,6 +135,16 @@ def _collect(records, window: TrackedWindow) -> None:
             window.frames.setdefault(rec.camera_id, []).append((rec, fk, t))
 
 
+def undistort_pixel(px: np.ndarray, cam: CameraConfig) -> np.ndarray:
+    """A pixel of the (distorted) image in the undistorted pinhole image of the same K."""
+    if not np.any(cam.dist_coeffs):
+        return np.asarray(px, dtype=np.float64)
+    import cv2
+
+    pts = np.asarray(px, dtype=np.float64).reshape(1, 1, 2)
+    return cv2.undistortPoints(pts, cam.K, cam.dist_coeffs, P=cam.K).reshape(2)
+
+
 class POECorrector:
     """Turns a tracked window into a world-frame goal correction with the chosen POE method."""
 
@@ -166,7 +176,7 @@ class POECorrector:
             h = estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
                                    camera_id=cam.name, config=self.paper_config)
             if h.valid:
-                c = self._correction_at(cam, f0, fk0, t0, h.poe_px)
+                c = self._correction_at(cam, f0, fk0, t0, undistort_pixel(h.poe_px, cam))
                 if c is not None:
                     deltas.append(c[0][:2])
         diag = {"pairs": len(frames) - 1, "valid_pairs": len(deltas)}
@@ -183,15 +193,19 @@ class POECorrector:
             normal_cam = world_T_cam[:3, :3].T @ WORLD_UP
             range_m = float(world_T_cam[2, 3] - self.table_z_m)
             wf.append(WindowFrame(f.rgb, f.stamp_ns, float(-fk[2, 3]), range_m, normal_cam))
-        h = improved_window(wf, cam.K, cam.name, stride=self.improved_stride, config=self.improved_config)
+        line = improved_line(wf, cam.K, cam.name, dist_coeffs=cam.dist_coeffs, stride=self.improved_stride,
+                             config=self.improved_config, reference="middle")
+        h = line.heading
         diag = {"valid": bool(h.valid), "reason": h.reason}
         if not h.valid:
             return None, diag
-        f0, fk0, t0 = frames[0]
-        c = self._correction_at(cam, f0, fk0, t0, h.poe_px)
+        f_ref, fk_ref, t_ref = frames[line.reference]
+        c = self._correction_at(cam, f_ref, fk_ref, t_ref, h.poe_px)
         if c is None:
             return None, {**diag, "reason": "goal not seen"}
         delta, depth_m, world_R_cam = c
+        # The reference frame's camera sits off the fitted path by its play; aim from the path instead.
+        delta = delta - world_correction(line.offset_m, world_R_cam)
         cov = correction_covariance(h.cov_px2, cam.K, depth_m, world_R_cam) + 1e-10 * np.eye(2)
         diag.update(poe_px=h.poe_px.tolist(), poe_sigma_px=np.sqrt(np.diag(h.cov_px2)).tolist())
         return CameraCorrection(cam.name, delta, cov), diag
@@ -239,5 +253,19 @@ def run_servo(world, corrector: POECorrector, schedule: ServoSchedule = ServoSch
         corrections.append(c)
         world.replan(goal, from_waypoint=last)
     world.advance(schedule.final_waypoint)
-    target = getattr(world, "target_world_xyz", None)
-    return ServoResult(world.final_position(), None if target is None else np.asarray(target), corrections)
+    return ServoResult(final_true_position(world), world_target(world), corrections)
+
+
+def final_true_position(world) -> np.ndarray:
+    """The true TCP position (with play) of a planar or sim world."""
+    if hasattr(world, "final_position"):
+        return world.final_position()
+    return np.asarray(world.motion.current_true[:3, 3], dtype=np.float64).copy()
+
+
+def world_target(world) -> np.ndarray | None:
+    """The true contact point the approach should reach (sim worlds only)."""
+    for name in ("target_world_xyz", "contact_world"):
+        if getattr(world, name, None) is not None:
+            return np.asarray(getattr(world, name), dtype=np.float64)
+    return None
