@@ -7,16 +7,21 @@ embree needed; one ray against a 16k-face scan is well under a millisecond of nu
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import trimesh
-from trimesh import intersections
-from trimesh import triangles as triangles_mod
 
 from vtloc.frontends.poses import inverse
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 def first_hit(mesh: trimesh.Trimesh, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
     """The nearest point where the ray (origin, direction) meets the mesh, or None."""
+    from trimesh import intersections  # lazily: trimesh takes a second to import
+    from trimesh import triangles as triangles_mod
+
     tris = np.asarray(mesh.triangles, dtype=np.float64)
     normals = np.asarray(mesh.face_normals, dtype=np.float64)
     n = len(tris)

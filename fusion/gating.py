@@ -12,14 +12,14 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from scipy.stats import chi2
+from scipy.special import chdtri  # scipy.special, not scipy.stats: a tenth of the import time
 
 log = logging.getLogger(__name__)
 
 
 def chi2_threshold(rank: int, probability: float) -> float:
     """The χ² quantile for ``rank`` degrees of freedom (22.46 for rank 6 at 0.999)."""
-    return float(chi2.ppf(probability, rank))
+    return float(chdtri(rank, 1.0 - probability))
 
 
 @dataclass
