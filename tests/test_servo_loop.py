@@ -1,0 +1,50 @@
+"""The paper's 100-waypoint POE servo schedule, closed-loop on a small exact planar world (DESIGN §5.2)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vtloc.frontends.errors import InputError
+from vtloc.frontends.rig import load_rig
+from vtloc.fusion.servo import OracleTarget, POECorrector, ServoSchedule, run_servo
+from vtloc.fusion.servo_planar_world import PlanarServoWorld
+from vtloc.sim.scenario import load_scenario
+
+
+def small_rig(scale: int = 4):
+    """The paper's rig with images shrunk ``scale`` times (same fields of view), undistorted, for speed."""
+    rig = load_rig()
+    cams = []
+    for c in rig.cameras:
+        cams.append(dataclasses.replace(
+            c, width=c.width // scale, height=c.height // scale, fx=c.fx / scale, fy=c.fy / scale,
+            cx=(c.cx + 0.5) / scale - 0.5, cy=(c.cy + 0.5) / scale - 0.5, distortion=(0.0,) * 5))
+    return dataclasses.replace(rig, cameras=cams)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    return small_rig(), load_scenario("paper")
+
+
+def test_improved_poe_servo_corrects_a_large_goal_error(setup):
+    rig, scenario = setup
+    target = np.array([0.52, -0.03, 0.0])
+    err = np.array([0.08, -0.07])
+    world = PlanarServoWorld(scenario, rig, target, err, seed=3, texture_px=2048)
+    result = run_servo(world, POECorrector(rig, "improved", OracleTarget(target)))
+    assert [c.waypoint for c in result.corrections] == [40, 80]
+    after_40 = np.linalg.norm((result.corrections[0].goal_after - target)[:2])
+    after_80 = np.linalg.norm((result.corrections[1].goal_after - target)[:2])
+    assert after_40 < 0.2 * np.linalg.norm(err)          # 106 mm → under 21 mm at the first correction
+    assert after_80 < 0.006                              # and a few mm at the second (160×120 images)
+    assert result.final_error_m < 0.008
+    assert world.waypoint == 100
+
+
+def test_schedule_and_bad_method(setup):
+    rig, _ = setup
+    with pytest.raises(InputError, match="paper"):
+        POECorrector(rig, "fused", OracleTarget([0.5, 0.0, 0.0]))
+    assert ServoSchedule().windows == ((20, 40), (60, 80))
