@@ -100,7 +100,7 @@ class Estimator:
             [np.radians(c.odometry_rotation_sigma_deg)] * 3 + [c.odometry_translation_sigma_m] * 3, "odometry sigmas"
         )
         self._track = KeyframeTrack(c.keyframe_travel_m, c.keyframe_rotation_deg, c.stamp_tolerance_ns,
-                                    c.robot_state_buffer)
+                                    c.robot_state_buffer, c.max_state_gap_ns, c.max_extrapolation_ns)
         # every factor the estimator owns, by slot (rejected touches never enter; trials run on copies)
         self._factors: dict[int, gtsam.NonlinearFactor] = {}
         # what iSAM2 holds: the factors of live keyframes, plus linear marginals of the marginalized ones

@@ -16,8 +16,10 @@ class EstimatorConfig:
     # keyframes: a robot state becomes a keyframe after this much travel (or rotation) since the last one
     keyframe_travel_m: float = 0.003
     keyframe_rotation_deg: float = 1.0
-    stamp_tolerance_ns: int = 2_000_000        # a measurement and a robot state within this are simultaneous
+    stamp_tolerance_ns: int = 500_000          # a measurement this close to a keyframe is taken at it
     robot_state_buffer: int = 512              # recent robot states kept to place measurements between keyframes
+    max_state_gap_ns: int = 50_000_000         # no FK interpolation across a wider gap (dropped states)
+    max_extrapolation_ns: int = 20_000_000     # FK extrapolated at most this far past the newest state
     # kinematics: the wrist play is a rotation about a pivot behind the TCP that FK does not see
     play_deg: float = 0.3
     play_pivot_hand_m: tuple[float, float, float] = (0.0, 0.0, -0.17)
@@ -65,8 +67,9 @@ class EstimatorConfig:
                 raise ValueError(f"{key}: must be positive, got {getattr(self, key)}")
         if not 0.5 < self.gate_probability < 1.0:
             raise ValueError(f"gate_probability: must be in (0.5, 1), got {self.gate_probability}")
-        if self.stamp_tolerance_ns < 0:
-            raise ValueError(f"stamp_tolerance_ns: must be non-negative, got {self.stamp_tolerance_ns}")
+        for key in ("stamp_tolerance_ns", "max_state_gap_ns", "max_extrapolation_ns"):
+            if getattr(self, key) < 0:
+                raise ValueError(f"{key}: must be non-negative, got {getattr(self, key)}")
         if self.max_live_keyframes < 0:
             raise ValueError(f"max_live_keyframes: must be non-negative, got {self.max_live_keyframes}")
         for key in ("robot_state_buffer", "relinearize_skip", "batch_max_iterations", "marginalize_chunk"):

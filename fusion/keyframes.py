@@ -1,23 +1,27 @@
 """Keyframes of the hand pose and where a measurement's stamp attaches to them (DESIGN §6.1).
 
 Robot states arrive in time order. One becomes a keyframe after enough travel (or rotation) since the
-last; the others are buffered, so a measurement at a stamp between keyframes can be placed:
+last; all are buffered (``sync.StateBuffer``), so the FK pose at any measurement stamp can be interpolated
+(linear in translation, geodesic in rotation), or extrapolated at constant velocity a few ms past the
+newest state. A measurement is then placed:
 - at a keyframe, when the stamps agree within the tolerance;
-- by promoting its robot state to a new keyframe, when it is newer than the last keyframe;
+- on a new keyframe at its stamp (promoted), when it is newer than the last keyframe;
 - at the nearest keyframe with the FK offset between the two, when it is older;
-- nowhere (with the reason), when no robot state is that close or its keyframe left the fixed lag.
+- nowhere (with the reason), when the FK there is unknown or its keyframe left the fixed lag.
 """
 
 from __future__ import annotations
 
 import bisect
-from collections import deque
 from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
-from vtloc.frontends.poses import inverse, matrix_to_rotvec
+from vtloc.frontends.poses import inverse, matrix_to_rotvec, rotvec_to_matrix
+from vtloc.frontends.records import RobotState
+
+from .sync import StateBuffer
 
 
 def hand_key(index: int) -> int:
@@ -49,14 +53,16 @@ class Placement:
 
 
 class KeyframeTrack:
-    def __init__(self, travel_m: float, rotation_deg: float, stamp_tolerance_ns: int, buffer_size: int):
+    def __init__(self, travel_m: float, rotation_deg: float, stamp_tolerance_ns: int, buffer_size: int,
+                 max_gap_ns: int, max_extrapolation_ns: int):
         self.travel_m = travel_m
         self.rotation_deg = rotation_deg
         self.tolerance_ns = stamp_tolerance_ns
+        self.max_extrapolation_ns = max_extrapolation_ns
         self.keyframes: list[Keyframe] = []
         self.first_live = 0                     # keyframes before this one were marginalized
         self._stamps: list[int] = []
-        self._states: deque[tuple[int, np.ndarray]] = deque(maxlen=buffer_size)
+        self._buffer = StateBuffer(maxlen=buffer_size, max_gap_ns=max_gap_ns)
 
     def __len__(self) -> int:
         return len(self.keyframes)
@@ -67,9 +73,10 @@ class KeyframeTrack:
 
     def buffer_state(self, stamp_ns: int, world_T_hand_fk: np.ndarray) -> str | None:
         """Remember a robot state; returns the reason when it is refused (out of order)."""
-        if self._states and stamp_ns <= self._states[-1][0]:
+        states = self._buffer.states
+        if states and stamp_ns <= states[-1].stamp_ns:
             return "out of order or duplicate stamp"
-        self._states.append((stamp_ns, world_T_hand_fk))
+        self._buffer.add(RobotState(stamp_ns, world_T_hand_fk))
         return None
 
     def wants_keyframe(self, world_T_hand_fk: np.ndarray) -> bool:
@@ -95,9 +102,9 @@ class KeyframeTrack:
                     key=lambda k: abs(self._stamps[k] - stamp_ns))
             if abs(self._stamps[j] - stamp_ns) <= self.tolerance_ns:
                 return self._live(j, stamp_ns) or Placement(self.keyframes[j], np.eye(4), stamp_ns)
-        state = self._state_at(stamp_ns)
+        state = self.fk_at(stamp_ns)
         if state is None:
-            return f"no robot state within {self.tolerance_ns / 1e6:.1f} ms of stamp {stamp_ns}"
+            return f"no forward kinematics at stamp {stamp_ns}: not bracketed by buffered robot states"
         if j is None or stamp_ns > self._stamps[-1]:
             return Placement(None, np.eye(4), stamp_ns, promote_fk=state)
         kf = self.keyframes[j]
@@ -108,8 +115,20 @@ class KeyframeTrack:
             return f"keyframe {j} near stamp {stamp_ns} is already marginalized (older than the fixed lag)"
         return None
 
-    def _state_at(self, stamp_ns: int) -> np.ndarray | None:
-        best = min(self._states, key=lambda s: abs(s[0] - stamp_ns), default=None)
-        if best is None or abs(best[0] - stamp_ns) > self.tolerance_ns:
+    def fk_at(self, stamp_ns: int) -> np.ndarray | None:
+        """FK ``world_T_hand`` at a stamp: interpolated, or extrapolated just past the newest state."""
+        pose = self._buffer.pose_at(stamp_ns)
+        states = self._buffer.states
+        if pose is not None or len(states) < 2:
+            return pose
+        a, b = states[-2], states[-1]
+        ahead = stamp_ns - b.stamp_ns
+        if not 0 < ahead <= self.max_extrapolation_ns:
             return None
-        return best[1]
+        # constant velocity from the last two states: the camera frame came before the next robot state
+        w = ahead / (b.stamp_ns - a.stamp_ns)
+        Ta, Tb = a.world_T_hand, b.world_T_hand
+        out = np.eye(4)
+        out[:3, :3] = Tb[:3, :3] @ rotvec_to_matrix(w * matrix_to_rotvec(Ta[:3, :3].T @ Tb[:3, :3]))
+        out[:3, 3] = Tb[:3, 3] + w * (Tb[:3, 3] - Ta[:3, 3])
+        return out

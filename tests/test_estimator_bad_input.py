@@ -11,6 +11,7 @@ from vtloc.frontends.records import RobotState
 from vtloc.frontends.rig import load_rig
 from vtloc.fusion.estimator import Estimator
 from vtloc.fusion.estimator_config import EstimatorConfig, load_estimator_config
+from vtloc.fusion.keyframes import KeyframeTrack
 from vtloc.fusion.synthetic_measurements import feed, make_descent
 
 RIG = load_rig()
@@ -77,7 +78,7 @@ def test_measurement_without_robot_state_rejected(scenario):
     late = scenario.cam_poses[0][0]
     orphan = CamPose(late.stamp_ns + 10**9, late.camera_id, late.cam_T_obj, late.cov, 1.0, 1.0, True, "t")
     assert not est.add_cam_pose(orphan)
-    assert "no robot state" in _reasons(est, "cam_pose")[0]
+    assert "no forward kinematics at stamp" in _reasons(est, "cam_pose")[0]
     # out-of-order robot states are skipped, not fatal
     assert not est.add_robot_state(RobotState(0, scenario.robot_states[0].world_T_hand))
     assert "out of order" in _reasons(est, "robot_state")[0]
@@ -146,3 +147,26 @@ def test_measurements_between_keyframes_are_placed(scenario):
     assert est.diagnostics["factors"]["promoted_keyframes"] == 1
     e = est.update()
     assert e.constrained and pose_error(scenario.world_T_obj, e.world_T_obj)[0] < 2e-3  # play-limited
+
+
+def test_measurement_between_robot_states_uses_interpolated_fk(scenario):
+    """A camera frame between two 125 Hz robot states, and one just past the newest, are still placed."""
+    est = Estimator(RIG, mode="vision")
+    s0, s1 = scenario.robot_states[0], scenario.robot_states[1]
+    est.add_robot_state(s0)
+    est.add_robot_state(s1)
+    mid = (s0.stamp_ns + s1.stamp_ns) // 2
+    m = scenario.cam_poses[0][0]
+    inside = CamPose(mid, m.camera_id, m.cam_T_obj, m.cov, 1.0, 1.0, True, "t")
+    ahead = CamPose(s1.stamp_ns + 5_000_000, m.camera_id, m.cam_T_obj, m.cov, 1.0, 1.0, True, "t")
+    too_far = CamPose(s1.stamp_ns + 50_000_000, m.camera_id, m.cam_T_obj, m.cov, 1.0, 1.0, True, "t")
+    assert est.add_cam_pose(inside) and est.add_cam_pose(ahead)
+    assert not est.add_cam_pose(too_far)
+    # the interpolated FK lies halfway between the two states; extrapolation continues the velocity
+    track = KeyframeTrack(0.003, 1.0, 500_000, 16, 50_000_000, 20_000_000)
+    track.buffer_state(s0.stamp_ns, s0.world_T_hand)
+    track.buffer_state(s1.stamp_ns, s1.world_T_hand)
+    t0, t1 = s0.world_T_hand[:3, 3], s1.world_T_hand[:3, 3]
+    np.testing.assert_allclose(track.fk_at(mid)[:3, 3], 0.5 * (t0 + t1), atol=1e-12)
+    step = s1.stamp_ns - s0.stamp_ns
+    np.testing.assert_allclose(track.fk_at(s1.stamp_ns + step // 2)[:3, 3], t1 + 0.5 * (t1 - t0), atol=1e-9)

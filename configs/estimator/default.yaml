@@ -1,8 +1,10 @@
 # vtloc's estimator (DESIGN §6). Every key is optional; the values here are the defaults.
 keyframe_travel_m: 0.003          # a keyframe every 3 mm of hand travel (about every camera frame at 0.1 m/s)
 keyframe_rotation_deg: 1.0
-stamp_tolerance_ns: 2000000       # 2 ms: a measurement and a robot state this close are simultaneous
+stamp_tolerance_ns: 500000        # 0.5 ms: a measurement this close to a keyframe is taken at it
 robot_state_buffer: 512
+max_state_gap_ns: 50000000        # FK is not interpolated across a wider gap (dropped robot states)
+max_extrapolation_ns: 20000000    # FK extrapolated at most 20 ms past the newest robot state
 play_deg: 0.3                     # wrist play per axis; match the scenario's play.play_deg
 play_pivot_hand_m: [0.0, 0.0, -0.17]  # the wrist centre, 17 cm behind the TCP (scenario play.lever_m)
 fk_translation_sigma_m: 0.0001
