@@ -1,5 +1,7 @@
 """POE windows: the paper's averaging and the improved chained line fit (DESIGN §5.1)."""
 
+import itertools
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -16,7 +18,7 @@ def test_split_windows_is_non_overlapping_by_travel():
     travel = np.arange(0, 0.1001, 0.0033)
     wins = split_windows(travel, 0.01)
     assert wins[0] == (0, 4)                                  # 4 × 3.3 mm ≥ 1 cm
-    assert all(b == a2 for (_, b), (a2, _) in zip(wins[:-1], wins[1:]))
+    assert all(b == a2 for (_, b), (a2, _) in itertools.pairwise(wins))
     assert all(travel[b] - travel[a] >= 0.01 - 1e-9 for a, b in wins)
     with pytest.raises(ValueError, match="window_m"):
         split_windows(travel, 0.0)
@@ -39,7 +41,7 @@ def test_improved_window_recovers_the_heading(length_m, stride):
     rng = np.random.default_rng(2)
     base = look_at([0.0, 0.0, 0.5], [0.0, 0.0, 0.0], up=(0, 1, 0))
     heading_world = np.array([0.04, -0.03, -1.0]) / np.linalg.norm([0.04, -0.03, -1.0])
-    n = int(round(length_m / 0.0033)) + 1
+    n = round(length_m / 0.0033) + 1
     frames, poses = [], []
     for i in range(n):
         T = base.copy()
