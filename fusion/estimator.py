@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -118,7 +118,7 @@ class Estimator:
             self._object_prior = (guess, np.asarray(cov, dtype=np.float64))
             self._init_object(guess, noise)
         self._counts: Counter[str] = Counter()
-        self._skipped: list[dict] = []
+        self._skipped: deque[dict] = deque(maxlen=200)  # the latest skips; counts cover all of them
         self._decisions: list[GateDecision] = []
         self._update_ms: list[float] = []     # iSAM2 update alone, wall clock
         self._update_cpu_ms: list[float] = []  # the same in process CPU time (robust to a busy machine)
@@ -275,7 +275,7 @@ class Estimator:
         return list(self._update_cpu_ms)
 
     def hand_estimate(self, index: int = -1) -> np.ndarray:
-        """Current ``world_T_hand`` estimate of a keyframe (the latest by default)."""
+        """Current ``world_T_hand`` estimate of a keyframe (the latest by default; FK once marginalized)."""
         if not self._track.keyframes:
             raise EstimatorError("no keyframes yet: add robot states first")
         kf = self._track.keyframes[index]
