@@ -21,11 +21,14 @@ import time
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keyframes", type=int, nargs="+", default=[100, 1000],
                         help="graph sizes to time (default: 100 1000)")
+    parser.add_argument("--spacing-m", type=float, default=None,
+                        help="keyframe spacing (m); default: every size spans the same 1 m descent. With a "
+                             "spacing, longer graphs get longer descents, so each keyframe carries the same factors")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON (- for stdout)")
 
 
-def run_size(n_keyframes: int, seed: int) -> dict:
+def run_size(n_keyframes: int, seed: int, spacing_m: float | None = None) -> dict:
     from dataclasses import replace
 
     import numpy as np
@@ -38,7 +41,8 @@ def run_size(n_keyframes: int, seed: int) -> dict:
     from .synthetic_measurements import feed, make_descent
 
     rig = load_rig()
-    sc = make_descent(rig, n_states=n_keyframes, start_height_m=1.0, seed=seed)
+    height = 1.0 if spacing_m is None else spacing_m * (n_keyframes - 1)
+    sc = make_descent(rig, n_states=n_keyframes, start_height_m=height, seed=seed)
     step = np.linalg.norm(sc.robot_states[1].world_T_hand[:3, 3] - sc.robot_states[0].world_T_hand[:3, 3])
     cfg = replace(load_estimator_config(), keyframe_travel_m=0.5 * step,  # every state is a keyframe
                   heading_min_baseline_m=0.5 * step)
@@ -78,7 +82,7 @@ def run_size(n_keyframes: int, seed: int) -> dict:
 def run(args: argparse.Namespace) -> int:
     from .report_io import markdown_table, write_json
 
-    results = [run_size(n, args.seed) for n in args.keyframes]
+    results = [run_size(n, args.seed, args.spacing_m) for n in args.keyframes]
     headers = ["keyframes", "update median ms", "p95 ms", "last-100 median ms", "CPU median ms", "CPU p95 ms",
                "CPU last-100 ms", "marginal ms", "touch ms", "batch s", "online−batch mm", "online−batch °",
                "error mm", "error °"]
