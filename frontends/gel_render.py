@@ -94,6 +94,12 @@ def indentation_mm(z_mm: np.ndarray, gel_distance_mm: float) -> np.ndarray:
 def downsample(img: np.ndarray, levels: int = 1) -> np.ndarray:
     """Mean over 2^levels blocks (NaN-aware for float maps), matching ``GelView.from_config(cfg, level)``."""
     out = np.asarray(img, dtype=np.float64)
+    f = 2**levels
+    if levels > 0 and not np.isnan(out).any() and out.shape[0] % f == 0 and out.shape[1] % f == 0 \
+            and (out.ndim == 2 or out.shape[2] <= 4):
+        import cv2  # INTER_AREA at an integer factor is the exact block mean, and fast
+
+        return cv2.resize(out, (out.shape[1] // f, out.shape[0] // f), interpolation=cv2.INTER_AREA)
     for _ in range(levels):
         h, w = out.shape[0] // 2, out.shape[1] // 2
         blocks = out[: 2 * h, : 2 * w].reshape(h, 2, w, 2, *out.shape[2:])
@@ -247,7 +253,8 @@ def crop_to_view(mesh, gel_T_obj: np.ndarray, view: GelView, margin_mm: float = 
     keep = inside[mesh.faces].any(axis=1)
     if not keep.any():
         raise MeshError(f"crop_to_view: no face of the mesh lies within {margin_mm} mm of the view")
-    return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)[keep], process=False)
+    return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)[keep],
+                           face_normals=np.asarray(mesh.face_normals)[keep], process=False)
 
 
 def render_gel_geometry(mesh, gel_T_obj: np.ndarray, gel_cfg: GelSightConfig, level: int = 0,

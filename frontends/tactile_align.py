@@ -12,7 +12,6 @@ repetitive texture. The result is a ``Tactile`` with the rank-aware information 
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,12 +33,14 @@ METHOD = "improved"
 
 @dataclass(frozen=True)
 class AlignSettings:
-    levels: tuple[int, ...] = (3, 2, 1)       # coarse to fine
-    iterations: tuple[int, ...] = (8, 5, 4)
+    levels: tuple[int, ...] = (3, 2)          # coarse to fine, every start
+    iterations: tuple[int, ...] = (8, 5)
+    final_level: int | None = None               # the leading candidate, once more at this level
+    final_iterations: int = 3
     search: bool = True                       # correlation search for in-plane shifts at levels[0]
     search_margin_mm: float = 6.0
     max_peaks: int = 5
-    model_margin_mm: tuple[float, ...] = (2.0, 0.8, 0.4)   # reference map beyond the contact, per level
+    model_margin_mm: float = 1.5              # reference map beyond the contact (plus the search margin)
     crop_margin_mm: float = 3.0               # the mesh kept around the contact for rendering
     huber_sigmas: float = 3.0
     depth_sigma_floor_mm: float = 0.003
@@ -51,6 +52,7 @@ class AlignSettings:
     prune_ratio: float = 3.0                  # starts this much worse than the best after levels[0] stop
     tie_ratio: float = 1.5
     max_candidates: int = 5
+    max_points: int = 2000                    # contact points per level (even stride) in the solve
 
 
 def robust_sigma(r: np.ndarray, floor: float) -> float:
@@ -62,7 +64,8 @@ def robust_sigma(r: np.ndarray, floor: float) -> float:
 class Problem:
     """Whitened, Huber-weighted normal equations of one linearization, in the scaled tangent."""
 
-    def __init__(self, lin: Linearization, level: int, lever_mm: float, st: AlignSettings):
+    def __init__(self, lin: Linearization, level: int, lever_mm: float, st: AlignSettings,
+                 pixels_per_point: float = 1.0):
         self.sigma_d = robust_sigma(lin.r_d, st.depth_sigma_floor_mm)
         self.sigma_n = robust_sigma(lin.r_n.ravel(), st.normal_sigma_floor)
         k = st.huber_sigmas * self.sigma_d
@@ -73,7 +76,8 @@ class Problem:
         Jd = lin.J_d / S
         Jn = (lin.J_n / S).reshape(-1, 6)
         # Neighbouring pixels are not independent (the gel low-passes): one sample per correlation area.
-        corr = max(1.0, (st.correlation_px / 2**level) ** 2)
+        # A subsampled point stands for pixels_per_point pixels, but never for more than one sample.
+        corr = max(1.0, (st.correlation_px / 2**level) ** 2 / pixels_per_point)
         self.H_s = (Jd.T @ (wd[:, None] * Jd) + wn * (Jn.T @ Jn)) / corr
         self.g_s = (Jd.T @ (wd * lin.r_d) + wn * (Jn.T @ lin.r_n.ravel())) / corr
         self.obs: Observability = observability(self.H_s, S)
@@ -94,12 +98,20 @@ class LevelResult:
 
 
 class Aligner:
-    """One touch against one mesh: the pyramid, the cropped renderers and the per-level solver."""
+    """One touch against one mesh: the pyramid, the rendered reference maps and the per-level solver.
+
+    Every start is an in-plane shift of the prior, so one reference map per level, rendered at the prior
+    over the contact grown by the search margin, serves all of them (``tactile_heightmap``).
+    """
 
     def __init__(self, mesh, base: TouchMaps, gel_cfg: GelSightConfig, st: AlignSettings):
         self.mesh, self.base, self.st = mesh, base, st
-        self.levels = {lv: at_level(base, gel_cfg, lv) for lv in st.levels}
-        self.points = {lv: measured_points(m) for lv, m in self.levels.items()}
+        wanted = {*st.levels} | ({st.final_level} if st.final_level is not None else set())
+        self.levels = {lv: at_level(base, gel_cfg, lv) for lv in sorted(wanted)}
+        self.points = {lv: measured_points(m, st.max_points) for lv, m in self.levels.items()}
+        # Each kept point stands for this many contact pixels at its level (see Problem).
+        self.pixels_per_point = {lv: max(1.0, m.mask.sum() / max(1, len(self.points[lv][0])))
+                                 for lv, m in self.levels.items()}
         self.lever_mm = max(1.0, float(np.sqrt(base.area_mm2 / np.pi)))
         self.contact_view = base.view.crop(*base.bbox())
         self.renders = 0
@@ -107,23 +119,39 @@ class Aligner:
     def renderer_near(self, T: np.ndarray, margin_mm: float) -> GelRenderer:
         return GelRenderer(crop_to_view(self.mesh, T, self.contact_view, margin_mm))
 
-    def model(self, renderer: GelRenderer, T: np.ndarray, level: int, margin_mm: float) -> HeightModel:
+    def models(self, renderer: GelRenderer, T: np.ndarray, margin_mm: float) -> list[HeightModel]:
+        """Reference maps for ``st.levels`` (coarse first): one render at the finest of them, over the
+        coarsest level's contact box grown by ``margin_mm``, and block means for the coarser ones."""
+        coarse, fine = self.st.levels[0], self.st.levels[-1]
+        maps = self.levels[coarse]
+        pad = int(np.ceil(margin_mm / maps.view.pixmm))
+        u0, v0, w, h = maps.bbox()
+        crop = maps.view.crop(u0, v0, w, h)
+        f = 2 ** (coarse - fine)
+        view = GelView((w + 2 * pad) * f, (h + 2 * pad) * f, crop.pixmm / f, crop.cx_mm, crop.cy_mm)
+        self.renders += 1
+        chain = [HeightModel.render(renderer, T, view)]
+        for _ in range(coarse - fine):
+            chain.append(chain[-1].coarser())
+        by_level = {fine + i: m for i, m in enumerate(chain)}
+        return [by_level[lv] for lv in self.st.levels]
+
+    def model_at(self, renderer: GelRenderer, T: np.ndarray, level: int, margin_mm: float) -> HeightModel:
+        """The mesh at T rendered over one level's contact box grown by ``margin_mm``."""
         maps = self.levels[level]
-        pad = int(np.ceil(margin_mm / maps.view.pixmm)) + 1
+        pad = int(np.ceil(margin_mm / maps.view.pixmm))
         u0, v0, w, h = maps.bbox()
         crop = maps.view.crop(u0, v0, w, h)
         self.renders += 1
-        return HeightModel(renderer, T, GelView(w + 2 * pad, h + 2 * pad, crop.pixmm, crop.cx_mm, crop.cy_mm))
+        return HeightModel.render(renderer, T, GelView(w + 2 * pad, h + 2 * pad, crop.pixmm, crop.cx_mm, crop.cy_mm))
 
-    def solve_level(self, renderer: GelRenderer, T: np.ndarray, level: int, iterations: int,
-                    margin_mm: float) -> LevelResult:
-        """Trust-region Gauss-Newton in the observed subspace against one rendered reference map."""
+    def solve(self, model: HeightModel, T: np.ndarray, level: int, iterations: int) -> LevelResult:
+        """Trust-region Gauss-Newton in the observed subspace against one reference map."""
         st = self.st
-        model = self.model(renderer, T, level, margin_mm)
         pts, nrm = self.points[level]
         lin = linearize(model, T, pts, nrm)
         best = LevelResult(T, lin, self._problem(lin, level), truncated_cost(lin, st.cost_clip_mm))
-        radius = min(st.max_step_mm, margin_mm)
+        radius = st.max_step_mm
         for _ in range(iterations):
             if best.problem is None:
                 break
@@ -145,23 +173,35 @@ class Aligner:
         return best
 
     def _problem(self, lin: Linearization, level: int) -> Problem | None:
-        return Problem(lin, level, self.lever_mm, self.st) if lin.n_hit >= 6 else None
+        if lin.n_hit < 6:
+            return None
+        return Problem(lin, level, self.lever_mm, self.st, self.pixels_per_point[level])
 
-    def refine(self, T: np.ndarray, prior: np.ndarray, best_cost: float | None) -> LevelResult | None:
+    def refine(self, models: list[HeightModel], T: np.ndarray, prior: np.ndarray,
+               best_cost: float | None) -> LevelResult | None:
         """Coarse to fine from T; None when the coarse level already shows a clearly worse start."""
         st = self.st
-        renderer = self.renderer_near(T, st.crop_margin_mm)
         res = None
-        for i, (lv, n_it) in enumerate(zip(st.levels, st.iterations)):
-            res = self.solve_level(renderer, T, lv, n_it, st.model_margin_mm[i])
+        for i, (model, lv, n_it) in enumerate(zip(models, st.levels, st.iterations)):
+            res = self.solve(model, T, lv, n_it)
             T = res.T
             if i == 0 and best_cost is not None and res.cost > st.prune_ratio * best_cost + 1e-9:
                 return None
         if res is None or res.problem is None:
             return res
-        # Only what the patch observes may differ from the prior; then one polishing pass at the finest level.
-        xi = res.problem.obs.project_observed(local(prior, res.T))
-        return self.solve_level(renderer, retract(prior, xi), st.levels[-1], 2, st.model_margin_mm[-1])
+        return self.keep_observed(models[-1], res, prior, st.levels[-1])
+
+    def keep_observed(self, model: HeightModel, res: LevelResult, prior: np.ndarray, level: int) -> LevelResult:
+        """Put every unobserved direction back to the prior, then polish (observed directions only).
+
+        The split is taken at the estimate, whose unobserved directions are those of the measured
+        surface (for a plane: the shift along it and the turn about its normal), not the prior's.
+        """
+        delta = local(res.T, prior)
+        xi = delta - res.problem.obs.project_observed(delta)
+        if np.linalg.norm(xi * res.problem.obs.scale) < 1e-4:
+            return res
+        return self.solve(model, retract(res.T, xi), level, 2)
 
 
 def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfig, stamp_ns: int = 0,
@@ -173,7 +213,6 @@ def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfi
     with a reason, never a pose.
     """
     st = settings or AlignSettings()
-    t0 = time.perf_counter()
     base, reason = check_touch(depth_mm, normals, mask, gel_cfg)
     if base is None:
         return no_contact(stamp_ns, reason)
@@ -184,37 +223,42 @@ def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfi
     aligner = Aligner(mesh, base, gel_cfg, st)
     if not aligner.levels[st.levels[0]].mask.any():
         return no_contact(stamp_ns, f"no contact: the mask vanishes at pyramid level {st.levels[0]}")
+    search_mm = st.search_margin_mm if st.search else 0.0
     try:
-        # Distance and tilt first (their basin is wide), then the in-plane search from there.
-        near = aligner.renderer_near(prior, st.crop_margin_mm)
-        first = aligner.solve_level(near, prior, st.levels[0], 4, st.model_margin_mm[0])
-        starts = [first.T]
-        if st.search and first.problem is not None:
-            wide = aligner.renderer_near(first.T, st.search_margin_mm + st.crop_margin_mm)
-            aligner.renders += 1
-            peaks = shift_peaks(wide, first.T, aligner.levels[st.levels[0]], st.search_margin_mm, st.max_peaks)
-            starts = [translate_in_gel(first.T, pk.shift_mm) for pk in peaks]
+        wide = aligner.renderer_near(prior, search_mm + st.crop_margin_mm)
+        models = aligner.models(wide, prior, search_mm + st.model_margin_mm)
+        starts = [prior]
+        if st.search:
+            # From the prior: slopes make the search blind to distance and tilt errors.
+            peaks = shift_peaks(models[0], aligner.levels[st.levels[0]], search_mm, st.max_peaks)
+            starts = [translate_in_gel(prior, pk.shift_mm) for pk in peaks]
         results: list[LevelResult] = []
         for T in starts:
             best_cost = min((r.cost for r in results), default=None)
-            res = aligner.refine(T, prior, best_cost)
+            res = aligner.refine(models, T, prior, best_cost)
             if res is not None and res.problem is not None:
                 results.append(res)
+        if not results:
+            return no_contact(stamp_ns, "alignment failed: the mesh does not cover the contact from any start")
+        ranked = rank_candidates([r.T for r in results], [r.cost for r in results], prior,
+                                 tie_ratio=st.tie_ratio, max_candidates=st.max_candidates)
+        best = next(r for r in results if r.T is ranked[0][0])
+        if st.final_level is not None and st.final_level not in st.levels:
+            # The leading candidate, once more at full detail with a map rendered at its own pose.
+            fine = aligner.model_at(wide, best.T, st.final_level, 2 * st.max_step_mm)
+            best = aligner.solve(fine, best.T, st.final_level, st.final_iterations)
+            if best.problem is not None:
+                best = aligner.keep_observed(fine, best, prior, st.final_level)
+            ranked[0] = (best.T, ranked[0][1])
     except MeshError as exc:
         return no_contact(stamp_ns, f"the mesh is not under the contact near the prior: {exc}")
-    if not results:
-        return no_contact(stamp_ns, "alignment failed: the mesh does not cover the contact from any start")
-    ranked = rank_candidates([r.T for r in results], [r.cost for r in results], prior,
-                             tie_ratio=st.tie_ratio, max_candidates=st.max_candidates)
-    best = next(r for r in results if r.T is ranked[0][0])
-    elapsed_ms = (time.perf_counter() - t0) * 1000.0
-    log.debug("tactile %s: %d starts, %d renders, %.0f ms", METHOD, len(starts), aligner.renders, elapsed_ms)
+    log.debug("tactile %s: %d starts, %d renders", METHOD, len(starts), aligner.renders)
     return _measurement(stamp_ns, best, ranked, base, st)
 
 
 def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: AlignSettings) -> Tactile:
     lin, prob = best.lin, best.problem
-    if lin.hit_fraction < st.min_hit_fraction:
+    if prob is None or lin.hit_fraction < st.min_hit_fraction:
         return no_contact(stamp_ns, f"alignment failed: the mesh covers only {lin.hit_fraction:.0%} of the contact")
     quality = quality_for_rank(prob.obs.rank)
     if quality == "no_contact":

@@ -1,9 +1,9 @@
 """In-plane search for tactile alignment: where could the measured relief sit on the mesh? (DESIGN §5.4)
 
 Gauss-Newton on a height map has a basin of about a quarter of the relief's wavelength, smaller than
-the vision prior's few mm. So, at a coarse level, the high-passed measured height (tilt and distance
-removed) is matched against the high-passed rendered height of a window larger than the contact, by
-masked normalized cross-correlation. Its peaks are in-plane shifts to refine. On repetitive texture they
+the vision prior's few mm. So, at a coarse level, the measured surface slopes (from the normals; a tilt
+only offsets them) are matched against the rendered slopes of a window larger than the contact, by
+masked zero-mean normalized cross-correlation. Its peaks are in-plane shifts to refine. On repetitive texture they
 come one period apart; all of them are kept as candidates, and the estimator picks the one that agrees
 with vision (§6.3). On flat or ridge-like relief the correlation is flat along the unobserved directions;
 the aligner removes that part of every shift afterwards.
@@ -14,17 +14,16 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-from scipy.ndimage import gaussian_filter, maximum_filter
+from scipy.ndimage import maximum_filter
+from scipy.signal import fftconvolve
 
-from .gel_render import GelRenderer, GelView
+from .tactile_heightmap import HeightModel
 from .tactile_inputs import TouchMaps
 
 log = logging.getLogger(__name__)
 
-HIGHPASS_SIGMA_MM = 1.0
-MIN_RELIEF_MM = 0.01     # below this high-passed std the patch has no texture to search with
+MIN_RELIEF_SLOPE = 0.01   # below this slope std the patch has no texture to search with
 
 
 @dataclass
@@ -33,39 +32,61 @@ class ShiftPeak:
     score: float             # normalized cross-correlation
 
 
-def highpass(z: np.ndarray, weight: np.ndarray, sigma_px: float) -> np.ndarray:
-    """z minus its weighted Gaussian mean (normalized convolution): removes distance and tilt."""
-    w = weight.astype(np.float64)
-    zf = np.where(w > 0, z, 0.0)
-    num = gaussian_filter(zf * w, sigma_px, mode="constant")
-    den = gaussian_filter(w, sigma_px, mode="constant")
-    out = np.where(den > 1e-6, zf - num / np.maximum(den, 1e-6), 0.0)
-    return out * (w > 0)
+def slopes(normals: np.ndarray) -> np.ndarray:
+    """∂z/∂x and ∂z/∂y (H×W×2) of the surface with sensor-facing ``normals``; 0 where undefined."""
+    n = np.nan_to_num(np.asarray(normals, dtype=np.float64))
+    nz = np.where(n[..., 2] < -0.2, n[..., 2], -1.0)
+    return np.stack([-n[..., 0] / nz, -n[..., 1] / nz], axis=-1) * (n[..., 2:3] < -0.2)
 
 
-def shift_peaks(renderer: GelRenderer, gel_T_obj: np.ndarray, maps: TouchMaps, margin_mm: float,
+def masked_ncc(image: np.ndarray, template: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Zero-mean normalized cross-correlation of a masked multi-channel template at every valid offset.
+
+    Means are taken under the mask at each offset, so a constant slope (a tilt) does not count.
+    """
+    m = mask.astype(np.float64)
+    n = m.sum()
+    num = 0.0
+    den_i = 0.0
+    den_t = 0.0
+    flip = (slice(None, None, -1), slice(None, None, -1))
+    for c in range(template.shape[-1]):
+        t = template[..., c]
+        t0 = (t - (t * m).sum() / n) * m
+        img = image[..., c]
+        num = num + fftconvolve(img, t0[flip], mode="valid")
+        s1 = fftconvolve(img, m[flip], mode="valid")
+        s2 = fftconvolve(img * img, m[flip], mode="valid")
+        den_i = den_i + np.maximum(s2 - s1 * s1 / n, 0.0)
+        den_t = den_t + (t0 * t0).sum()
+    return num / np.sqrt(np.maximum(den_i * den_t, 1e-18))
+
+
+def shift_peaks(model: HeightModel, maps: TouchMaps, margin_mm: float,
                 max_peaks: int = 6, min_score: float = 0.3, score_window: float = 0.25,
                 nms_mm: float = 0.6) -> list[ShiftPeak]:
-    """In-plane shifts of ``gel_T_obj`` at which the mesh's relief matches the measured one, best first.
+    """In-plane shifts of the model's pose at which the mesh's relief matches the measured one, best first.
 
-    Always includes the zero shift (the prior itself); returns only it when the patch has no relief.
+    Matches surface slopes (from the normals), which distance and tilt errors barely change. Always
+    includes the zero shift (the prior itself); returns only it when the patch has no relief.
     """
     zero = ShiftPeak(np.zeros(2), float("nan"))
     u0, v0, w, h = maps.bbox()
     p = maps.view.pixmm
-    sigma_px = HIGHPASS_SIGMA_MM / p
     sl = (slice(v0, v0 + h), slice(u0, u0 + w))
     m = maps.mask[sl]
-    tmpl = highpass(maps.z_mm[sl], m, sigma_px)
-    if tmpl[m].std() < MIN_RELIEF_MM:
+    tmpl = slopes(maps.normals[sl]) * m[..., None]
+    if tmpl[m].std(axis=0).max() < MIN_RELIEF_SLOPE:
         return [zero]
-    M = int(np.ceil(margin_mm / p))
+    # Where the contact box's top-left pixel sits in the model's view (same pixel grid).
     crop = maps.view.crop(u0, v0, w, h)
-    ext = GelView(w + 2 * M, h + 2 * M, p, crop.cx_mm, crop.cy_mm)
-    geo = renderer.render(gel_T_obj, ext)
-    img = highpass(np.nan_to_num(geo.z_mm.astype(np.float64)), geo.hit, sigma_px)
-    score = cv2.matchTemplate(img.astype(np.float32), tmpl.astype(np.float32), cv2.TM_CCORR_NORMED,
-                              mask=m.astype(np.float32))
+    mv = model.view
+    du = (crop.cx_mm - (w - 1) / 2 * p - (mv.cx_mm - (mv.width - 1) / 2 * mv.pixmm)) / p
+    dv = (crop.cy_mm - (h - 1) / 2 * p - (mv.cy_mm - (mv.height - 1) / 2 * mv.pixmm)) / p
+    Mu, Mv = round(du), round(dv)
+    if abs(mv.pixmm - p) > 1e-9 * p or abs(du - Mu) > 1e-6 or abs(dv - Mv) > 1e-6 or min(Mu, Mv) < 0:
+        raise ValueError("shift_peaks: the model must contain the contact box on the same pixel grid")
+    score = masked_ncc(slopes(model.N), tmpl, m)
     score = np.nan_to_num(score, nan=-1.0, posinf=-1.0, neginf=-1.0)
     best = float(score.max())
     nms = max(1, round(nms_mm / p))
@@ -75,8 +96,9 @@ def shift_peaks(renderer: GelRenderer, gel_T_obj: np.ndarray, maps: TouchMaps, m
     peaks = [zero]
     for k in order[:max_peaks]:
         # Template pixel x matches image pixel x + d; the object must move by −d to line up.
-        d_mm = np.array([as_[k] - M, bs[k] - M], dtype=np.float64) * p
-        peaks.append(ShiftPeak(-d_mm, float(score[bs[k], as_[k]])))
+        d_mm = np.array([as_[k] - Mu, bs[k] - Mv], dtype=np.float64) * p
+        if np.linalg.norm(d_mm) > 1e-9:
+            peaks.append(ShiftPeak(-d_mm, float(score[bs[k], as_[k]])))
     log.debug("shift search: best NCC %.3f, %d peaks", best, len(peaks) - 1)
     return peaks
 

@@ -7,7 +7,10 @@ p' = T0 · T⁻¹ · p, and compared with the reference surface q at p'’s (x, 
 
 - depth, point-to-plane: r_d = n · (p' − q), with n the reference normal there (mm);
 - normal: r_n = R R0ᵀ N0(p') − N_S, the model normal turned to T minus the measured one,
-  so |r_n|² = 2(1 − ⟨N_R, N_S⟩), the paper's normal term.
+  so |r_n|² = 2(1 − ⟨N_R, N_S⟩), the paper's normal term. Its Jacobian is the turn with the object only:
+  the slide of the normal field along the surface is left out on purpose, because on a faceted mesh its
+  gradient is a train of spikes at facet edges that would claim information (e.g. along a ridge) that
+  the geometry does not hold. Translation information comes from the depth term alone.
 
 Jacobians are for GTSAM's right perturbation T·Exp(ξ), ξ = [ω (rad), v (m)]. With o = T⁻¹p (obj frame,
 mm), dp' = −R0 (ω × o + 1000 v), so dr_d = −[(o × m)ᵀ, 1000 mᵀ] ξ with m = R0ᵀ n; the normal turns with
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .gel_render import GelRenderer, GelView
+from .gel_render import GelRenderer, GelView, downsample
 from .tactile_inputs import TouchMaps
 
 
@@ -41,15 +44,37 @@ class Linearization:
 class HeightModel:
     """The mesh rendered once at ``T0`` over ``view``: height, normals and their in-plane gradients."""
 
-    def __init__(self, renderer: GelRenderer, T0: np.ndarray, view: GelView):
-        geo = renderer.render(T0, view)
+    def __init__(self, T0: np.ndarray, view: GelView, z_mm: np.ndarray, normals: np.ndarray, hit: np.ndarray):
         self.T0 = np.asarray(T0, dtype=np.float64)
         self.view = view
-        self.z = geo.z_mm.astype(np.float64)
-        self.N = geo.normals.astype(np.float64)
-        self.hit = geo.hit
+        self.z = np.asarray(z_mm, dtype=np.float64)
+        self.N = np.asarray(normals, dtype=np.float64)
+        self.hit = np.asarray(hit, dtype=bool)
         dNdy, dNdx = np.gradient(self.N, view.pixmm, axis=(0, 1))
-        self.dNdx, self.dNdy = np.nan_to_num(dNdx), np.nan_to_num(dNdy)
+        # One stack of every channel that is interpolated: z, N, ∂N/∂x, ∂N/∂y.
+        self._stack = np.nan_to_num(np.concatenate([self.z[..., None], self.N, dNdx, dNdy], axis=-1))
+
+    @classmethod
+    def render(cls, renderer: GelRenderer, T0: np.ndarray, view: GelView) -> HeightModel:
+        geo = renderer.render(T0, view)
+        return cls(T0, view, geo.z_mm, geo.normals, geo.hit)
+
+    def coarser(self) -> HeightModel:
+        """The next pyramid level by 2×2 block means (a block counts as hit only if all four pixels are).
+
+        Block centres coincide with the coarser level's pixel centres, so this stands in for a render.
+        """
+        v = self.view
+        h, w = v.height // 2, v.width // 2
+        hit = self.hit[: 2 * h, : 2 * w].reshape(h, 2, w, 2).all(axis=(1, 3))
+        z = downsample(np.where(self.hit, self.z, 0.0)[: 2 * h, : 2 * w], 1)
+        N = downsample(np.nan_to_num(self.N)[: 2 * h, : 2 * w], 1)
+        N /= np.maximum(np.linalg.norm(N, axis=-1, keepdims=True), 1e-12)
+        cx = v.cx_mm + (2 * w - v.width) * v.pixmm / 2   # a dropped odd column/row shifts the centre
+        cy = v.cy_mm + (2 * h - v.height) * v.pixmm / 2
+        z[~hit] = np.nan
+        N[~hit] = np.nan
+        return HeightModel(self.T0, GelView(w, h, 2 * v.pixmm, cx, cy), z, N, hit)
 
     def sample(self, x: np.ndarray, y: np.ndarray):
         """Bilinear z, N, ∂N/∂x, ∂N/∂y at gel (x, y) mm, and where all four neighbours are on the mesh."""
@@ -59,31 +84,29 @@ class HeightModel:
         u0 = np.floor(fu).astype(np.int64)
         v0 = np.floor(fv).astype(np.int64)
         inside = (u0 >= 0) & (v0 >= 0) & (u0 < v.width - 1) & (v0 < v.height - 1)
-        u0c, v0c = np.clip(u0, 0, v.width - 2), np.clip(v0, 0, v.height - 2)
-        a, b = (fu - u0c)[:, None], (fv - v0c)[:, None]
-        corners = [(v0c, u0c), (v0c, u0c + 1), (v0c + 1, u0c), (v0c + 1, u0c + 1)]
-        weights = [(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b]
-        ok = inside.copy()
-        for r, c in corners:
-            ok &= self.hit[r, c]
-
-        def lerp(img):
-            out = 0.0
-            for (r, c), w in zip(corners, weights):
-                val = img[r, c]
-                out = out + (w[:, 0] if val.ndim == 1 else w) * np.nan_to_num(val)
-            return out
-
-        N = lerp(self.N)
+        u0, v0 = np.clip(u0, 0, v.width - 2), np.clip(v0, 0, v.height - 2)
+        a, b = (fu - u0)[:, None], (fv - v0)[:, None]
+        S, hit = self._stack, self.hit
+        out = ((1 - a) * (1 - b)) * S[v0, u0] + (a * (1 - b)) * S[v0, u0 + 1] \
+            + ((1 - a) * b) * S[v0 + 1, u0] + (a * b) * S[v0 + 1, u0 + 1]
+        ok = inside & hit[v0, u0] & hit[v0, u0 + 1] & hit[v0 + 1, u0] & hit[v0 + 1, u0 + 1]
+        N = out[:, 1:4]
         N /= np.maximum(np.linalg.norm(N, axis=-1, keepdims=True), 1e-12)
-        return lerp(self.z), N, lerp(self.dNdx), lerp(self.dNdy), ok
+        return out[:, 0], N, out[:, 4:7], out[:, 7:10], ok
 
 
-def measured_points(maps: TouchMaps) -> tuple[np.ndarray, np.ndarray]:
-    """Contact pixels as gel-frame surface points (N×3 mm) and their measured normals (N×3)."""
+def measured_points(maps: TouchMaps, max_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Contact pixels as gel-frame surface points (N×3 mm) and their measured normals (N×3).
+
+    With ``max_points``, an even stride through the contact keeps the solve's cost bounded.
+    """
     x, y = maps.view.xy_mm()
     m = maps.mask
-    return np.column_stack([x[m], y[m], maps.z_mm[m]]), maps.normals[m]
+    pts, nrm = np.column_stack([x[m], y[m], maps.z_mm[m]]), maps.normals[m]
+    if max_points is not None and len(pts) > max_points:
+        keep = np.linspace(0, len(pts) - 1, max_points).round().astype(np.int64)
+        pts, nrm = pts[keep], nrm[keep]
+    return pts, nrm
 
 
 def linearize(model: HeightModel, T: np.ndarray, points: np.ndarray, normals_meas: np.ndarray,
@@ -104,13 +127,9 @@ def linearize(model: HeightModel, T: np.ndarray, points: np.ndarray, normals_mea
         return Linearization(r_d, r_n, None, None, len(points), int(ok.sum()))
     m = n @ R0                                   # R0ᵀ n
     J_d = -np.column_stack([np.cross(o, m), 1000.0 * m])
-    # In-plane rows of dp' = −R0 (ω × o + 1000 v): ω-part (R0[i] × o)·ω, v-part −1000 R0[i].
-    dpx = np.column_stack([np.cross(R0[0], o), np.broadcast_to(-1000.0 * R0[0], o.shape)])
-    dpy = np.column_stack([np.cross(R0[1], o), np.broadcast_to(-1000.0 * R0[1], o.shape)])
     # The normal in T's gel frame is R·m0 with m0 = R0ᵀ N0(p'); turning: R(ω × m0) = −R [m0]× ω.
     m0 = n @ R0
     J_n = np.zeros((len(r_d), 3, 6))
     for k in range(3):
         J_n[:, :, k] = np.cross(R[:, k], m0 @ R.T)   # R(e_k × m0) = (R e_k) × (R m0)
-    J_n += (dNdx @ B.T)[:, :, None] * dpx[:, None, :] + (dNdy @ B.T)[:, :, None] * dpy[:, None, :]
     return Linearization(r_d, r_n, J_d, J_n, len(points), int(ok.sum()))

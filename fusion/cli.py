@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 # name -> (module, one-line help); run as `vtloc bench NAME`.
 BENCHES: dict[str, tuple[str, str]] = {
     "tactile-real": ("vtloc.fusion.bench_tactile_real", "GelSight reconstruction on the 48 real ball presses (4-fold CV)"),
+    "tactile": ("vtloc.fusion.bench_tactile", "tactile alignment on simulated touches by patch class, paper vs improved"),
     "edges": ("vtloc.fusion.bench_edges", "edge-based object pose: the paper's method against the improved one"),
     "isam": ("vtloc.fusion.bench_isam", "estimator iSAM2 update time per keyframe at 100 and 1,000 keyframes"),
     "poe": ("vtloc.fusion.bench_poe", "POE std against the window of hand travel, paper's method vs improved"),
