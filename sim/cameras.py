@@ -1,9 +1,9 @@
 """Camera image synthesis for the synthetic world (DESIGN §7.2).
 
 Each rig camera renders a pinhole image of the scene and then gets what a real camera adds:
-- lens distortion (the wide camera): the pinhole image is rendered wider, with the same focal length,
-  and resampled with ``cv2.remap`` through the camera's OpenCV distortion model, so the output obeys
-  ``cv2.projectPoints(K, dist)`` exactly;
+- lens distortion (the wide camera): the pinhole image is rendered wider and supersampled, pre-filtered
+  to about one output pixel, and resampled with ``cv2.remap`` through the camera's OpenCV distortion
+  model, so the output obeys ``cv2.projectPoints(K, dist)``;
 - defocus blur closer than ``color_min_range_m``, growing like a thin lens's blur circle (∝ 1/d);
 - Gaussian sensor noise, then rounding to uint8;
 - for RGB-D cameras, depth noise, quantization to mm and invalid (0) pixels closer than
@@ -32,6 +32,8 @@ from .scene import CameraView
 log = logging.getLogger(__name__)
 
 BLUR_SIGMA_AT_HALF_RANGE_PX = 3.0   # defocus sigma when the scene is at half the usable colour range
+SUPERSAMPLE = 2                     # distorted cameras render their pinhole image at this scale …
+SUPERSAMPLE_SIGMA = 0.5             # … and pre-filter it with this sigma (output px) before the remap
 
 
 def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
@@ -94,18 +96,20 @@ class CameraSynth:
         self.distorted = bool(np.any(cam.dist_coeffs != 0))
         if self.distorted:
             rays = undistorted_rays(cam)
-            du, dv = cam.fx * rays[..., 0], cam.fy * rays[..., 1]
-            # A pinhole render with the same focal length, just large enough to cover every ray.
-            cx_r, cy_r = math.ceil(-du.min()) + 2, math.ceil(-dv.min()) + 2
-            w_r, h_r = cx_r + math.ceil(du.max()) + 3, cy_r + math.ceil(dv.max()) + 3
-            self.render_K = np.array([[cam.fx, 0.0, cx_r], [0.0, cam.fy, cy_r], [0.0, 0.0, 1.0]])
+            # A pinhole render at SUPERSAMPLE times the focal length, just large enough to cover every
+            # ray: resampling a point-sampled (aliased) image would move edges by up to half a source pixel.
+            ss = SUPERSAMPLE
+            du, dv = ss * cam.fx * rays[..., 0], ss * cam.fy * rays[..., 1]
+            cx_r, cy_r = math.ceil(-du.min()) + 2 * ss, math.ceil(-dv.min()) + 2 * ss
+            w_r, h_r = cx_r + math.ceil(du.max()) + 3 * ss, cy_r + math.ceil(dv.max()) + 3 * ss
+            self.render_K = np.array([[ss * cam.fx, 0.0, cx_r], [0.0, ss * cam.fy, cy_r], [0.0, 0.0, 1.0]])
             self.render_size = (w_r, h_r)
             self._map_x = (du + cx_r).astype(np.float32)
             self._map_y = (dv + cy_r).astype(np.float32)
         else:
             self.render_K = cam.K
             self.render_size = (cam.width, cam.height)
-        self.view = CameraView(visual_mesh, world_T_obj, table, texture, self.render_K, *self.render_size)
+        self.view = CameraView(cam.name, visual_mesh, world_T_obj, table, texture, self.render_K, *self.render_size)
 
     def _rng(self, stamp_ns: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, self.index, int(stamp_ns)])
@@ -128,6 +132,8 @@ class CameraSynth:
     def render(self, world_T_cam: np.ndarray, stamp_ns: int) -> CameraFrame:
         rgb, depth = self.view.render(world_T_cam)
         if self.distorted:
+            # Pre-filter the supersampled render to about one output pixel, then resample through the lens.
+            rgb = cv2.GaussianBlur(rgb, (0, 0), SUPERSAMPLE_SIGMA * SUPERSAMPLE)
             rgb = cv2.remap(rgb, self._map_x, self._map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             depth = cv2.remap(depth, self._map_x, self._map_y, cv2.INTER_NEAREST)
         rng = self._rng(stamp_ns)

@@ -78,6 +78,8 @@ class WristPlay:
 
     def apply(self, world_T_hand_fk: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
         """The true hand pose: FK composed with the play rotation about the wrist centre."""
+        if not np.any(rotvec):
+            return np.array(world_T_hand_fk, dtype=np.float64)   # no play: exactly FK, no round-off
         play = make_pose(rotvec_to_matrix(rotvec))
         return world_T_hand_fk @ self._wrist @ play @ self._hand_from_wrist
 

@@ -9,12 +9,15 @@ face's shade does not depend on the viewpoint. It is computed once per face and 
 FLAT shader, which is 4–10× faster on Mesa's CPU rasterizer than its per-pixel PBR shader with lights.
 
 Every camera gets its own scene copy and its own offscreen renderer: pyrender binds GPU buffers to one
-GL context, so one scene must not be drawn by two renderers.
+GL context, so one scene must not be drawn by two renderers. Renderers are pooled per camera slot and
+reused by later worlds, never deleted: pyrender's EGL ``delete()`` terminates the display that every
+other renderer in the process shares.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 
 import cv2
 import numpy as np
@@ -26,11 +29,25 @@ from .scenario import TableConfig
 
 log = logging.getLogger(__name__)
 
+_pool_lock = threading.Lock()
+_renderer_pool: dict[tuple[str, int, int], object] = {}
+
+
+def pooled_renderer(slot: str, width: int, height: int):
+    """The process's offscreen renderer for one camera slot and image size (created on first use)."""
+    key = (slot, int(width), int(height))
+    with _pool_lock:
+        if key not in _renderer_pool:
+            _renderer_pool[key] = render.pyrender().OffscreenRenderer(viewport_width=key[1], viewport_height=key[2])
+        return _renderer_pool[key]
+
 OBJECT_RGB = np.array([0.93, 0.93, 0.91])   # matte white paint (display values)
-AMBIENT = 0.5                               # every visible face is at least this bright: above the table
+# Every visible face is at least AMBIENT bright, far above the table, so silhouettes stay crisp and
+# unbiased in the wide camera's resampled image; the lights add shading that tells faces apart.
+AMBIENT = 0.7
 # Directional lights: (direction the light travels, in world; weight). Mostly from above, a little from
 # the sides so that the object's walls differ in shade.
-LIGHTS = (((0.0, 0.0, -1.0), 0.30), ((0.5, 0.3, -0.8), 0.15), ((-0.4, -0.5, -0.8), 0.10))
+LIGHTS = (((0.0, 0.0, -1.0), 0.20), ((0.5, 0.3, -0.8), 0.10), ((-0.4, -0.5, -0.8), 0.08))
 
 
 def table_texture(seed: int, size_px: int) -> np.ndarray:
@@ -95,7 +112,7 @@ def _object_mesh(pr, visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray):
 class CameraView:
     """One camera's own copy of the scene, its pinhole camera node and its offscreen renderer."""
 
-    def __init__(self, visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray, table: TableConfig,
+    def __init__(self, slot: str, visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray, table: TableConfig,
                  texture: np.ndarray, K: np.ndarray, width: int, height: int,
                  znear: float = 0.005, zfar: float = 5.0):
         pr = render.pyrender()
@@ -106,15 +123,17 @@ class CameraView:
         self.object_node = self.scene.add(_object_mesh(pr, visual_mesh, world_T_obj),
                                           pose=np.asarray(world_T_obj))
         self.camera_node = self.scene.add(render.intrinsics_camera(K, znear, zfar), pose=np.eye(4))
-        self.renderer = pr.OffscreenRenderer(viewport_width=self.width, viewport_height=self.height)
+        self.renderer = pooled_renderer(slot, self.width, self.height)
 
     def render(self, world_T_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """RGB uint8 and depth (m along the optical axis, 0 where empty) from ``world_T_cam`` (OpenCV)."""
+        if self.scene is None:
+            raise RuntimeError("CameraView.render after close()")
         self.scene.set_pose(self.camera_node, render.gl_pose(world_T_cam))
-        color, depth = self.renderer.render(self.scene, flags=self._flags)
+        with _pool_lock:
+            color, depth = self.renderer.render(self.scene, flags=self._flags)
         return np.ascontiguousarray(color[..., :3]), depth
 
     def close(self) -> None:
-        if self.renderer is not None:
-            self.renderer.delete()
-            self.renderer = None
+        """Drop the scene; its GPU buffers are freed when the pooled renderer next draws another scene."""
+        self.scene = None
