@@ -36,6 +36,7 @@ class EdgeImage:
     reason: str = ""
     gx: np.ndarray | None = None     # HxW float32 image gradient the edges came from (for sub-pixel refinement)
     gy: np.ndarray | None = None
+    grey: np.ndarray | None = None   # HxW float32 unblurred intensity (colour edges), for outline crossings
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -64,21 +65,74 @@ class EdgeImage:
         normals[ok] = g[ok] / norm[ok, None]
         samples = []
         for step in (-1.0, 0.0, 1.0):
-            q = (uv + step * normals).astype(np.float32)
-            gx = cv2.remap(self.gx, q[:, 0:1], q[:, 1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            gy = cv2.remap(self.gy, q[:, 0:1], q[:, 1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            samples.append(np.hypot(gx[:, 0], gy[:, 0]))
+            q = uv + step * normals
+            samples.append(np.hypot(_sample(self.gx, q[:, 0], q[:, 1]), _sample(self.gy, q[:, 0], q[:, 1])))
         m0, m1, m2 = (np.asarray(x, dtype=np.float64) for x in samples)
         denom = m0 - 2 * m1 + m2
         offset = np.where(denom < -1e-9, 0.5 * (m0 - m2) / np.where(denom < -1e-9, denom, -1.0), 0.0)
         offset = np.clip(offset, -0.5, 0.5)
+        if self.grey is not None:
+            outline, crossing = self._outline_crossings(uv, normals)
+            offset = np.where(outline, crossing, offset)
         return uv + offset[:, None] * normals, normals
+
+    def _outline_crossings(self, uv: np.ndarray, normals: np.ndarray, dark_level: float = 25.0,
+                           reach_px: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+        """Outline edges (dark background on one side) located at half their first intensity step.
+
+        Against the black background the outline is a step from background to the object's first
+        pixel; shading that keeps rising inside a curved object (limb darkening) pulls the gradient
+        peak inward by up to half a pixel, which biases depth for small objects. Half of the first
+        step, found on the bilinear profile along the normal, is unbiased for an aliased step.
+        Returns (is_outline N bool, offset along the normal N).
+        """
+        steps = np.arange(-reach_px, reach_px + 1e-9, 0.25)
+        q = uv[:, None, :] + steps[None, :, None] * normals[:, None, :]
+        prof = _sample(self.grey, q[..., 0], q[..., 1])
+        rows = np.arange(len(uv))
+        dark = prof[:, 0]
+        rises = prof - dark[:, None] > dark_level
+        outline = (dark < dark_level) & rises.any(axis=1)
+        first = np.argmax(rises, axis=1)
+
+        def value_at(s_px):   # the profile, linearly interpolated at offsets s_px (N,)
+            x = np.clip((s_px - steps[0]) / 0.25, 0, len(steps) - 1.001)
+            i = x.astype(int)
+            return prof[rows, i] * (1 - (x - i)) + prof[rows, i + 1] * (x - i)
+
+        def crossing_of(level):
+            k = np.clip(np.argmax(prof >= level[:, None], axis=1), 1, len(steps) - 1)
+            p0, p1 = prof[rows, k - 1], prof[rows, k]
+            frac = np.where(p1 > p0, (level - p0) / np.maximum(p1 - p0, 1e-9), 0.0)
+            return steps[k - 1] + np.clip(frac, 0.0, 1.0) * 0.25
+
+        # The first object pixel's centre lies half a pixel past the outline: iterate level ↔ crossing.
+        crossing = crossing_of(dark + 0.5 * (value_at(steps[first] + 0.5) - dark))
+        for _ in range(2):
+            crossing = crossing_of(dark + 0.5 * (value_at(crossing + 0.5) - dark))
+        outline &= np.abs(crossing) <= reach_px - 1.0
+        return outline, crossing
 
     @classmethod
     def invalid(cls, shape: tuple[int, int], source: str, reason: str) -> EdgeImage:
         h, w = tuple(shape[:2]) if len(shape) >= 2 and min(shape[:2]) > 0 else (1, 1)
         log.warning("edge image invalid (%s): %s", source, reason)
         return cls(np.zeros((h, w), bool), np.zeros((h, w), np.float32), source, False, reason)
+
+
+def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a float32 image at arrays x, y (any shape).
+
+    The points are laid out as rows of 16 and remapped in blocks, since OpenCV's remap takes maps of
+    fewer than 32767 rows.
+    """
+    shape, n = x.shape, x.size
+    pad = (-n) % 16
+    xf = np.concatenate([x.reshape(-1), np.zeros(pad)]).astype(np.float32).reshape(-1, 16)
+    yf = np.concatenate([y.reshape(-1), np.zeros(pad)]).astype(np.float32).reshape(-1, 16)
+    blocks = [cv2.remap(img, xf[i:i + 30000], yf[i:i + 30000], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+              for i in range(0, len(xf), 30000)]
+    return np.concatenate(blocks).reshape(-1)[:n].astype(np.float64).reshape(shape)
 
 
 def _line_angle(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
@@ -103,7 +157,8 @@ def color_edges(rgb: np.ndarray, low: float = 40.0, high: float = 100.0,
     mask = cv2.Canny(blurred, low, high, L2gradient=True) > 0
     gx = cv2.Sobel(blurred, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(blurred, cv2.CV_32F, 0, 1, ksize=3)
-    return _checked(EdgeImage(mask, _line_angle(gx, gy), "color", gx=gx, gy=gy))
+    return _checked(EdgeImage(mask, _line_angle(gx, gy), "color", gx=gx, gy=gy,
+                              grey=grey.astype(np.float32)))
 
 
 def depth_edges(depth_m: np.ndarray, min_jump_m: float = 0.005, rel_jump: float = 0.02,

@@ -1,17 +1,27 @@
 """Edge-based object pose, vtloc's improved form (DESIGN §5.3): model edges against a distance tensor.
 
-For each visible model edge sample the residual is the observed-edge distance read (bilinearly) from the
-orientation-binned distance tensor at the sample's projection, for the sample's projected orientation.
-The Jacobian is analytic, J = ∇D · ∂u/∂ξ: the tensor's spatial gradient times the pinhole projection
-derivative under a right perturbation cam_T_obj · Exp(ξ), ξ = [ω, v]:
-    ∂p_cam/∂ξ = [−R [p_obj]×, R],   ∂u/∂p_cam = [[fx/z, 0, −fx x/z²], [0, fy/z, −fy y/z²]]
-(the point interaction matrix, expressed for a body-frame twist). The orientation is held fixed within a
-step. Levenberg-Marquardt with step acceptance minimizes a Huber loss, starting from the coarse poses
-(θ and θ + π) or from a prior. Visibility is refreshed from a depth buffer every few iterations.
+Two stages, both Levenberg-Marquardt with step acceptance, over a right perturbation cam_T_obj·Exp(ξ),
+ξ = [ω, v]:
+1. Basin stage: for each visible model edge sample the residual is the observed-edge distance read
+   (bilinearly) from the orientation-binned, truncated distance tensor at the sample's projection, for its
+   projected orientation, under a Huber loss. The Jacobian is analytic, J = ∇D · ∂u/∂ξ, the tensor's
+   spatial gradient times the pinhole projection derivative
+       ∂p_cam/∂ξ = [−R [p_obj]×, R],   ∂u/∂p_cam = [[fx/z, 0, −fx x/z²], [0, fy/z, −fy y/z²]]
+   (the point interaction matrix, written for a body-frame twist); orientation is held fixed in a step.
+   It starts from the coarse poses (θ and θ + π are screened briefly, the better one continues) or a prior.
+2. Finish: a signed point-to-line residual against the nearest same-orientation sub-pixel edge point,
+   re-associated every iteration. The tensor lives on the pixel grid, and Canny marks one side of a
+   step, so stage 1 alone is biased by up to half a pixel; this removes it.
+Samples on the outline weigh 1, crease samples ``crease_weight``: on a white object against black the
+outline always shows, a crease only where the lighting makes its faces differ. Visibility (facing plus a
+splatted depth buffer) is refreshed every few iterations when the pose has moved. Optionally the table
+normal from kinematics is a soft prior on the object's tilt (the paper's guess assumes the object lies
+flat; an outline alone pins tilt weakly).
 
-Covariance: σ̂²(JᵀJ)⁻¹ over the inliers, inflated because neighbouring samples see correlated pixels,
-with eigenvalues floored in a unit-scaled space. Depth along the optical axis comes out weakest because
-the fit makes it so; nothing here strengthens it.
+Covariance: σ̂²(JᵀWJ)⁻¹ from the finish residuals, inflated by the number of samples per correlation
+length along an edge (systematic edge-location errors are correlated over tens of pixels; the length is
+calibrated so that the bench's NEES is consistent), plus the prior's information, eigenvalues floored.
+Depth along the optical axis comes out weakest because the fit makes it so; nothing here strengthens it.
 """
 
 from __future__ import annotations
@@ -34,8 +44,8 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ImprovedSettings:
-    n_bins: int = 8
-    truncate_px: float = 20.0
+    n_bins: int = 6
+    truncate_px: float = 15.0
     orientation_penalty_px: float = 4.0
     huber_px: float = 2.0
     inlier_px: float = 3.0
@@ -48,16 +58,16 @@ class ImprovedSettings:
     max_samples: int = 300            # per view, evenly thinned beyond this
     min_inlier_fraction: float = 0.5
     min_samples: int = 30
-    step_tol_rad: float = 2e-5         # convergence: a step below these, or a relative decrease below cost_tol
+    step_tol_rad: float = 2e-5        # converged: a step below these, or a relative decrease < cost_tol
     step_tol_m: float = 2e-6
     cost_tol: float = 1e-3
     finish_iterations: int = 10
     crease_weight: float = 0.3        # creases may not show (lighting); the outline always does
     finish_huber_px: float = 1.0
     finish_gate_px: float = 3.0
-    finish_prior_px: float = 2.0      # the same in the finish
+    finish_prior_px: float = 2.0      # the same in the finish, whose residuals are smaller
     up_prior_px: float = 5.0          # a tilt of one up-prior sigma weighs like this residual (px)
-    correlation_px: float = 20.0       # residual correlation length along an edge
+    correlation_px: float = 5.0       # residual correlation length along an edge (bench-calibrated)
     floor_rot_rad: float = 2e-4       # covariance eigenvalue floors (std), applied in a unit-scaled space
     floor_trans_m: float = 5e-5
 
@@ -67,10 +77,11 @@ class EdgeSolve:
     """A solve's measurement plus what ``bench speed`` and diagnostics need."""
 
     pose: CamPose
-    solve_ms: float
+    solve_ms: float                   # wall clock
     iterations: int
     renders: int
     candidate_costs: list[float] = field(default_factory=list)
+    solve_cpu_ms: float = float("nan")   # this process's CPU time: robust to a machine shared with others
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
@@ -350,10 +361,11 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     the paper's guess assumes exactly that, and it pins the tilts an outline alone leaves weak. The
     covariance then includes that prior's information.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
 
     def done(pose, iterations=0, renders=0, costs=()):
-        return EdgeSolve(pose, (time.perf_counter() - t0) * 1e3, iterations, renders, list(costs))
+        return EdgeSolve(pose, (time.perf_counter() - t0) * 1e3, iterations, renders, list(costs),
+                         (time.process_time() - c0) * 1e3)
 
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):

@@ -146,11 +146,12 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, depth_m: np.ndar
           up_cam=(0.0, 0.0, -1.0), default_depth_m: float | None = None,
           settings: PaperSettings = PaperSettings(), stamp_ns: int = 0, camera_id: str = "rgbd") -> EdgeSolve:
     """The paper's sparse-then-dense edge alignment from the coarse guess."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     K = np.asarray(K, dtype=np.float64)
 
     def done(pose, renders=0, costs=()):
-        return EdgeSolve(pose, (time.perf_counter() - t0) * 1e3, 0, renders, list(costs))
+        return EdgeSolve(pose, (time.perf_counter() - t0) * 1e3, 0, renders, list(costs),
+                         (time.process_time() - c0) * 1e3)
 
     def invalid(reason):
         log.info("edge pose (paper) failed: %s", reason)

@@ -4,11 +4,15 @@ Seeded trials on the six procedural objects: the RGB-D camera looks down at the 
 tilted up to 10°, at the object placed with a random yaw and offset. The image is a shaded white render on
 black with sensor noise; the depth, where the camera has one (beyond its minimum range), is the rendered
 depth with noise. Both forms start from the coarse step; the table normal in the camera frame (from
-kinematics) is known up to a wrist-play error. Errors are taken modulo the object's declared symmetry.
+kinematics) is known up to a wrist-play error (0.3° per axis); the improved form uses it as a soft prior
+with σ = 0.5° (``up_sigma_deg``). Errors are taken modulo the object's declared symmetry, about the
+mesh's bounding-box centre.
 
 JSON per method: median_lateral_mm, median_depth_mm, median_rot_deg, success_rate (< 5 mm and < 3°),
-median_ms, nees_median (6-DoF NEES; ≈ 6 when the covariance is consistent), plus the per-solve times so
-``bench speed`` can form ratios.
+median_ms (wall clock), median_cpu_ms (process CPU time: on a machine shared with other jobs the wall
+clock overstates the solve), nees_median (6-DoF NEES; ≈ 6 when the covariance is consistent), plus the
+per-solve times (``solve_ms``, ``solve_cpu_ms``) so ``bench speed`` can form ratios. The solve time
+starts from the edge image (edge detection, common to both forms, is not in it).
 """
 
 from __future__ import annotations
@@ -110,7 +114,7 @@ def pose_errors(cam_T_est: np.ndarray, cam_T_true: np.ndarray, cov: np.ndarray |
 
 
 def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, methods=("improved", "paper"),
-              range_m=(0.20, 0.40), progress: bool = True, up_sigma_deg: float | None = 1.0) -> dict:
+              range_m=(0.20, 0.40), progress: bool = True, up_sigma_deg: float | None = 0.5) -> dict:
     """Run the seeded trials; returns {"methods": {name: summary}, "trials": [...]}."""
     from tqdm import tqdm
 
@@ -140,7 +144,7 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
             else:
                 res = edges_paper.solve(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam)
             row = {"object": name, "trial": k, "method": method, "range_m": trial.range_m,
-                   "solve_ms": res.solve_ms, "converged": res.pose.converged, "reason": res.pose.reason,
+                   "solve_ms": res.solve_ms, "solve_cpu_ms": res.solve_cpu_ms, "converged": res.pose.converged, "reason": res.pose.reason,
                    "renders": res.renders}
             if res.pose.converged:
                 row.update(pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, symmetry, centre))
@@ -168,8 +172,10 @@ def summarize(rows: list[dict]) -> dict:
         "median_rot_deg": med("rot_rad", 180.0 / np.pi),
         "success_rate": float(np.mean(success)) if rows else float("nan"),
         "median_ms": float(np.median([r["solve_ms"] for r in rows])) if rows else float("nan"),
+        "median_cpu_ms": float(np.median([r.get("solve_cpu_ms", np.nan) for r in rows])) if rows else float("nan"),
         "nees_median": med("nees"),
         "solve_ms": [r["solve_ms"] for r in rows],
+        "solve_cpu_ms": [r.get("solve_cpu_ms", float("nan")) for r in rows],
     }
 
 
@@ -185,9 +191,11 @@ def run(args: argparse.Namespace) -> int:
     from vtloc.fusion.report_io import markdown_table, write_json
 
     result = run_bench(tuple(args.objects), args.trials, args.seed, tuple(args.methods))
-    headers = ["method", "trials", "lateral mm", "depth mm", "rot °", "success", "median ms", "NEES median"]
+    headers = ["method", "trials", "lateral mm", "depth mm", "rot °", "success", "median ms", "median CPU ms",
+               "NEES median"]
     rows = [[m, s["trials"], s["median_lateral_mm"], s["median_depth_mm"], s["median_rot_deg"],
-             s["success_rate"], s["median_ms"], s["nees_median"]] for m, s in result["methods"].items()]
+             s["success_rate"], s["median_ms"], s["median_cpu_ms"], s["nees_median"]]
+            for m, s in result["methods"].items()]
     print(markdown_table(headers, rows))
     per_object = []
     for m in args.methods:

@@ -115,3 +115,16 @@ def test_distance_tensor_reads_distance_gradient_and_nearest_edge():
     np.testing.assert_allclose(q[:, 0], [80.0, 80.0], atol=1e-9)
     np.testing.assert_allclose(np.abs(n[:, 0]), [1.0, 1.0], atol=1e-6)
     assert not t.nearest_edges(uv[2:], np.array([np.pi / 2]), max_px=6.0)[2][0]
+
+
+def test_outline_of_a_shaded_curved_object_is_not_pulled_inward():
+    # Background 0, then a limb-darkened ramp (60, 100, 140, 180, 200...) starting at column 60: the
+    # gradient peak sits inside, but the outline is the step between columns 59 and 60 (u = 59.5).
+    img = np.zeros((60, 160), np.float64)
+    img[:, 60:] = 200.0
+    img[:, 60:64] = [60.0, 100.0, 140.0, 180.0]
+    rgb = np.repeat(img[..., None], 3, axis=2).astype(np.uint8)
+    pts, _ = color_edges(rgb).subpixel_points()
+    rows = (pts[:, 1] > 10) & (pts[:, 1] < 50) & (np.abs(pts[:, 0] - 60) < 3)
+    assert rows.sum() > 20
+    assert abs(np.median(pts[rows, 0]) - 59.5) < 0.15
