@@ -51,6 +51,7 @@ class AlignSettings:
     min_hit_fraction: float = 0.6             # of the mask that the mesh must cover at the estimate
     prune_ratio: float = 3.0                  # starts this much worse than the best after levels[0] stop
     tie_ratio: float = 1.5
+    tie_abs_mm2: float = 1e-4                 # costs this close are equal fits at the noise floor ((0.01 mm)²)
     max_candidates: int = 5
     max_points: int = 2000                    # contact points per level (even stride) in the solve
 
@@ -185,7 +186,7 @@ class Aligner:
         for i, (model, lv, n_it) in enumerate(zip(models, st.levels, st.iterations)):
             res = self.solve(model, T, lv, n_it)
             T = res.T
-            if i == 0 and best_cost is not None and res.cost > st.prune_ratio * best_cost + 1e-9:
+            if i == 0 and best_cost is not None and res.cost > max(st.prune_ratio * best_cost, best_cost + st.tie_abs_mm2):
                 return None
         if res is None or res.problem is None:
             return res
@@ -241,7 +242,7 @@ def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfi
         if not results:
             return no_contact(stamp_ns, "alignment failed: the mesh does not cover the contact from any start")
         ranked = rank_candidates([r.T for r in results], [r.cost for r in results], prior,
-                                 tie_ratio=st.tie_ratio, max_candidates=st.max_candidates)
+                                 tie_ratio=st.tie_ratio, tie_abs=st.tie_abs_mm2, max_candidates=st.max_candidates)
         best = next(r for r in results if r.T is ranked[0][0])
         if st.final_level is not None and st.final_level not in st.levels:
             # The leading candidate, once more at full detail with a map rendered at its own pose.

@@ -65,7 +65,9 @@ def masked_ncc(image: np.ndarray, template: np.ndarray, mask: np.ndarray) -> np.
 def shift_peaks(model: HeightModel, maps: TouchMaps, margin_mm: float,
                 max_peaks: int = 6, min_score: float = 0.3, score_window: float = 0.25,
                 nms_mm: float = 0.6) -> list[ShiftPeak]:
-    """In-plane shifts of the model's pose at which the mesh's relief matches the measured one, best first.
+    """In-plane shifts of the model's pose at which the mesh's relief matches the measured one.
+
+    Peaks within ``score_window`` of the best are returned nearest the prior first, up to ``max_peaks``.
 
     Matches surface slopes (from the normals), which distance and tilt errors barely change. Always
     includes the zero shift (the prior itself); returns only it when the patch has no relief.
@@ -92,7 +94,8 @@ def shift_peaks(model: HeightModel, maps: TouchMaps, margin_mm: float,
     nms = max(1, round(nms_mm / p))
     is_peak = (score == maximum_filter(score, size=2 * nms + 1)) & (score >= max(min_score, best - score_window))
     bs, as_ = np.nonzero(is_peak)
-    order = np.argsort(-score[bs, as_])
+    # Near-equal peaks (repetitive texture) are all plausible: keep those nearest the prior.
+    order = np.argsort(np.hypot(as_ - Mu, bs - Mv))
     peaks = [zero]
     for k in order[:max_peaks]:
         # Template pixel x matches image pixel x + d; the object must move by −d to line up.
@@ -111,17 +114,18 @@ def translate_in_gel(gel_T_obj: np.ndarray, shift_mm: np.ndarray) -> np.ndarray:
 
 
 def rank_candidates(poses: list[np.ndarray], costs: list[float], prior: np.ndarray, *, tie_ratio: float = 1.5,
-                    max_candidates: int = 5, same_mm: float = 0.25, same_deg: float = 0.5
+                    tie_abs: float = 1e-4, max_candidates: int = 5, same_mm: float = 0.25, same_deg: float = 0.5
                     ) -> list[tuple[np.ndarray, float]]:
-    """Distinct minima, the best first. Minima within ``tie_ratio`` of the best cost are equally good fits
-    (repetitive texture); among those the one nearest the prior leads. Worse minima are dropped."""
+    """Distinct minima, the best first. Minima within ``tie_ratio`` of the best cost, or ``tie_abs`` above
+    it (fits at the noise floor differ by noise alone), are equally good fits (repetitive texture); among
+    those the one nearest the prior leads. Worse minima are dropped."""
     from .poses import pose_error
 
     items = sorted(zip(poses, costs), key=lambda pc: pc[1])
     if not items:
         return []
     best = items[0][1]
-    ties = [pc for pc in items if pc[1] <= tie_ratio * best + 1e-12]
+    ties = [pc for pc in items if pc[1] <= max(tie_ratio * best, best + tie_abs)]
     distinct: list[tuple[np.ndarray, float]] = []
     for T, c in ties:
         if all(not _same(T, U, same_mm, same_deg, pose_error) for U, _ in distinct):

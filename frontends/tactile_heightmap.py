@@ -13,8 +13,8 @@ p' = T0 · T⁻¹ · p, and compared with the reference surface q at p'’s (x, 
   the geometry does not hold. Translation information comes from the depth term alone.
 
 Jacobians are for GTSAM's right perturbation T·Exp(ξ), ξ = [ω (rad), v (m)]. With o = T⁻¹p (obj frame,
-mm), dp' = −R0 (ω × o + 1000 v), so dr_d = −[(o × m)ᵀ, 1000 mᵀ] ξ with m = R0ᵀ n; the normal turns with
-the object and slides along the reference normal field's gradient.
+mm), dp' = −R0 (ω × o + 1000 v), so dr_d = −[(o × m)ᵀ, 1000 mᵀ] ξ with m = R0ᵀ n (exact at r_d = 0, the
+point-to-plane approximation elsewhere); the normal's Jacobian is R(ω × m0), m0 = R0ᵀ N0(p').
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ class Linearization:
     J_n: np.ndarray | None   # N×3×6
     n_mask: int              # contact pixels
     n_hit: int               # of those, how many the model covers
+    used: np.ndarray | None = None   # bool per input point: which rows the residuals hold
 
     @property
     def hit_fraction(self) -> float:
@@ -50,9 +51,8 @@ class HeightModel:
         self.z = np.asarray(z_mm, dtype=np.float64)
         self.N = np.asarray(normals, dtype=np.float64)
         self.hit = np.asarray(hit, dtype=bool)
-        dNdy, dNdx = np.gradient(self.N, view.pixmm, axis=(0, 1))
-        # One stack of every channel that is interpolated: z, N, ∂N/∂x, ∂N/∂y.
-        self._stack = np.nan_to_num(np.concatenate([self.z[..., None], self.N, dNdx, dNdy], axis=-1))
+        # One stack of every channel that is interpolated: z and N.
+        self._stack = np.nan_to_num(np.concatenate([self.z[..., None], self.N], axis=-1))
 
     @classmethod
     def render(cls, renderer: GelRenderer, T0: np.ndarray, view: GelView) -> HeightModel:
@@ -77,7 +77,7 @@ class HeightModel:
         return HeightModel(self.T0, GelView(w, h, 2 * v.pixmm, cx, cy), z, N, hit)
 
     def sample(self, x: np.ndarray, y: np.ndarray):
-        """Bilinear z, N, ∂N/∂x, ∂N/∂y at gel (x, y) mm, and where all four neighbours are on the mesh."""
+        """Bilinear z and N at gel (x, y) mm, and where all four neighbours are on the mesh."""
         v = self.view
         fu = (x - v.cx_mm) / v.pixmm + (v.width - 1) / 2
         fv = (y - v.cy_mm) / v.pixmm + (v.height - 1) / 2
@@ -92,7 +92,7 @@ class HeightModel:
         ok = inside & hit[v0, u0] & hit[v0, u0 + 1] & hit[v0 + 1, u0] & hit[v0 + 1, u0 + 1]
         N = out[:, 1:4]
         N /= np.maximum(np.linalg.norm(N, axis=-1, keepdims=True), 1e-12)
-        return out[:, 0], N, out[:, 4:7], out[:, 7:10], ok
+        return out[:, 0], N, ok
 
 
 def measured_points(maps: TouchMaps, max_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -117,14 +117,14 @@ def linearize(model: HeightModel, T: np.ndarray, points: np.ndarray, normals_mea
     R0, t0_mm = model.T0[:3, :3], model.T0[:3, 3] * 1000.0
     o = (points - t_mm) @ R                      # Tᵀ p: the points in the obj frame (mm)
     p_ref = o @ R0.T + t0_mm                     # T0 · o
-    z, n, dNdx, dNdy, ok = model.sample(p_ref[:, 0], p_ref[:, 1])
-    o, p_ref, z, n, dNdx, dNdy = o[ok], p_ref[ok], z[ok], n[ok], dNdx[ok], dNdy[ok]
+    z, n, ok = model.sample(p_ref[:, 0], p_ref[:, 1])
+    o, p_ref, z, n = o[ok], p_ref[ok], z[ok], n[ok]
     r_d = n[:, 2] * (p_ref[:, 2] - z)            # n · (p' − q); q shares p'’s x, y
     B = R @ R0.T
     N_model = n @ B.T
     r_n = N_model - normals_meas[ok]
     if not jacobians:
-        return Linearization(r_d, r_n, None, None, len(points), int(ok.sum()))
+        return Linearization(r_d, r_n, None, None, len(points), int(ok.sum()), ok)
     m = n @ R0                                   # R0ᵀ n
     J_d = -np.column_stack([np.cross(o, m), 1000.0 * m])
     # The normal in T's gel frame is R·m0 with m0 = R0ᵀ N0(p'); turning: R(ω × m0) = −R [m0]× ω.
@@ -132,4 +132,4 @@ def linearize(model: HeightModel, T: np.ndarray, points: np.ndarray, normals_mea
     J_n = np.zeros((len(r_d), 3, 6))
     for k in range(3):
         J_n[:, :, k] = np.cross(R[:, k], m0 @ R.T)   # R(e_k × m0) = (R e_k) × (R m0)
-    return Linearization(r_d, r_n, J_d, J_n, len(points), int(ok.sum()))
+    return Linearization(r_d, r_n, J_d, J_n, len(points), int(ok.sum()), ok)
