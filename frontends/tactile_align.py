@@ -41,7 +41,7 @@ class AlignSettings:
     search_margin_mm: float = 6.0
     max_peaks: int = 5
     model_margin_mm: float = 1.5              # reference map beyond the contact (plus the search margin)
-    crop_margin_mm: float = 3.0               # the mesh kept around the contact for rendering
+    crop_margin_mm: float = 0.5               # mesh kept beyond the reference maps' window
     huber_sigmas: float = 3.0
     depth_sigma_floor_mm: float = 0.003
     normal_sigma_floor: float = 0.01
@@ -226,7 +226,7 @@ def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfi
         return no_contact(stamp_ns, f"no contact: the mask vanishes at pyramid level {st.levels[0]}")
     search_mm = st.search_margin_mm if st.search else 0.0
     try:
-        wide = aligner.renderer_near(prior, search_mm + st.crop_margin_mm)
+        wide = aligner.renderer_near(prior, search_mm + st.model_margin_mm + st.crop_margin_mm)
         models = aligner.models(wide, prior, search_mm + st.model_margin_mm)
         starts = [prior]
         if st.search:

@@ -126,10 +126,17 @@ def linearize(model: HeightModel, T: np.ndarray, points: np.ndarray, normals_mea
     if not jacobians:
         return Linearization(r_d, r_n, None, None, len(points), int(ok.sum()), ok)
     m = n @ R0                                   # R0ᵀ n
-    J_d = -np.column_stack([np.cross(o, m), 1000.0 * m])
+    J_d = -np.column_stack([_cross(o, m), 1000.0 * m])
     # The normal in T's gel frame is R·m0 with m0 = R0ᵀ N0(p'); turning: R(ω × m0) = −R [m0]× ω.
     m0 = n @ R0
     J_n = np.zeros((len(r_d), 3, 6))
     for k in range(3):
-        J_n[:, :, k] = np.cross(R[:, k], m0 @ R.T)   # R(e_k × m0) = (R e_k) × (R m0)
+        J_n[:, :, k] = _cross(np.broadcast_to(R[:, k], m0.shape), m0 @ R.T)   # R(e_k × m0) = (R e_k) × (R m0)
     return Linearization(r_d, r_n, J_d, J_n, len(points), int(ok.sum()), ok)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b for N×3 arrays (np.cross's axis handling costs more than the arithmetic here)."""
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])

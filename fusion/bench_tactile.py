@@ -151,6 +151,8 @@ def run(args: argparse.Namespace) -> int:
         mesh = make_patch(kind, seed=args.seed + 1)
         results[cls] = {}
         for method, fn, n in (("improved", align, args.trials), ("paper", paper_fn, args.paper_trials)):
+            if n <= 0:
+                continue
             rng = np.random.default_rng([args.seed, list(CLASSES).index(cls)])
             trials = [run_trial(fn, kind, mesh, gel_cfg, rng, args)
                       for _ in tqdm(range(n), desc=f"{cls}/{method}", file=sys.stderr, leave=False)]
