@@ -32,6 +32,9 @@ log = logging.getLogger(__name__)
 DEFAULT_CALIBRATION = Path(__file__).parent / "data" / "gelsight_default_calibration.npz"
 FORMAT_VERSION = 1
 METHODS = ("mlp", "lut")
+# Slopes are predicted as angles; an extrapolating model may approach 90°, whose tangent explodes into a
+# spike of centimetres after integration. The calibration ball's steepest trained slope is ~70°.
+MAX_SLOPE_ANGLE_RAD = np.deg2rad(75.0)
 
 
 @dataclass
@@ -97,6 +100,7 @@ class GelCalibration:
         delta = self.delta_rgb(image, background)
         rows, cols = np.mgrid[0:self.height, 0:self.width]
         ang = self.angles(delta.reshape(-1, 3), rows.ravel(), cols.ravel()).reshape(self.height, self.width, 2)
+        ang = np.clip(ang, -MAX_SLOPE_ANGLE_RAD, MAX_SLOPE_ANGLE_RAD)
         return np.tan(ang[..., 0]), np.tan(ang[..., 1])
 
     def save(self, path: str | Path) -> None:

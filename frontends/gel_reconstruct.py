@@ -98,7 +98,8 @@ def contact_mask(depth_mm: np.ndarray, min_depth_mm: float = 0.03, peak_fraction
 
     The gel's skirt around a contact slopes down from the contact edge, so a low threshold takes the
     skirt in; 0.3 of the peak matched the simulated contact best (IoU 0.8–0.9 on balls and a punch)."""
-    peak = float(depth_mm.max())
+    # The peak of the map opened over 5×5 px: a few-pixel spike must not set the threshold.
+    peak = float(cv2.morphologyEx(depth_mm.astype(np.float32), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8)).max())
     if peak < min_depth_mm:
         return np.zeros(depth_mm.shape, bool)
     raw = (depth_mm > max(min_depth_mm, peak_fraction * peak)).astype(np.uint8)

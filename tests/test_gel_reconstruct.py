@@ -108,3 +108,23 @@ def test_bad_input_gives_an_invalid_result_with_a_reason(sim, calib):
     _assert_invalid(reconstruct(small, small, calib, CFG.pixmm), "frame size", "320x240")
     _assert_invalid(reconstruct(bg, bg[:, :600], calib, CFG.pixmm), "background")
     _assert_invalid(reconstruct(bg.astype(np.float32), bg, calib, CFG.pixmm), "uint8")
+
+
+def test_contact_mask_ignores_a_spike_and_fills_holes():
+    from vtloc.frontends.gel_reconstruct import contact_mask
+
+    v, u = np.mgrid[0:200, 0:300]
+    disc = (u - 150) ** 2 + (v - 100) ** 2 < 40**2
+    depth = np.where(disc, 0.5, 0.0).astype(np.float32)
+    depth[100, 150] = 0.0              # a one-pixel hole
+    depth[10:12, 10:12] = 10.0         # a 2 px spike, e.g. from an extrapolated slope
+    mask = contact_mask(depth)
+    assert np.array_equal(mask, disc)
+
+
+def test_slopes_stay_bounded_on_nonsense_colours(calib):
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    bg = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    gx, gy = calib.gradients(img, bg)
+    assert np.all(np.isfinite(gx)) and max(np.abs(gx).max(), np.abs(gy).max()) <= np.tan(np.deg2rad(75)) + 1e-4
