@@ -60,6 +60,32 @@ def uniformity(theta: np.ndarray, bins: int) -> float:
     return float(-(p * np.log(p)).sum() / np.log(bins))
 
 
+def uniformity_from_counts(hist: np.ndarray) -> float:
+    """``uniformity`` from an angle histogram's counts."""
+    total = hist.sum()
+    if total <= 0:
+        return 0.0
+    p = hist[hist > 0] / total
+    return float(-(p * np.log(p)).sum() / np.log(len(hist)))
+
+
+class AngleHistograms:
+    """θ histograms of any axis-aligned box in O(bins), from one integral image per angle bin."""
+
+    def __init__(self, theta: np.ndarray, counted: np.ndarray, bins: int):
+        idx = np.clip(((theta + np.pi) / (2 * np.pi) * bins).astype(int), 0, bins - 1)
+        onehot = (idx[..., None] == np.arange(bins)) & counted[..., None]
+        self.integral = np.zeros((theta.shape[0] + 1, theta.shape[1] + 1, bins), np.int64)
+        self.integral[1:, 1:] = onehot.cumsum(axis=0).cumsum(axis=1)
+
+    def box(self, u0: int, v0: int, u1: int, v1: int) -> np.ndarray:
+        """Counts per bin over rows v0..v1-1 and columns u0..u1-1 (clipped to the image)."""
+        h, w = self.integral.shape[0] - 1, self.integral.shape[1] - 1
+        u0, u1, v0, v1 = max(u0, 0), min(u1, w), max(v0, 0), min(v1, h)
+        s = self.integral
+        return s[v1, u1] - s[v0, u1] - s[v1, u0] + s[v0, u0]
+
+
 def equalized_magnitude(flow: np.ndarray) -> np.ndarray:
     """d = d_x² + d_y², normalized to [0, 255] and histogram-equalized, as float in [0, 1]."""
     d = flow[..., 0].astype(np.float64) ** 2 + flow[..., 1].astype(np.float64) ** 2
@@ -118,9 +144,10 @@ def paper_poe_from_flow(flow: np.ndarray, config: PaperPOEConfig = PaperPOEConfi
     moving = mag >= config.min_flow_px
     d = equalized_magnitude(flow)
     tile, bins = config.tile_px, config.angle_bins
+    hists = AngleHistograms(theta, moving, bins)
     origins = tile_origins(h, w, tile, config.stride_px)
     kept = [(u, v) for u, v in origins
-            if uniformity(theta[v:v + tile, u:u + tile][moving[v:v + tile, u:u + tile]], bins) >= config.min_uniformity]
+            if uniformity_from_counts(hists.box(u, v, u + tile, v + tile)) >= config.min_uniformity]
     if not kept:                          # tracking is bad: the paper adds one random tile
         kept = [origins[int(rng.integers(len(origins)))]]
 
@@ -143,8 +170,7 @@ def paper_poe_from_flow(flow: np.ndarray, config: PaperPOEConfig = PaperPOEConfi
     scores = []
     for cu, cv in candidates:
         u0, v0 = int(max(cu - half, 0)), int(max(cv - half, 0))
-        win = (slice(v0, v0 + tile), slice(u0, u0 + tile))
-        scores.append(uniformity(theta[win][moving[win]], bins))
+        scores.append(uniformity_from_counts(hists.box(u0, v0, u0 + tile, v0 + tile)))
     poe = candidates[int(np.argmax(scores))]
     floor = (tile / 4.0) ** 2
     spread = np.cov(candidates.T) if len(candidates) > 1 else np.zeros((2, 2))

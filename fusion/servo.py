@@ -6,8 +6,9 @@ camera turns its frames into POEs and, with the goal's pixel in the same frames,
 correction (``frontends.servo_correction``); the cameras are combined by their covariances.
 
 - ``method="paper"``: Algorithm 1 on every consecutive pair, the corrections averaged over the window;
-- ``method="improved"``: one derotated POE per camera over the whole window, chained through short
-  segments (``frontends.poe_windows.improved_window``).
+- ``method="improved"``: one derotated POE per camera over the whole window: the line fitted through
+  the chained camera centres (``frontends.poe_windows.improved_line``), seen from the window's middle
+  frame, with that frame's own play offset from the line removed from the correction.
 
 The goal's pixel comes from a ``TargetObserver``. ``OracleTarget`` stands in for a detector: it projects
 the point where the camera must be when the hand touches the target through the camera's *true* pose, so

@@ -5,7 +5,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vtloc.frontends.poe_improved import estimate_poe_improved, pair_motion
-from vtloc.frontends.poe_paper import PaperPOEConfig, estimate_poe_paper, fit_paraboloid, uniformity
+from vtloc.frontends.poe_paper import (
+    AngleHistograms,
+    PaperPOEConfig,
+    estimate_poe_paper,
+    fit_paraboloid,
+    uniformity,
+    uniformity_from_counts,
+)
 from vtloc.frontends.poe_synthetic import PlanarScene, relative_rotation, true_poe_px
 from vtloc.frontends.poses import look_at
 
@@ -75,3 +82,10 @@ def test_paraboloid_minimum_and_uniformity():
     rng = np.random.default_rng(0)
     assert uniformity(rng.uniform(-np.pi, np.pi, 5000), 8) > 0.99
     assert uniformity(np.full(100, 0.3), 8) == pytest.approx(0.0)
+    # the integral-image histograms agree with direct ones on any box, clipped at the border
+    theta = rng.uniform(-np.pi, np.pi, (50, 60))
+    counted = rng.random((50, 60)) > 0.3
+    hists = AngleHistograms(theta, counted, 8)
+    for u0, v0, u1, v1 in [(0, 0, 20, 20), (10, 5, 60, 50), (55, 45, 70, 70)]:
+        direct = uniformity(theta[v0:v1, u0:u1][counted[v0:v1, u0:u1]], 8)
+        assert uniformity_from_counts(hists.box(u0, v0, u1, v1)) == pytest.approx(direct)
