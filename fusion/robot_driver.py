@@ -23,6 +23,7 @@ log = logging.getLogger(__name__)
 
 RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_q", "actual_TCP_force", "safety_status_bits",
                      "runtime_state"]
+SIM_TRUTH_REGISTERS = list(range(12, 18))   # the controller simulator's true-pose feed (sim/ur_controller.py)
 PROTECTIVE_STOP_BIT = 1 << 2
 EMERGENCY_STOP_BITS = (1 << 7) | (1 << 8)
 
@@ -31,15 +32,18 @@ class RobotDriver:
     """Reads robot states and sends checked motion commands; ``dry_run`` never commands anything."""
 
     def __init__(self, host: str, limits: SafetyConfig, *, dry_run: bool = False, frequency_hz: float = 125.0,
-                 stale_after_s: float = 0.5):
+                 stale_after_s: float = 0.5, sim_truth: bool = False):
         import rtde_receive  # optional at import time: only the online session needs the client
 
         self.host = host
         self.limits = limits
         self.dry_run = dry_run
         self.stale_after_s = stale_after_s
+        self.sim_truth = sim_truth
+        variables = RECEIVE_VARIABLES + ([f"output_double_register_{i}" for i in SIM_TRUTH_REGISTERS]
+                                         if sim_truth else [])
         try:
-            self._recv = rtde_receive.RTDEReceiveInterface(host, frequency_hz, RECEIVE_VARIABLES)
+            self._recv = rtde_receive.RTDEReceiveInterface(host, frequency_hz, variables)
         except RuntimeError as exc:
             raise ConnectionLostError(f"cannot connect to the robot at {host}: {exc}") from exc
         self._ctrl = None
@@ -81,6 +85,12 @@ class RobotDriver:
         pose6 = self._recv.getActualTCPPose()
         q = self._recv.getActualQ()
         return RobotState(stamp_ns, poses.from_rtde(pose6), np.asarray(q, dtype=np.float64))
+
+    def read_sim_truth(self) -> np.ndarray:
+        """The controller simulator's true hand pose (with play); only against the simulator."""
+        if not self.sim_truth:
+            raise RobotError("read_sim_truth needs a driver opened with sim_truth=True")
+        return poses.from_rtde([self._recv.getOutputDoubleRegister(i) for i in SIM_TRUTH_REGISTERS])
 
     def tcp_force(self) -> np.ndarray:
         return np.asarray(self._recv.getActualTCPForce(), dtype=np.float64)

@@ -40,6 +40,10 @@ STOP_COMMANDS = {SPEED_STOP: "speedStop", SERVO_STOP: "servoStop", STOPL: "stopL
                  STOP_SCRIPT: "stopScript"}
 REALTIME = {SPEEDL, SERVOJ, SERVOL}
 
+# The simulator publishes the true TCP pose (with play) in these output registers, so that simulated
+# cameras in another process can render what the hand really sees. A real controller leaves them alone.
+TRUTH_REGISTERS = tuple(f"output_double_register_{i}" for i in range(12, 18))
+
 ROBOT_MODE_RUNNING = rp.ROBOT_MODE_RUNNING
 RUNTIME_STOPPED = rp.RUNTIME_STOPPED
 SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP = rp.SAFETY_NORMAL, rp.SAFETY_PROTECTIVE_STOP
@@ -78,6 +82,7 @@ class ControllerCore(ProtocolServers):
         self.tcp = np.asarray(start_pose6, dtype=np.float64).copy()
         self.tcp_speed = np.zeros(6)
         self.play_deg = float(play_deg)
+        self.play_lever_m = 0.17
         self.rng = np.random.default_rng(seed)
         self.play_R = np.eye(3)
         self.inputs: dict[str, object] = {}
@@ -108,6 +113,8 @@ class ControllerCore(ProtocolServers):
                 return self.tcp_speed.tolist()
             if name in ("actual_q", "target_q"):
                 return _fake_joints(self.tcp)
+            if name in TRUTH_REGISTERS:  # sim only: the true pose with play, like a motion-capture feed
+                return poses.to_rtde(np.asarray(self.true_pose()))[TRUTH_REGISTERS.index(name)]
             if name == "runtime_state":
                 return self.runtime_state
             if name == "robot_mode":
@@ -127,9 +134,10 @@ class ControllerCore(ProtocolServers):
     def true_pose(self) -> list[list[float]]:
         """``world_T_hand`` including the wrist play, as a 4×4 list."""
         with self.lock:
-            T = poses.from_rtde(self.tcp)
-            T[:3, :3] = T[:3, :3] @ self.play_R
-            return T.tolist()
+            # the play rotates the hand about the wrist, a lever arm behind the TCP along -z
+            pivot = np.array([0.0, 0.0, -self.play_lever_m])
+            play = poses.make_pose(self.play_R, pivot - self.play_R @ pivot)
+            return (poses.from_rtde(self.tcp) @ play).tolist()
 
     def log_command(self, name: str, args: list[float]) -> None:
         entry = {"t": self.now(), "command": name, "args": [float(a) for a in args]}
