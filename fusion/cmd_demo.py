@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", default="box_cutter", help="object name, ycb:<id>, object YAML or mesh file")
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    parser.add_argument("--open-loop", action="store_true",
+                        help="keep the erroneous goal to the end (by default the goal is corrected from ground "
+                             "truth at waypoint 80, standing in for the servo, so the touch lands on the object)")
     parser.add_argument("--json", metavar="PATH", help="also write the run summary as JSON (- = stdout)")
 
 
@@ -77,14 +80,14 @@ def write_contact_sheet(path: Path, sheet: SheetCollector, camera_names: list[st
             frame = sheet.frames.get((c, cam))
             if frame is not None:
                 ax.imshow(frame.rgb)
-            ax.set_title(f"{cam}, {(1 - frac) * sheet.start_height_m:.2f} m above goal", fontsize=8)
+            ax.set_title(f"{cam}, hand {(1 - frac) * sheet.start_height_m:.2f} m above the goal", fontsize=8)
     bottom = axes[rows - 1]
     depth_frame = next((f for (c, cam), f in sorted(sheet.frames.items(), key=lambda kv: kv[0])
                         if f.depth_mm is not None and c == 2), None)
     if depth_frame is not None:
         im = bottom[0].imshow(depth_frame.depth_m, cmap="viridis")
         fig.colorbar(im, ax=bottom[0], fraction=0.04, label="m")
-        bottom[0].set_title(f"{depth_frame.camera_id} depth (0 = invalid shown blank)", fontsize=8)
+        bottom[0].set_title(f"{depth_frame.camera_id} depth (invalid pixels blank)", fontsize=8)
     if sheet.gel_background is not None:
         bottom[1].imshow(sheet.gel_background.image)
         bottom[1].set_title("GelSight, before contact", fontsize=8)
@@ -119,12 +122,14 @@ def run(args: argparse.Namespace) -> int:
     log_path = args.out_dir / "approach.mcap"
     sheet_path = args.out_dir / "contact_sheet.png"
     sheet = SheetCollector(scenario.start_height_m)
+    replan_at = None if args.open_loop else round(0.8 * scenario.waypoints)
     summary = record_sim_run(log_path, object_name=args.object, scenario=args.scenario, seed=args.seed,
-                             progress=True, on_record=sheet)
+                             progress=True, on_record=sheet, oracle_replan_at=replan_at)
     ex, ey = summary.goal_error_xy_m
+    how = "open loop" if replan_at is None else f"goal corrected from ground truth at waypoint {replan_at}"
     write_contact_sheet(sheet_path, sheet, [c.name for c in rig.cameras],
                         f"vtloc demo: {summary.object}, scenario {summary.scenario}, seed {summary.seed}; "
-                        f"goal off by ({ex * 1000:+.0f}, {ey * 1000:+.0f}) mm")
+                        f"goal off by ({ex * 1000:+.0f}, {ey * 1000:+.0f}) mm; {how}")
     if args.json != "-":
         print(f"wrote the log to {log_path} ({summary.duration_s:.1f} s of sim time, {summary.wall_s:.1f} s wall)")
         print(f"wrote the contact sheet to {sheet_path}")

@@ -34,15 +34,18 @@ class SimRunSummary:
     goal_error_xy_m: list[float] = field(default_factory=list)
     initial_goal_world_m: list[float] = field(default_factory=list)
     contact_point_world_m: list[float] = field(default_factory=list)
+    oracle_replan_at: int | None = None
 
 
 def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,
                    rig: str = "ur5e_collocated", placement_index: int = 0, color_encoding: str = "jpeg",
                    progress: bool = False, on_record: Callable[[Record], None] | None = None,
-                   scenario_overrides: dict | None = None) -> SimRunSummary:
+                   scenario_overrides: dict | None = None, oracle_replan_at: int | None = None) -> SimRunSummary:
     """Simulate one open-loop approach and write it to ``out``; ``on_record`` sees every record too.
 
-    Everything (object, scenario, rig) is loaded and checked before the log file is created.
+    ``oracle_replan_at = k`` replans at waypoint k toward the true contact point, from ground truth: a
+    stand-in for a perfect servo (the demo uses it so that the touch lands on the object). Everything
+    (object, scenario, rig) is loaded and checked before the log file is created.
     """
     from vtloc.frontends.rig import load_rig
     from vtloc.sim.scenario import load_scenario
@@ -68,6 +71,8 @@ def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: s
                        flush_interval_s=math.inf, background_flush=False) as writer:
             for k in range(1, steps + 1):
                 records = world.advance(k) if k <= scen.waypoints else world.touch()
+                if k == oracle_replan_at:
+                    world.replan(world.contact_world, from_waypoint=k)
                 for record in records:
                     writer.write(record)
                     name = type(record).__name__
@@ -83,7 +88,7 @@ def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: s
             placement_index=placement_index, counts=counts,
             duration_s=(last - first) / 1e9 if first is not None else 0.0,
             goal_error_xy_m=world.goal_error_xy.tolist(), initial_goal_world_m=world.initial_goal.tolist(),
-            contact_point_world_m=world.contact_world.tolist(),
+            contact_point_world_m=world.contact_world.tolist(), oracle_replan_at=oracle_replan_at,
         )
     summary.wall_s = time.perf_counter() - t0
     log.info("wrote %s: %s in %.1f s", out, counts, summary.wall_s)

@@ -34,14 +34,17 @@ class TableConfig:
     """A flat, dark, textured table top (the paper's black background, with texture for optical flow)."""
 
     center_m: tuple[float, float] = (0.5, 0.0)
-    size_m: tuple[float, float] = (1.2, 1.2)
+    size_m: tuple[float, float] = (4.0, 4.0)   # large enough to fill the wide camera's view from 1 m
     z_m: float = 0.0
     texture_seed: int = 7
-    texture_px: int = 2048          # texels along each side of the table texture
+    texture_px: int = 1024          # texels along each side of one texture tile
+    texture_tile_m: float = 0.5     # the texture repeats every this many metres (0.5 mm texels by default)
 
     def __post_init__(self):
         if any(not s > 0 for s in self.size_m):
             raise ValueError(f"table.size_m: sizes must be positive, got {list(self.size_m)}")
+        if not self.texture_tile_m > 0:
+            raise ValueError(f"table.texture_tile_m: must be positive, got {self.texture_tile_m}")
         if not 64 <= self.texture_px <= 8192:
             raise ValueError(f"table.texture_px: must be in [64, 8192], got {self.texture_px}")
 

@@ -16,10 +16,10 @@ other renderer in the process shares.
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 
-import cv2
 import numpy as np
 import trimesh
 
@@ -50,25 +50,34 @@ AMBIENT = 0.7
 LIGHTS = (((0.0, 0.0, -1.0), 0.20), ((0.5, 0.3, -0.8), 0.10), ((-0.4, -0.5, -0.8), 0.08))
 
 
+@functools.lru_cache(maxsize=4)
 def table_texture(seed: int, size_px: int) -> np.ndarray:
-    """A dark, seeded multi-scale blob texture (RGB uint8, about 5–70 DN), for optical flow to track."""
+    """A dark, seeded multi-scale blob texture (RGB uint8, about 5–70 DN) for optical flow to track.
+
+    It is periodic (filtered in the Fourier domain), so the table can tile it without seams.
+    """
     rng = np.random.default_rng(seed)
-    acc = np.zeros((size_px, size_px), np.float32)
+    spectrum = np.fft.rfft2(rng.standard_normal((size_px, size_px)))
+    fy = np.fft.fftfreq(size_px)[:, None]
+    fx = np.fft.rfftfreq(size_px)[None, :]
+    f2 = fx * fx + fy * fy
+    acc = np.zeros((size_px, size_px))
     weight_sum = 0.0
-    # Octaves from coarse blobs to fine grain; each is blurred white noise resized to full size.
-    for cells, weight in ((16, 0.5), (64, 0.8), (256, 1.0), (1024, 0.8), (size_px, 0.4)):
-        cells = min(cells, size_px)
-        noise = rng.standard_normal((cells, cells)).astype(np.float32)
-        noise = cv2.GaussianBlur(noise, (0, 0), 1.0)
-        layer = cv2.resize(noise, (size_px, size_px), interpolation=cv2.INTER_CUBIC)
-        acc += weight * layer / max(float(layer.std()), 1e-6)
+    # Octaves from coarse blobs to fine grain: Gaussian low-passes with these feature sizes (texels).
+    for feature_px, weight in ((size_px / 16, 0.5), (size_px / 64, 0.8), (size_px / 256, 1.0),
+                               (size_px / 1024, 0.8), (1.0, 0.4)):
+        sigma = max(feature_px / 2.0, 0.5)
+        layer = np.fft.irfft2(spectrum * np.exp(-2.0 * (np.pi * sigma) ** 2 * f2), s=(size_px, size_px))
+        acc += weight * layer / max(float(layer.std()), 1e-12)
         weight_sum += weight
     acc /= weight_sum
     # The table is lit from above like the object: its baked shade is folded into the texture.
     gray = 32.0 + 18.0 * acc
-    tint = np.array([1.0, 0.97, 0.93], np.float32)   # a faint warm tint, so channels are not identical
+    tint = np.array([1.0, 0.97, 0.93])   # a faint warm tint, so channels are not identical
     rgb = np.clip(gray[..., None] * tint, 3, 75)
-    return np.ascontiguousarray(rgb.round().astype(np.uint8))
+    out = np.ascontiguousarray(rgb.round().astype(np.uint8))
+    out.setflags(write=False)   # cached and shared
+    return out
 
 
 def _table_mesh(pr, table: TableConfig, texture: np.ndarray):
@@ -77,11 +86,12 @@ def _table_mesh(pr, table: TableConfig, texture: np.ndarray):
     z = table.z_m
     positions = np.array([[cx - hx, cy - hy, z], [cx + hx, cy - hy, z],
                           [cx + hx, cy + hy, z], [cx - hx, cy + hy, z]], np.float32)
-    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
+    # The texture tiles (the sampler repeats it), so a large table keeps fine texels.
+    uv = (positions[:, :2] / table.texture_tile_m).astype(np.float32)
     normals = np.tile(np.array([0, 0, 1], np.float32), (4, 1))
     faces = np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
-    sampler = pr.Sampler(magFilter=pr.constants.GLTF.LINEAR,
-                         minFilter=pr.constants.GLTF.LINEAR_MIPMAP_LINEAR)
+    sampler = pr.Sampler(magFilter=pr.constants.GLTF.LINEAR, minFilter=pr.constants.GLTF.LINEAR_MIPMAP_LINEAR,
+                         wrapS=pr.constants.GLTF.REPEAT, wrapT=pr.constants.GLTF.REPEAT)
     material = pr.MetallicRoughnessMaterial(
         baseColorTexture=pr.Texture(source=texture, source_channels="RGB", sampler=sampler),
         metallicFactor=0.0, roughnessFactor=1.0,

@@ -70,7 +70,7 @@ def test_paper_play_line_is_marked_provisional():
 
 
 @pytest.mark.parametrize(("key", "value", "message"), [
-    ("placement", {"x_m": 1.5, "y_m": 0.0, "yaw_deg": 0.0}, "off the table"),
+    ("placement", {"x_m": 2.6, "y_m": 0.0, "yaw_deg": 0.0}, "off the table"),
     ("goal_error", {"fixed_m": [0.0, 0.0], "random_max_m": 0.2}, "exceeds"),
     ("table.size_m", [0.3, 0.3], "off the table"),
     ("touch.press_depth_mm", 3.0, "press_depth_mm"),
@@ -87,9 +87,9 @@ def test_bad_scenario_fails_at_load(tmp_path, key, value, message):
 def test_goal_near_table_edge_names_the_goal():
     # The placement is on the table, but a 10 cm goal error can take the goal over the edge.
     with pytest.raises(ConfigError, match=r"goal_error: .*off the table"):
-        from_dict(ScenarioConfig, {"name": "edge", "placement": {"x_m": 0.5, "y_m": 0.55},
+        from_dict(ScenarioConfig, {"name": "edge", "placement": {"x_m": 0.5, "y_m": 1.95},
                                    "goal_error": {"random_max_m": 0.1}})
-    from_dict(ScenarioConfig, {"name": "edge", "placement": {"x_m": 0.5, "y_m": 0.45},
+    from_dict(ScenarioConfig, {"name": "edge", "placement": {"x_m": 0.5, "y_m": 1.85},
                                "goal_error": {"random_max_m": 0.1}})
 
 
@@ -104,13 +104,13 @@ def test_world_rejects_object_off_table_before_rendering(monkeypatch):
 
     monkeypatch.setattr(world_mod, "CameraSynth", no_render)
     monkeypatch.setattr(world_mod, "table_texture", no_render)
-    scen = load_scenario("ideal").with_overrides(placement__x_m=1.05)   # centre on, footprint off
+    scen = load_scenario("ideal").with_overrides(placement__x_m=2.45)   # centre on, footprint off
     with pytest.raises(ConfigError, match="footprint"):
         SimWorld(scen, load_rig(), box_object(size=(0.12, 0.04, 0.02)), seed=0)
     # A contact point far from the mesh origin can put the goal off the table on its own.
     obj = box_object(size=(0.3, 0.04, 0.02))
     obj.config = ObjectConfig(name="long", source="test", bbox_m=(0.3, 0.04, 0.02), contact_point_m=(0.14, 0, 0.02))
-    scen = load_scenario("ideal").with_overrides(placement__x_m=0.99)
+    scen = load_scenario("ideal").with_overrides(placement__x_m=2.4)
     with pytest.raises(ConfigError, match="contact point"):
         SimWorld(scen, load_rig(), obj, seed=0)
 

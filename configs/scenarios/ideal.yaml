@@ -3,7 +3,7 @@ name: ideal
 description: "Exact: no wrist play, no sensor noise, no blur, no goal error"
 object: box_cutter
 placement: { x_m: 0.5, y_m: 0.0, yaw_deg: 20.0 }
-table: { center_m: [0.5, 0.0], size_m: [1.2, 1.2], z_m: 0.0, texture_seed: 7, texture_px: 2048 }
+table: { center_m: [0.5, 0.0], size_m: [4.0, 4.0], z_m: 0.0, texture_seed: 7, texture_px: 1024, texture_tile_m: 0.5 }
 start_height_m: 1.0
 waypoints: 100
 hand_speed_mps: 0.1

@@ -8,7 +8,7 @@ placement: { x_m: 0.5, y_m: 0.0, yaw_deg: 20.0 }
 placements:
   - { x_m: 0.45, y_m: -0.10, yaw_deg: -35.0 }
   - { x_m: 0.55, y_m: 0.12, yaw_deg: 80.0 }
-table: { center_m: [0.5, 0.0], size_m: [1.2, 1.2], z_m: 0.0, texture_seed: 7, texture_px: 2048 }
+table: { center_m: [0.5, 0.0], size_m: [4.0, 4.0], z_m: 0.0, texture_seed: 7, texture_px: 1024, texture_tile_m: 0.5 }
 start_height_m: 1.0
 waypoints: 100
 hand_speed_mps: 0.1        # 30 Hz cameras: a frame every 3.3 mm of travel
