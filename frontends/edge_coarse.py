@@ -109,7 +109,8 @@ def _aligned_depth(edges: EdgeImage, depth_m: np.ndarray | None) -> float | None
     d = np.asarray(depth_m, dtype=np.float64)
     if d.shape != edges.shape:
         return None
-    v, u = np.nonzero(edges.mask)
+    uv, _ = edges.points()
+    u, v = uv[:, 0].astype(int), uv[:, 1].astype(int)
     box = d[v.min():v.max() + 1, u.min():u.max() + 1]
     good = box[np.isfinite(box) & (box > 0)]
     if good.size < 20:

@@ -43,9 +43,16 @@ class EdgeImage:
         return self.mask.shape
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N×2 pixel coordinates (u, v), N line angles) of the edge pixels, in row-major order."""
-        v, u = np.nonzero(self.mask)
-        return np.column_stack([u, v]).astype(np.float64), self.line_angle[v, u].astype(np.float64)
+        """(N×2 pixel coordinates (u, v), N line angles) of the edge pixels, in row-major order.
+
+        Computed once (the mask is not meant to change afterwards); callers get copies.
+        """
+        cached = getattr(self, "_points", None)
+        if cached is None or cached[0].shape[0] != int(np.count_nonzero(self.mask)):
+            v, u = np.nonzero(self.mask)
+            cached = (np.column_stack([u, v]).astype(np.float64), self.line_angle[v, u].astype(np.float64))
+            self._points = cached
+        return cached[0].copy(), cached[1].copy()
 
     def subpixel_points(self) -> tuple[np.ndarray, np.ndarray]:
         """Edge positions refined along the gradient (N×2) and unit edge normals (N×2), row-major order.

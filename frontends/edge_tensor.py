@@ -43,9 +43,9 @@ class DistanceTensor:
             raise InputError(f"distance tensor: n_bins must be at least 2, got {n_bins}")
         h, w = edges.shape
         margin = int(np.ceil(2 * truncate_px)) if margin_px is None else int(margin_px)
-        v_idx, u_idx = np.nonzero(edges.mask)
-        u0, u1 = max(0, u_idx.min() - margin), min(w, u_idx.max() + margin + 1)
-        v0, v1 = max(0, v_idx.min() - margin), min(h, v_idx.max() + margin + 1)
+        uv_px, point_angles = edges.points()
+        u0, u1 = max(0, int(uv_px[:, 0].min()) - margin), min(w, int(uv_px[:, 0].max()) + margin + 1)
+        v0, v1 = max(0, int(uv_px[:, 1].min()) - margin), min(h, int(uv_px[:, 1].max()) + margin + 1)
         mask = edges.mask[v0:v1, u0:u1]
         angle = edges.line_angle[v0:v1, u0:u1]
         bins = np.mod(np.round(angle / (np.pi / n_bins)).astype(int), n_bins)
@@ -53,7 +53,7 @@ class DistanceTensor:
         dist = np.empty((n_bins, v1 - v0, u1 - u0), np.float32)
         nearest = np.full(dist.shape, -1, np.int32)
         points, normals = edges.subpixel_points()   # row-major, like the ROI pixels below
-        point_bins = np.mod(np.round(edges.line_angle[edges.mask] / (np.pi / n_bins)).astype(int), n_bins)
+        point_bins = np.mod(np.round(point_angles.astype(np.float32) / (np.pi / n_bins)).astype(int), n_bins)
         for k in range(n_bins):
             members = np.flatnonzero(point_bins == k)
             if len(members):

@@ -121,14 +121,13 @@ def project_with_jacobian(points_obj: np.ndarray, cam_T_obj: np.ndarray, K: np.n
     uv = np.column_stack([fx * x * iz + K[0, 2], fy * y * iz + K[1, 2]])
     a_u = (fx * iz)[:, None] * R[0] - (fx * x * iz**2)[:, None] * R[2]
     a_v = (fy * iz)[:, None] * R[1] - (fy * y * iz**2)[:, None] * R[2]
-    J = np.empty((len(p), 2, 6))
-    P = points_obj
-    for row, a in ((0, a_u), (1, a_v)):   # p_obj × a, written out (np.cross is slow on short calls)
-        J[:, row, 0] = P[:, 1] * a[:, 2] - P[:, 2] * a[:, 1]
-        J[:, row, 1] = P[:, 2] * a[:, 0] - P[:, 0] * a[:, 2]
-        J[:, row, 2] = P[:, 0] * a[:, 1] - P[:, 1] * a[:, 0]
-    J[:, 0, 3:] = a_u
-    J[:, 1, 3:] = a_v
+    a = np.stack([a_u, a_v], axis=1)                                  # N×2×3
+    P = points_obj[:, None, :]
+    # p_obj × a, written out (np.cross is slow on short calls)
+    rot = np.stack([P[..., 1] * a[..., 2] - P[..., 2] * a[..., 1],
+                    P[..., 2] * a[..., 0] - P[..., 0] * a[..., 2],
+                    P[..., 0] * a[..., 1] - P[..., 1] * a[..., 0]], axis=-1)
+    J = np.concatenate([rot, a], axis=2)
     return uv, z, J
 
 
@@ -177,6 +176,7 @@ class _Fit:
         self.tensor, self.model, self.K, self.w, self.h, self.s = tensor, model, K, width, height, settings
         self.renders = 0
         self.up_prior = up_prior   # None or (up_cam unit 3-vector, sigma rad)
+        self._up_basis = None
 
     def prior_terms(self, T: np.ndarray, scale: float | None = None):
         """The table-normal prior as a 2-D residual and its 2×6 Jacobian, in units of ``scale``/σ.
@@ -188,7 +188,9 @@ class _Fit:
             return np.zeros(0), np.zeros((0, 6))
         up, sigma = self.up_prior
         k = (self.s.up_prior_px if scale is None else scale) / sigma
-        B = _perpendicular_basis(up)
+        if self._up_basis is None:
+            self._up_basis = _perpendicular_basis(up)
+        B = self._up_basis
         R = T[:3, :3]
         r = B @ (R[:, 2] - up) * k
         J = np.zeros((2, 6))
@@ -287,7 +289,7 @@ class _Fit:
             g = J.T @ (w * r) + Jp.T @ rp
             delta = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
             T_new = T @ se3_exp(delta)
-            r_new, _, found_new = self._point_to_line(T_new, P, D)
+            r_new, _, found_new = self._point_to_line(T_new, P, D, jacobian=False)
             rp_new, _ = self.prior_terms(T_new, s.finish_prior_px)
             # Compare on the samples matched both times, so a changed association cannot fake a gain.
             both = found & found_new
@@ -303,13 +305,18 @@ class _Fit:
         r, J, found = self._point_to_line(T, P, D)
         return T, r, J, found, it
 
-    def _point_to_line(self, T, P, D):
-        uv, _, J_uv = project_with_jacobian(P, T, self.K)
+    def _point_to_line(self, T, P, D, jacobian: bool = True):
+        if jacobian:
+            uv, _, J_uv = project_with_jacobian(P, T, self.K)
+        else:
+            uv, J_uv = project(P, T, self.K), None
         angles = projected_line_angle(P, D, T, self.K)
         q, n, found = self.tensor.nearest_edges(uv, angles, self.s.finish_gate_px)
-        r = np.einsum("nk,nk->n", n, uv - q)
+        r = np.where(found, np.einsum("nk,nk->n", n, uv - q), 0.0)
+        if J_uv is None:
+            return r, None, found
         J = np.einsum("nk,nkj->nj", n, J_uv)
-        return np.where(found, r, 0.0), np.where(found[:, None], J, 0.0), found
+        return r, np.where(found[:, None], J, 0.0), found
 
 
 def _perpendicular_basis(n: np.ndarray) -> np.ndarray:
@@ -391,7 +398,7 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     fit = _Fit(tensor, model, K, w, h, settings, up_prior)
 
     def mean_cost(T, P, D):
-        r, _ = residuals_and_jacobian(tensor, P, D, T, K)
+        r, _ = tensor.lookup(project(P, T, K), projected_line_angle(P, D, T, K))
         sw = fit.sample_weights(T)
         return _huber_cost(r, settings.huber_px, sw) / max(float(sw.sum()), 1e-9)
 
