@@ -34,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sim: the full synthetic world; planar: the exact textured-plane stand-in")
     parser.add_argument("--object", default=None, help="object for the sim world (default: the scenario's)")
     parser.add_argument("--trials", type=int, default=20, help="seeded trials per method (default 20)")
+    parser.add_argument("--play-deg", type=float, default=None, help="override the scenario's play_deg")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
@@ -82,6 +83,10 @@ def run(args: argparse.Namespace) -> int:
         print("vtloc bench servo: --trials must be at least 1", file=sys.stderr)
         return 2
     scenario = load_scenario(args.scenario)
+    if args.play_deg is not None:
+        import dataclasses
+
+        scenario = scenario.with_overrides(play=dataclasses.replace(scenario.play, play_deg=args.play_deg))
     rig = load_rig()
     methods = ("paper", "improved") if args.method == "both" else (args.method,)
     out = {"bench": "servo", "estimator": args.estimator, "world": args.world, "scenario": scenario.name,
