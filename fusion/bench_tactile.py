@@ -7,7 +7,8 @@ normal noise), and starts both aligners from a prior at the vision level: up to 
 repetitive class, up to one period and 3°, the acceptance protocol).
 
 Figures per class and method: ``median_trans_mm``, ``median_rot_deg``, ``success_rate`` (< 1 mm and
-< 1°), ``median_ms``, the reported ``rank`` (most common), and
+< 1°), ``median_ms``, the reported ``rank`` (most common), ``median_chi2`` (the error's Mahalanobis
+norm under the reported information: about the rank when the information is honest), and
 - for flat patches, the errors split into the directions a plane observes (distance along its normal,
   two tilts) and those it cannot (in-plane shift, turn about the normal), with whether the estimate
   moved farther than the prior in the latter;
@@ -89,6 +90,11 @@ def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args
     dt, dr = pose_error(T_true, meas.gel_T_obj)
     out.update(trans_mm=dt * 1000.0, rot_deg=float(np.degrees(dr)), est=split_error(T_true, meas.gel_T_obj),
                prior=split_error(T_true, prior))
+    # How honest the information is: the error's Mahalanobis norm (≈ rank on average if calibrated).
+    from vtloc.frontends.tactile_info import local
+
+    e = local(T_true, meas.gel_T_obj)
+    out["chi2"] = float(e @ meas.information @ e)
     hits = [pose_error(T_true, c.gel_T_obj) for c in meas.candidates]
     out["truth_in_candidates"] = any(t * 1000.0 < SUCCESS_MM and np.degrees(r) < SUCCESS_DEG for t, r in hits)
     out["n_candidates"] = len(meas.candidates)
@@ -105,6 +111,7 @@ def summarize(kind: str, trials: list[dict]) -> dict:
         return s | {"median_trans_mm": float("nan"), "median_rot_deg": float("nan"), "success_rate": 0.0}
     s["median_trans_mm"] = float(np.median([t["trans_mm"] for t in ok]))
     s["median_rot_deg"] = float(np.median([t["rot_deg"] for t in ok]))
+    s["median_chi2"] = float(np.median([t["chi2"] for t in ok]))
     s["success_rate"] = sum(t["trans_mm"] < SUCCESS_MM and t["rot_deg"] < SUCCESS_DEG for t in ok) / len(trials)
     if kind == "flat":
         s["max_distance_mm"] = max(t["est"]["distance_mm"] for t in ok)
