@@ -346,7 +346,7 @@ class ControllerSim:
         self._proc = None
         self._conn = None
 
-    def start(self, timeout_s: float = 10.0) -> ControllerSim:
+    def start(self, timeout_s: float = 30.0) -> ControllerSim:
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
         self._proc = ctx.Process(target=_run, args=(*self._args, child), daemon=True)
