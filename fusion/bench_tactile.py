@@ -7,7 +7,7 @@ normal noise), and starts both aligners from a prior at the vision level: up to 
 repetitive class, up to one period and 3°, the acceptance protocol).
 
 Figures per class and method: ``median_trans_mm``, ``median_rot_deg``, ``success_rate`` (< 1 mm and
-< 1°), ``median_ms``, the reported ``rank`` (most common), ``median_chi2`` (the error's Mahalanobis
+< 1°), ``median_ms`` (wall) and ``median_cpu_ms`` (this process's CPU time), the reported ``rank`` (most common), ``median_chi2`` (the error's Mahalanobis
 norm under the reported information: about the rank when the information is honest), and
 - for flat patches, the errors split into the directions a plane observes (distance along its normal,
   two tilts) and those it cannot (in-plane shift, turn about the normal), with whether the estimate
@@ -81,10 +81,11 @@ def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args
     maps = touch(mesh, T_true, gel_cfg, rng=rng)
     max_mm = min(args.max_trans_mm, TEETH_PERIOD_MM) if kind == "teeth" else args.max_trans_mm
     prior = random_prior(T_true, rng, max_mm, args.max_rot_deg)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     meas = align_fn(maps.depth_mm, maps.normals, maps.mask, mesh, prior, gel_cfg)
     ms = (time.perf_counter() - t0) * 1000.0
-    out = {"ms": ms, "valid": meas.valid, "rank": meas.rank, "quality": meas.quality, "reason": meas.reason}
+    # CPU time of this process (all its threads): what the alignment costs when the machine is shared.
+    out = {"ms": ms, "cpu_ms": (time.process_time() - c0) * 1000.0, "valid": meas.valid, "rank": meas.rank, "quality": meas.quality, "reason": meas.reason}
     if not meas.valid:
         return out
     dt, dr = pose_error(T_true, meas.gel_T_obj)
@@ -105,6 +106,7 @@ def summarize(kind: str, trials: list[dict]) -> dict:
     ok = [t for t in trials if t["valid"]]
     s = {"trials": len(trials), "valid_rate": len(ok) / max(1, len(trials)),
          "median_ms": float(np.median([t["ms"] for t in trials])) if trials else float("nan"),
+         "median_cpu_ms": float(np.median([t["cpu_ms"] for t in trials])) if trials else float("nan"),
          "rank": Counter(t["rank"] for t in trials).most_common(1)[0][0] if trials else 0,
          "ranks": dict(Counter(t["rank"] for t in trials))}
     if not ok:
