@@ -22,7 +22,7 @@ import trimesh
 
 from vtloc.frontends.errors import ConfigError
 from vtloc.frontends.poses import inverse, make_pose
-from vtloc.frontends.records import CameraFrame, GelSightTruth, GroundTruth, Record, RobotState
+from vtloc.frontends.records import CameraFrame, GroundTruth, Record, RobotState
 from vtloc.frontends.rig import RigConfig
 from vtloc.frontends.typed_config import to_dict
 
@@ -143,6 +143,8 @@ class SimWorld:
         world, computed from the true gel pose so the press depth is the true one.
         """
         cfg = self.scenario.touch
+        if self.contact_fk_z is not None:
+            raise ConfigError("touch: this world has already touched; build a new SimWorld for another run")
         self.motion.play.frozen = True
         gap_m, cos_tilt = self._gap_to_surface()
         if gap_m is None:
@@ -228,7 +230,6 @@ class SimWorld:
         if not in_contact:
             return [sim.background(tick.stamp_ns)]
         frame, truth = sim.render(self.touch_mesh(), self.gel_T_obj(tick.world_T_hand_true), tick.stamp_ns)
-        assert isinstance(truth, GelSightTruth)
         return [frame, truth]
 
     # --- metadata and lifetime -----------------------------------------------------------------------

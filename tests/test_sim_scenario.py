@@ -9,7 +9,7 @@ import pytest
 import trimesh
 import yaml
 
-from vtloc.frontends.errors import ConfigError
+from vtloc.frontends.errors import ConfigError, VtlocError
 from vtloc.frontends.object_model import ObjectConfig
 from vtloc.frontends.rig import load_rig
 from vtloc.frontends.typed_config import from_dict
@@ -127,3 +127,16 @@ def test_goal_error_draw_is_seeded_and_bounded():
     b = np.array([draw_goal_error(cfg, np.random.default_rng(s)) for s in range(200)])
     assert np.array_equal(a, b)
     assert np.abs(a).max() <= 0.10 and np.abs(a).max() > 0.09
+
+
+def test_world_rejects_unknown_object_before_rendering(monkeypatch, tmp_path):
+    def no_render(*_a, **_k):
+        raise AssertionError("a camera was built although the object is invalid")
+
+    monkeypatch.setattr(world_mod, "CameraSynth", no_render)
+    with pytest.raises(ConfigError, match="unknown object 'no_such_thing'"):
+        SimWorld(load_scenario("ideal"), load_rig(), "no_such_thing", seed=0)
+    broken = tmp_path / "broken.stl"
+    broken.write_text("not a mesh")
+    with pytest.raises(VtlocError):
+        SimWorld(load_scenario("ideal"), load_rig(), str(broken), seed=0)
