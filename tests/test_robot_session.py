@@ -1,0 +1,98 @@
+"""`vtloc run` end to end through the real ur-rtde client against the controller simulator (issue 7)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from vtloc.frontends.poses import to_rtde
+from vtloc.frontends.rig import load_rig
+from vtloc.fusion.mcap_reader import LogReader
+from vtloc.sim.motion import hand_pose
+from vtloc.sim.scenario import load_scenario
+from vtloc.sim.ur_controller import ControllerSim
+from vtloc.sim.world import SimWorld
+
+pytest.importorskip("rtde_control")
+
+VTLOC = [sys.executable, "-m", "vtloc.fusion.cli"]
+APPROACH_M = 0.25
+
+
+def _start_pose():
+    world = SimWorld(load_scenario("paper"), load_rig(), "box_cutter", seed=0, render_cameras=False)
+    return to_rtde(hand_pose(world.initial_goal + np.array([0.0, 0.0, APPROACH_M])))
+
+
+def _run_args(address, out, *extra):
+    return [*VTLOC, "run", "--robot", address, "--cameras", "sim", "--waypoints", "6",
+            "--approach-height", str(APPROACH_M), "--out", str(out), *extra]
+
+
+@pytest.fixture
+def controller(request):
+    index = abs(hash(request.node.name)) % 200 + 20
+    sim = ControllerSim(f"127.0.1.{index}", start_pose6=_start_pose(), play_deg=0.1, seed=2).start()
+    yield sim
+    sim.stop()
+
+
+def test_dry_run_estimates_and_sends_no_motion(controller, tmp_path):
+    out = tmp_path / "dry.mcap"
+    r = subprocess.run(_run_args(controller.address, out, "--dry-run"), capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert controller.motion_commands() == []
+    reader = LogReader(out)
+    assert any(t.startswith("/robot/state") for t in reader.topics())
+    assert any(t.startswith("/cam/") for t in reader.topics())
+
+
+def test_killed_controller_ends_the_run_non_zero_with_a_readable_log(controller, tmp_path):
+    out = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(_run_args(controller.address, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not controller.motion_commands() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert controller.motion_commands(), "the run never started moving"
+        time.sleep(1.0)
+        controller.kill()
+        t_kill = time.monotonic()
+        _, stderr = proc.communicate(timeout=60)
+        elapsed = time.monotonic() - t_kill
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    assert "lost" in stderr and controller.address in stderr
+    assert elapsed < 3.0 + 2.0  # 3 s to notice, plus process teardown on a loaded machine
+    reader = LogReader(out)
+    states = [r for r in reader.records() if type(r).__name__ == "RobotState"]
+    assert len(states) >= 1 and not reader.truncated
+
+
+def test_sigint_stops_the_arm_and_flushes_the_log(controller, tmp_path):
+    out = tmp_path / "sigint.mcap"
+    proc = subprocess.Popen(_run_args(controller.address, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not controller.motion_commands() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert "stopL" in [c["command"] for c in controller.command_log()]
+    reader = LogReader(out)
+    assert not reader.truncated and reader.message_count > 0
+    assert os.path.getsize(out) > 0
