@@ -16,6 +16,7 @@ import traceback
 
 # name -> (module, one-line help). Add one line per command.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "sim-controller": ("vtloc.fusion.cmd_sim_controller", "a UR controller simulator on loopback, for vtloc run without a robot"),
     "run": ("vtloc.fusion.cmd_run", "the online session on a UR robot or the controller simulator, recorded to MCAP"),
     "inspect": ("vtloc.fusion.cmd_inspect", "summarize an MCAP log: topics, counts, time range, rig, problems"),
     "calibrate-gelsight": ("vtloc.fusion.cmd_calibrate_gelsight", "fit a GelSight calibration from ball presses"),
