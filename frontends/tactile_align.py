@@ -45,7 +45,7 @@ class AlignSettings:
     huber_sigmas: float = 3.0
     depth_sigma_floor_mm: float = 0.003
     normal_sigma_floor: float = 0.01
-    correlation_px: float = 3.0               # level-0 pixels per independent sample (gel low-pass)
+    correlation_px: float = 20.0              # level-0 px per independent sample (gel low-pass, misfit); see bench chi2
     max_step_mm: float = 1.0                  # trust region of one step, scaled tangent
     cost_clip_mm: float = 0.05                # truncated-quadratic cost used to rank candidates
     min_hit_fraction: float = 0.6             # of the mask that the mesh must cover at the estimate
