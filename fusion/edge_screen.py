@@ -1,0 +1,98 @@
+"""Screening of edge-based camera poses before any estimator sees them (DESIGN §5.3, §6).
+
+A converged edge solve can still be wrong: started from the coarse step, on speckled depth edges, it may
+settle on a local minimum far from the object. One such solve initialising the object pose once put the
+final estimate 46 m off. So a solve enters the graph only when it is plausible (converged, in front of
+the camera near the expected range, on the table) and either agrees with ``min_consistent`` earlier
+solves (before vision is trusted) or lies near the current estimate (after).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+
+from vtloc.frontends.measurements import CamPose
+
+log = logging.getLogger(__name__)
+
+RANGE_TOLERANCE = 0.5        # a solve's range may differ from the expected one by this fraction
+TABLE_BAND_M = (-0.05, 0.30)  # the object's origin lies this far around the table plane (z = 0)
+
+
+def despeckle_depth(depth_m: np.ndarray | None, ksize: int) -> np.ndarray | None:
+    """Median-filtered depth: isolated noisy returns would otherwise make spurious depth edges.
+
+    Missing returns (NaN/0) stay missing; ``ksize`` ≤ 1 returns the depth unchanged.
+    """
+    if depth_m is None or ksize <= 1:
+        return depth_m
+    d = np.asarray(depth_m, dtype=np.float32)
+    missing = ~np.isfinite(d) | (d <= 0)
+    filtered = cv2.medianBlur(np.where(missing, 0.0, d).astype(np.float32), min(int(ksize) | 1, 5))
+    return np.where(missing | (filtered <= 0), np.nan, filtered).astype(np.float64)
+
+
+def pose_gap(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(translation m, rotation deg) between two 4×4 poses."""
+    dt = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
+    cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
+    return dt, float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+class EdgeScreen:
+    """Admits edge solves that are plausible and consistent; counts why the others were dropped."""
+
+    def __init__(self, min_consistent: int, agree_m: float, agree_deg: float, gate_m: float, gate_deg: float):
+        self.min_consistent = max(1, int(min_consistent))
+        self.agree_m, self.agree_deg = agree_m, agree_deg
+        self.gate_m, self.gate_deg = gate_m, gate_deg
+        self.trusted = False
+        self.reference: np.ndarray | None = None
+        self._candidates: list[tuple[CamPose, np.ndarray]] = []
+        self.dropped: dict[str, int] = {}
+        self.admitted = 0
+
+    def _drop(self, why: str) -> list[CamPose]:
+        self.dropped[why] = self.dropped.get(why, 0) + 1
+        return []
+
+    def screen(self, pose: CamPose, world_T_cam: np.ndarray, expected_range_m: float,
+               estimate: np.ndarray | None) -> list[CamPose]:
+        """The solves to add now (this one, or on first trust all that agree), in stamp order."""
+        if not pose.converged:
+            return self._drop("not converged")
+        world_T_obj = world_T_cam @ np.asarray(pose.cam_T_obj, dtype=np.float64)
+        depth = float(pose.cam_T_obj[2, 3])
+        if not np.isfinite(world_T_obj).all() or depth <= 0:
+            return self._drop("behind the camera or not finite")
+        if np.isfinite(expected_range_m) and abs(depth - expected_range_m) > RANGE_TOLERANCE * expected_range_m:
+            return self._drop("range far from the expected one")
+        if not TABLE_BAND_M[0] <= world_T_obj[2, 3] <= TABLE_BAND_M[1]:
+            return self._drop("object off the table plane")
+        if self.trusted:
+            ref = estimate if estimate is not None else self.reference
+            dt, dr = pose_gap(world_T_obj, ref)
+            if dt > self.gate_m or dr > self.gate_deg:
+                return self._drop("far from the estimate")
+            self.admitted += 1
+            return [pose]
+        self._candidates.append((pose, world_T_obj))
+        agreeing = [(p, T) for p, T in self._candidates
+                    if all(v <= lim for v, lim in zip(pose_gap(T, world_T_obj), (self.agree_m, self.agree_deg)))]
+        if len(agreeing) < self.min_consistent:
+            return []
+        self.trusted, self.reference = True, world_T_obj
+        dropped = len(self._candidates) - len(agreeing)
+        if dropped:
+            self.dropped["disagreed before trust"] = self.dropped.get("disagreed before trust", 0) + dropped
+        self._candidates = []
+        self.admitted += len(agreeing)
+        log.info("vision trusted after %d agreeing edge solves", len(agreeing))
+        return [p for p, _ in agreeing]
+
+    def report(self) -> dict:
+        return {"admitted": self.admitted, "trusted": self.trusted, "pending": len(self._candidates),
+                "dropped": dict(self.dropped)}

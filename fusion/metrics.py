@@ -1,0 +1,150 @@
+"""Errors of an object-pose estimate against ground truth (DESIGN §9), symmetry-aware.
+
+Two frames:
+- world: ``world_T_obj`` estimated vs true;
+- contact: the object relative to the GelSight at contact (where on the object the touch landed),
+  ``gel_T_obj`` from the estimated hand and object vs the true ones.
+
+The play floor: no sensor sees the wrist play at contact, so the GelSight's true pose differs from its
+FK pose by the play; that displacement and rotation bounds the world-frame error from below.
+
+Symmetry (``ObjectConfig.symmetry``): ``c2_<axis>`` objects look the same turned by 180° about the axis,
+``cinf_<axis>`` objects by any angle; the error is taken to the nearest equivalent pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from vtloc.frontends.errors import InputError
+from vtloc.frontends.poses import inverse
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass
+class PoseError:
+    trans_mm: float
+    rot_deg: float
+    per_axis_mm: tuple[float, float, float]     # estimate − truth, in the reference frame
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    cos = (np.trace(R) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def _axis_rotation(axis: int, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [k for k in range(3) if k != axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def symmetric_rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray, symmetry: str = "none") -> float:
+    """Angle of R_trueᵀ R_est, minimised over the object's symmetry group (rotations in the object frame)."""
+    D = R_true.T @ R_est
+    if symmetry == "none":
+        return rotation_angle_deg(D)
+    kind, _, axis_name = symmetry.partition("_")
+    if axis_name not in AXES or kind not in ("c2", "cinf"):
+        raise InputError(f"symmetry: {symmetry!r} is not none, c2_<x|y|z> or cinf_<x|y|z>")
+    axis = AXES[axis_name]
+    if kind == "c2":
+        return min(rotation_angle_deg(D), rotation_angle_deg(D @ _axis_rotation(axis, np.pi)))
+    # about a continuous axis only the tilt of that axis counts
+    a_est, a_true = R_est[:, axis], R_true[:, axis]
+    return float(np.degrees(np.arccos(np.clip(a_est @ a_true, -1.0, 1.0))))
+
+
+def pose_error(T_est: np.ndarray, T_true: np.ndarray, symmetry: str = "none") -> PoseError:
+    """Error of ``T_est`` against ``T_true`` (same reference frame). Translation is of the object origin."""
+    T_est, T_true = np.asarray(T_est, dtype=np.float64), np.asarray(T_true, dtype=np.float64)
+    if T_est.shape != (4, 4) or T_true.shape != (4, 4) or not (np.isfinite(T_est).all() and np.isfinite(T_true).all()):
+        raise InputError(f"pose_error: need finite 4x4 poses, got {T_est.shape} and {T_true.shape}")
+    d = 1e3 * (T_est[:3, 3] - T_true[:3, 3])
+    return PoseError(float(np.linalg.norm(d)), symmetric_rotation_error_deg(T_est[:3, :3], T_true[:3, :3], symmetry),
+                     tuple(float(x) for x in d))
+
+
+def contact_frame_error(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarray, world_T_obj_true: np.ndarray,
+                        world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, symmetry: str = "none") -> PoseError:
+    """Error of ``gel_T_obj`` at contact: the object seen from the GelSight, estimated vs true."""
+    est = inverse(world_T_hand_est @ hand_T_gel) @ world_T_obj_est
+    true = inverse(world_T_hand_true @ hand_T_gel) @ world_T_obj_true
+    return pose_error(est, true, symmetry)
+
+
+def play_floor(world_T_hand_fk: np.ndarray, world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray) -> PoseError:
+    """The GelSight's displacement and rotation caused by the play at contact (true vs FK pose)."""
+    return pose_error(world_T_hand_true @ hand_T_gel, world_T_hand_fk @ hand_T_gel)
+
+
+def summarize(values, prefix: str = "") -> dict:
+    """Median, p95 and worst of a list of errors (NaN-free; empty gives None)."""
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return {f"{prefix}median": None, f"{prefix}p95": None, f"{prefix}worst": None}
+    return {f"{prefix}median": float(np.median(v)), f"{prefix}p95": float(np.percentile(v, 95)),
+            f"{prefix}worst": float(v.max())}
+
+
+class TruthTracker:
+    """Keeps the ground truth and FK a stream carries, by stamp, to score estimates after the run."""
+
+    def __init__(self):
+        self.truth: dict[int, object] = {}
+        self.fk: dict[int, np.ndarray] = {}
+
+    def __call__(self, record) -> None:
+        from vtloc.frontends.records import GroundTruth, RobotState
+
+        if isinstance(record, GroundTruth):
+            self.truth[int(record.stamp_ns)] = record
+        elif isinstance(record, RobotState):
+            self.fk[int(record.stamp_ns)] = np.asarray(record.world_T_hand, dtype=np.float64)
+
+    @property
+    def has_truth(self) -> bool:
+        return bool(self.truth)
+
+    def at(self, stamp_ns: int | None):
+        """(GroundTruth, FK) at the newest stamp ≤ ``stamp_ns`` (the newest overall when None)."""
+        if not self.truth:
+            return None, None
+        stamps = np.array(sorted(self.truth))
+        i = len(stamps) - 1 if stamp_ns is None else max(0, int(np.searchsorted(stamps, stamp_ns, side="right")) - 1)
+        s = int(stamps[i])
+        return self.truth[s], self.fk.get(s)
+
+
+def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_gel: np.ndarray,
+                    symmetry: str = "none") -> dict:
+    """World- and contact-frame errors per mode, and the play floor at the last keyframe; {} without truth."""
+    if not truth.has_truth:
+        return {}
+    out: dict = {"modes": {}}
+    floor_stamp = None
+    for mode, est in final.items():
+        gt, _ = truth.at(est.stamp_ns)
+        world = pose_error(est.world_T_obj, gt.world_T_obj, symmetry)
+        entry = {"constrained": bool(est.constrained), "world": world.as_dict(), "contact": None}
+        try:
+            hand = estimators[mode].hand_estimate(-1)
+        except Exception:   # an estimator without keyframes has no hand estimate to score
+            hand = None
+        if hand is not None:
+            entry["contact"] = contact_frame_error(est.world_T_obj, hand, gt.world_T_obj, gt.world_T_hand,
+                                                   hand_T_gel, symmetry).as_dict()
+        out["modes"][mode] = entry
+        floor_stamp = est.stamp_ns
+    gt, fk = truth.at(floor_stamp)
+    if fk is not None:
+        out["play_floor"] = play_floor(fk, gt.world_T_hand, hand_T_gel).as_dict()
+    return out

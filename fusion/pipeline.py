@@ -1,0 +1,341 @@
+"""Records in, measurements out, estimators updated: the one path every source takes (DESIGN §2).
+
+``Pipeline.consume(record)`` takes records in time order from any source (sim, replay, robot) and runs
+the frontends on them: an improved-POE heading per camera every ``heading_every_m`` of camera travel,
+an edge-based camera pose every ``edge_every_m`` inside the usable range, and GelSight reconstruction
+plus alignment when a touch ends. Every measurement goes to one estimator per mode, so one run compares
+``vision``, ``sequential`` and ``fused`` on identical measurements. The sequential mode gets the paper's
+tactile alignment (from the vision estimate), as in the paper's pipeline; the fused mode vtloc's
+rank-aware one. Ground truth is never looked at here.
+
+Edge solves are screened before any estimator sees them (``edge_screen.py``): a converged but wrong
+solve initialising the object pose once put the estimate 46 m off. Records that arrive out of order for
+their stream are dropped and counted; gaps and missing streams are reported by ``diagnostics()``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vtloc.frontends.edge_images import frame_edges
+from vtloc.frontends.edge_model import EdgeModel
+from vtloc.frontends.measurements import Tactile
+from vtloc.frontends.poses import inverse
+from vtloc.frontends.records import CameraFrame, GelSightFrame, RobotState
+from vtloc.frontends.rig import RigConfig
+
+from .edge_screen import EdgeScreen, despeckle_depth
+from .estimator import MODES, Estimate, Estimator
+from .estimator_config import EstimatorConfig
+from .stream_check import StreamCheck
+
+log = logging.getLogger(__name__)
+
+TABLE_NORMAL_WORLD = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """How often the frontends run, and on what."""
+
+    heading_every_m: float = 0.02       # a POE heading per camera between frames this far apart
+    edge_every_m: float = 0.03          # an edge solve per camera after this much hand travel
+    edge_max_range_m: float = 0.6       # farther, the object is too small for a useful edge fit
+    edge_up_sigma_deg: float = 2.0      # soft prior that the object rests flat on the table
+    depth_median_px: int = 5            # median filter against depth speckle before depth edges (0: off)
+    edge_min_consistent: int = 2        # agreeing solves needed before vision is trusted
+    edge_agree_m: float = 0.015         # two solves agree: object positions this close ...
+    edge_agree_deg: float = 8.0         # ... and orientations this close
+    edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
+    edge_gate_deg: float = 15.0
+    update_every_keyframes: int = 3     # iSAM2 update cadence (sooner after a new camera pose or touch)
+    poe: bool = True
+    edges: bool = True
+    touch: bool = True
+    touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
+
+
+@dataclass
+class Step:
+    """The estimates after one update."""
+
+    stamp_ns: int
+    estimates: dict[str, Estimate]
+
+
+@dataclass
+class TouchResult:
+    stamp_ns: int
+    improved: Tactile | None
+    paper: Tactile | None
+    decisions: dict[str, object] = field(default_factory=dict)
+
+
+class Pipeline:
+    def __init__(self, rig: RigConfig, obj, est_config: EstimatorConfig, *, modes=MODES,
+                 settings: PipelineSettings = PipelineSettings(), calibration=None, batch: bool = False):
+        self.rig = rig
+        self.obj = obj
+        self.settings = settings
+        self.batch = batch
+        self.estimators = {m: Estimator(rig, est_config, mode=m, mesh=obj.mesh) for m in modes}
+        self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
+        self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,
+                                 settings.edge_gate_m, settings.edge_gate_deg)
+        self.streams = StreamCheck(rig)
+        self._calibration = calibration
+        self._fk: np.ndarray | None = None
+        self._heading_anchor: dict[str, CameraFrame] = {}
+        self._anchor_at: dict[str, np.ndarray] = {}
+        self._edge_at: dict[str, np.ndarray] = {}
+        self._gel_background: GelSightFrame | None = None
+        self._touch_frame: GelSightFrame | None = None
+        self._keyframes_since_update = 0
+        self._dirty = False
+        self.steps: list[Step] = []
+        self.touches: list[TouchResult] = []
+        self.headings: list = []
+        self.cam_poses: list = []
+        self.timings_ms: dict[str, list[float]] = {"poe": [], "edges": [], "tactile": [], "update": []}
+        self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0}
+
+    # ----------------------------------------------------------------------------------------- input
+    @property
+    def fused(self) -> Estimator:
+        return self.estimators.get("fused") or next(iter(self.estimators.values()))
+
+    def consume(self, record) -> Step | None:
+        """Take one record; returns the new estimates when it triggered an update."""
+        if not self.streams.accept(record):
+            return None   # out of order for its stream: the estimator needs time order
+        if isinstance(record, RobotState):
+            return self._robot_state(record)
+        if isinstance(record, CameraFrame):
+            self.counts["frames"] += 1
+            self._camera_frame(record)
+        elif isinstance(record, GelSightFrame):
+            self.counts["gelsight_frames"] += 1
+            self._gelsight_frame(record)
+        else:
+            self.counts["ignored"] += 1  # ground truth and anything else the estimator must not see
+        return None
+
+    def finish(self) -> dict[str, Estimate]:
+        """Process a touch still pending, run a final full update (or batch), return the estimates by mode."""
+        if self._touch_frame is not None:
+            self._process_touch(self._touch_frame)
+            self._touch_frame = None
+        final = {}
+        for m, est in self.estimators.items():
+            final[m] = est.batch() if self.batch and m != "sequential" else est.update(relinearize_all=True)
+        if self._fk is not None:
+            self.steps.append(Step(self.steps[-1].stamp_ns if self.steps else 0, final))
+        return final
+
+    def diagnostics(self) -> dict:
+        """What the run saw and what it missed (streams, gaps, order), and what the frontends produced."""
+        return {
+            "counts": dict(self.counts),
+            "streams": self.streams.report(),
+            "headings": {"total": len(self.headings), "valid": sum(bool(h.valid) for h in self.headings)},
+            "cam_poses": {"solves": len(self.cam_poses), "converged": sum(bool(c.converged) for c in self.cam_poses),
+                          **self.screen.report()},
+            "touches": [{"stamp_ns": t.stamp_ns,
+                         "valid": bool(t.improved is not None and t.improved.valid),
+                         "reason": getattr(t.improved, "reason", ""),
+                         "decisions": {m: _decision_dict(d) for m, d in t.decisions.items()}}
+                        for t in self.touches],
+            "timings_ms": {k: {"n": len(v), "median": float(np.median(v)) if v else None}
+                           for k, v in self.timings_ms.items()},
+        }
+
+    # ------------------------------------------------------------------------------------- handlers
+    def _robot_state(self, state: RobotState) -> Step | None:
+        self.counts["robot_states"] += 1
+        self._fk = state.world_T_hand
+        made = [est.add_robot_state(state) for est in self.estimators.values()]
+        if not any(made):
+            return None
+        self._keyframes_since_update += 1
+        if self._keyframes_since_update < self.settings.update_every_keyframes and not self._dirty:
+            return None
+        return self.update(state.stamp_ns)
+
+    def update(self, stamp_ns: int) -> Step:
+        """One update of every estimator; the step is kept for the report."""
+        t0 = time.perf_counter()
+        estimates = {m: est.update() for m, est in self.estimators.items()}
+        self.timings_ms["update"].append(1e3 * (time.perf_counter() - t0))
+        self._keyframes_since_update, self._dirty = 0, False
+        step = Step(stamp_ns, estimates)
+        self.steps.append(step)
+        return step
+
+    def object_estimate(self, mode: str = "fused") -> np.ndarray | None:
+        """``world_T_obj`` of a mode after the latest update, or None while vision is not yet trusted."""
+        if not self.screen.trusted:
+            return None
+        for step in reversed(self.steps):
+            est = step.estimates.get(mode) or next(iter(step.estimates.values()))
+            return est.world_T_obj if est.constrained else None
+        return self.screen.reference
+
+    def latest(self, mode: str = "fused") -> Estimate | None:
+        for step in reversed(self.steps):
+            if mode in step.estimates:
+                return step.estimates[mode]
+        return None
+
+    def _world_T_cam(self, camera_id: str) -> np.ndarray | None:
+        if self._fk is None:
+            return None
+        return self._fk @ self.rig.camera(camera_id).hand_T_cam.matrix()
+
+    def _camera_frame(self, frame: CameraFrame) -> None:
+        try:
+            cam = self.rig.camera(frame.camera_id)
+        except KeyError:
+            self.counts["ignored"] += 1
+            return
+        world_T_cam = self._world_T_cam(frame.camera_id)
+        if world_T_cam is None:
+            return  # no kinematics yet: nothing to anchor a measurement to
+        if self.settings.poe:
+            self._maybe_heading(frame, cam, world_T_cam)
+        if self.settings.edges:
+            last = self._edge_at.get(frame.camera_id)
+            if last is None or np.linalg.norm(world_T_cam[:3, 3] - last) >= self.settings.edge_every_m:
+                if self._edge_pose(frame, cam, world_T_cam):
+                    self._edge_at[frame.camera_id] = world_T_cam[:3, 3].copy()
+
+    def _maybe_heading(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> None:
+        """A heading between the anchor frame and this one once the camera moved far enough (decimated)."""
+        anchor = self._heading_anchor.get(cam.name)
+        if anchor is not None and anchor.rgb.shape != frame.rgb.shape:
+            anchor = None
+        if anchor is None:
+            self._heading_anchor[cam.name], self._anchor_at[cam.name] = frame, world_T_cam
+            return
+        anchor_T = self._anchor_at[cam.name]
+        if np.linalg.norm(world_T_cam[:3, 3] - anchor_T[:3, 3]) < self.settings.heading_every_m:
+            return
+        self._heading(anchor, frame, cam, anchor_T)
+        self._heading_anchor[cam.name], self._anchor_at[cam.name] = frame, world_T_cam
+
+    def _heading(self, prev: CameraFrame, frame: CameraFrame, cam, world_T_cam0: np.ndarray) -> None:
+        from vtloc.frontends.poe_improved import estimate_poe_improved
+
+        normal_cam0 = world_T_cam0[:3, :3].T @ TABLE_NORMAL_WORLD
+        t0 = time.perf_counter()
+        heading = estimate_poe_improved(
+            prev.rgb, frame.rgb, cam.K, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns,
+            camera_id=cam.name, table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs,
+            depth0_m=prev.depth_m)
+        self.timings_ms["poe"].append(1e3 * (time.perf_counter() - t0))
+        self.headings.append(heading)
+        for est in self.estimators.values():
+            est.add_heading(heading)
+
+    def _expected_range_m(self, world_T_cam: np.ndarray) -> float:
+        """Distance along the optical axis to the object: from the estimate, else to the table plane."""
+        world_T_obj = self.object_estimate()
+        if world_T_obj is not None:
+            p = inverse(world_T_cam) @ world_T_obj @ np.r_[self.obj.mesh.centroid, 1.0]
+            return float(p[2])
+        axis = world_T_cam[:3, 2]
+        if axis[2] >= -1e-3:
+            return float("inf")
+        return float(-world_T_cam[2, 3] / axis[2])
+
+    def _edge_pose(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> bool:
+        from vtloc.frontends.edges_improved import solve
+
+        range_m = self._expected_range_m(world_T_cam)
+        if not cam.color_min_range_m <= range_m <= self.settings.edge_max_range_m:
+            return False
+        world_T_obj = self.object_estimate()
+        prior = None if world_T_obj is None else inverse(world_T_cam) @ world_T_obj
+        up_cam = world_T_cam[:3, :3].T @ TABLE_NORMAL_WORLD
+        depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)
+        edges = frame_edges(frame.rgb, depth, range_m, cam)
+        if not edges.valid:
+            return False
+        result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,
+                       default_depth_m=range_m, up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg),
+                       stamp_ns=frame.stamp_ns, camera_id=cam.name)
+        self.timings_ms["edges"].append(result.solve_ms)
+        self.cam_poses.append(result.pose)
+        admitted = self.screen.screen(result.pose, world_T_cam, range_m, self.object_estimate())
+        for pose in admitted:
+            for e in self.estimators.values():
+                e.add_cam_pose(pose)
+        if admitted:
+            self._dirty = True
+        return result.pose.converged
+
+    # ------------------------------------------------------------------------------------- touch
+    def _gelsight_frame(self, frame: GelSightFrame) -> None:
+        if not self.settings.touch:
+            return
+        if self._gel_background is None:
+            self._gel_background = frame  # the first frame, before any contact, is the gel's background
+            return
+        if frame.image.shape != self._gel_background.image.shape:
+            log.warning("GelSight frame %s differs from the background %s; skipped", frame.image.shape,
+                        self._gel_background.image.shape)
+            return
+        diff = np.abs(frame.image.astype(np.int16) - self._gel_background.image.astype(np.int16)).mean(axis=2)
+        k = max(1, diff.size // 20)
+        in_contact = float(np.partition(diff.ravel(), -k)[-k:].mean()) > self.settings.touch_departure_dn
+        if in_contact:
+            self._touch_frame = frame  # keep the latest: the press is deepest and settled at the end
+        elif self._touch_frame is not None:
+            self._process_touch(self._touch_frame)
+            self._touch_frame = None
+
+    def _calib(self):
+        if self._calibration is None:
+            from vtloc.frontends.gel_calibration import calibration_for
+
+            self._calibration = calibration_for(self.rig.gelsight)
+        return self._calibration
+
+    def _process_touch(self, frame: GelSightFrame) -> None:
+        from vtloc.frontends.gel_reconstruct import reconstruct
+        from vtloc.frontends.tactile_align import align, no_contact
+        from vtloc.frontends.tactile_align_paper import align_paper
+
+        if self.steps:
+            self.update(self.steps[-1].stamp_ns)   # the touch aligns from the freshest visual estimate
+        gel = self.rig.gelsight
+        t0 = time.perf_counter()
+        rec = reconstruct(frame.image, self._gel_background.image, self._calib(), gel.pixmm)
+        result = TouchResult(frame.stamp_ns, None, None)
+        if not rec.in_contact:
+            result.improved = no_contact(frame.stamp_ns, rec.reason or "no contact in the reconstruction")
+        elif self._fk is None or self.object_estimate() is None:
+            result.improved = no_contact(frame.stamp_ns, "no trusted visual prior to align the touch from")
+        else:
+            world_T_gel = self._fk @ gel.hand_T_gel.matrix()
+            prior = inverse(world_T_gel) @ self.object_estimate("fused")
+            args = (rec.depth_mm, rec.normals, rec.mask, self.obj.mesh)
+            result.improved = align(*args, prior, gel, stamp_ns=frame.stamp_ns)
+            if "sequential" in self.estimators:
+                paper_prior = inverse(world_T_gel) @ (self.object_estimate("vision")
+                                                      if "vision" in self.estimators else self.object_estimate())
+                result.paper = align_paper(*args, paper_prior, gel, stamp_ns=frame.stamp_ns)
+        self.timings_ms["tactile"].append(1e3 * (time.perf_counter() - t0))
+        for mode, est in self.estimators.items():
+            meas = result.paper if mode == "sequential" and result.paper is not None else result.improved
+            result.decisions[mode] = est.add_tactile(meas)
+        self.touches.append(result)
+        self._dirty = True
+
+
+def _decision_dict(decision) -> dict:
+    return {k: v for k, v in vars(decision).items() if isinstance(v, (bool, int, float, str))} \
+        if hasattr(decision, "__dict__") else {"decision": str(decision)}

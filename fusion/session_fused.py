@@ -1,0 +1,248 @@
+"""The fused sim session (DESIGN §5.2, §8): approach with the fused servo, touch, estimate, score, record.
+
+``run_fused_session`` builds a ``SimWorld``, wraps it so that every record the servo advances through
+also reaches the ``Pipeline`` (and the log), drives it with ``run_servo`` whose goal comes from the
+fused object pose and the object's default contact point once vision is trusted (the POE correction
+before that), touches, and returns the final estimates of ``vision``, ``sequential`` and ``fused`` with
+their errors against the ground truth in the world and contact frames, and the play floor.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vtloc.frontends.poses import skew
+
+from .metrics import TruthTracker, score_estimates
+from .pipeline import Pipeline, PipelineSettings
+
+log = logging.getLogger(__name__)
+
+# The demo's decimation (measured on the loaded 2-core machine; see the report): keyframes every 1 cm.
+DEMO_KEYFRAME_TRAVEL_M = 0.01
+
+
+@dataclass
+class Track:
+    """Per update: the stamp, the hand height, and per mode the world error (when truth) and 1σ."""
+
+    stamp_ns: list[int] = field(default_factory=list)
+    height_m: list[float] = field(default_factory=list)
+    err_mm: dict[str, list[float]] = field(default_factory=dict)
+    sigma_mm: dict[str, list[float]] = field(default_factory=dict)
+
+
+@dataclass
+class FusedSessionResult:
+    object: str
+    scenario: str
+    seed: int
+    placement_index: int
+    final: dict                      # mode -> Estimate
+    scores: dict                     # metrics.score_estimates
+    servo: dict
+    diagnostics: dict
+    track: Track
+    truth_world_T_obj: np.ndarray | None
+    wall_s: float = 0.0
+    log_path: str | None = None
+    pipeline: Pipeline | None = None
+
+
+class RecordingSink:
+    """Every record goes to the log, the truth tracker and the pipeline; estimates go back to the log."""
+
+    def __init__(self, pipeline: Pipeline, writer=None, truth: TruthTracker | None = None, track: Track | None = None):
+        self.pipeline, self.writer = pipeline, writer
+        self.truth = truth or TruthTracker()
+        self.track = track or Track()
+        self._headings_written = 0
+        self._fk = None
+
+    def __call__(self, record) -> None:
+        if self.writer is not None:
+            self.writer.write(record)
+        self.truth(record)
+        if hasattr(record, "world_T_hand") and type(record).__name__ == "RobotState":
+            self._fk = record.world_T_hand
+        step = self.pipeline.consume(record)
+        if self.writer is not None:
+            for h in self.pipeline.headings[self._headings_written:]:
+                if h.valid:
+                    self.writer.write_poe(h.stamp1_ns, h.camera_id, h.poe_px)
+            self._headings_written = len(self.pipeline.headings)
+        if step is not None:
+            self.on_step(step)
+
+    def on_step(self, step) -> None:
+        fused = step.estimates.get("fused") or next(iter(step.estimates.values()))
+        if self.writer is not None and fused.constrained:
+            self.writer.write_estimate(step.stamp_ns, fused.world_T_obj, fused.cov,
+                                       {"mode": fused.mode, "solver": fused.solver, "constrained": True})
+        t = self.track
+        t.stamp_ns.append(int(step.stamp_ns))
+        t.height_m.append(float(self._fk[2, 3]) if self._fk is not None else float("nan"))
+        gt, _ = self.truth.at(step.stamp_ns)
+        for mode, est in step.estimates.items():
+            ok = est.constrained
+            err = 1e3 * float(np.linalg.norm(est.world_T_obj[:3, 3] - gt.world_T_obj[:3, 3])) if (ok and gt) else np.nan
+            sig = 1e3 * float(np.sqrt(np.trace(est.cov[3:, 3:]))) if ok else np.nan
+            t.err_mm.setdefault(mode, []).append(err)
+            t.sigma_mm.setdefault(mode, []).append(sig)
+
+
+class FeedingWorld:
+    """A world proxy for ``run_servo``: the records of ``advance``/``touch`` also go to a sink."""
+
+    def __init__(self, world, sink):
+        object.__setattr__(self, "_world", world)
+        object.__setattr__(self, "_sink", sink)
+
+    def advance(self, to_waypoint: int):
+        records = self._world.advance(to_waypoint)
+        for r in records:
+            self._sink(r)
+        return records
+
+    def touch(self):
+        records = self._world.touch()
+        for r in records:
+            self._sink(r)
+        return records
+
+    def __getattr__(self, name):
+        return getattr(self._world, name)
+
+    def __setattr__(self, name, value):
+        setattr(self._world, name, value)
+
+
+def contact_world_and_cov(world_T_obj: np.ndarray, cov: np.ndarray, contact_obj: np.ndarray):
+    """The contact point in the world and its 3×3 covariance (right tangent [ω, v] of ``world_T_obj``)."""
+    R = world_T_obj[:3, :3]
+    J = R @ np.hstack([-skew(contact_obj), np.eye(3)])
+    return (world_T_obj @ np.r_[contact_obj, 1.0])[:3], J @ cov @ J.T
+
+
+class FusedGoal:
+    """The goal hook and a corrector that skips the POE correction once the fused pose is trusted."""
+
+    def __init__(self, pipeline: Pipeline, contact_obj, poe_corrector):
+        self.pipeline = pipeline
+        self.contact_obj = np.asarray(contact_obj, dtype=np.float64)
+        self.poe = poe_corrector
+        self.choices: list[dict] = []
+
+    def _fused(self):
+        est = self.pipeline.latest("fused")
+        if est is None or not est.constrained or not self.pipeline.screen.trusted:
+            return None
+        return contact_world_and_cov(est.world_T_obj, est.cov, self.contact_obj)
+
+    def correct(self, window, goal):
+        from .servo import Correction
+
+        if self._fused() is not None:
+            return Correction(window.last, goal, goal, np.zeros(3), None, {"skipped": "fused pose trusted"})
+        return self.poe.correct(window, goal)
+
+    def __call__(self, waypoint: int, poe_goal, cov_xy, window):
+        poe_goal = np.asarray(poe_goal, dtype=np.float64)
+        fused = self._fused()
+        if fused is not None:
+            point, cov = fused
+            if cov_xy is None or np.trace(cov[:2, :2]) <= np.trace(cov_xy):
+                goal = np.r_[point[:2], poe_goal[2]]   # keep the planned height: the touch finds the surface
+                self.choices.append({"waypoint": waypoint, "source": "fused", "goal": goal.tolist(),
+                                     "sigma_xy_mm": (1e3 * np.sqrt(np.diag(cov[:2, :2]))).tolist()})
+                return goal
+        self.choices.append({"waypoint": waypoint, "source": "poe", "goal": poe_goal.tolist()})
+        return poe_goal
+
+
+def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,
+                      placement_index: int = 0, out: str | Path | None = None, *,
+                      scenario_overrides: dict | None = None, estimator_overrides: dict | None = None,
+                      settings: PipelineSettings | None = None, servo: bool = True,
+                      progress: bool = False, rig_name: str = "ur5e_collocated") -> FusedSessionResult:
+    """One closed-loop fused approach and touch; records to ``out`` (MCAP) when given."""
+    import dataclasses
+
+    from vtloc.frontends.rig import load_rig
+    from vtloc.sim.scenario import load_scenario
+    from vtloc.sim.world import SimWorld
+
+    from .estimator_config import load_estimator_config
+    from .mcap_writer import LogWriter, object_metadata
+    from .servo import OracleTarget, POECorrector, ServoSchedule, run_servo
+
+    t0 = time.perf_counter()
+    scen = load_scenario(scenario)
+    if scenario_overrides:
+        scen = scen.with_overrides(**scenario_overrides)
+    rig = load_rig(rig_name)
+    est_cfg = load_estimator_config()
+    # the estimator's play matches the scenario's (a small floor: zero play would make singular priors)
+    est_cfg = dataclasses.replace(est_cfg, play_deg=max(scen.play.play_deg, 0.01), **(estimator_overrides or {}))
+    with SimWorld(scen, rig, object_name, seed=seed, placement_index=placement_index) as world:
+        model = world.object
+        pipeline = Pipeline(rig, model, est_cfg, settings=settings or PipelineSettings())
+        writer = None
+        if out is not None:
+            metadata = {"object": object_metadata(model.config.name, getattr(model, "source_path", None)),
+                        **world.metadata()}
+            writer = LogWriter(out, rig=rig, metadata=metadata, flush_interval_s=math.inf, background_flush=False)
+        try:
+            sink = RecordingSink(pipeline, writer)
+            fed = FeedingWorld(world, sink)
+            goal = FusedGoal(pipeline, model.config.contact_point_m,
+                             POECorrector(rig, "improved", OracleTarget(world.contact_world)))
+            bar = _progress(progress, scen.waypoints)
+            servo_info: dict = {"enabled": servo}
+            if servo:
+                n = scen.waypoints
+                schedule = ServoSchedule(windows=((round(0.2 * n), round(0.4 * n)), (round(0.6 * n), round(0.8 * n))),
+                                         final_waypoint=n)
+                result = run_servo(fed, goal, schedule, goal_hook=goal)
+                servo_info.update(final_xy_error_mm=1e3 * result.final_error_m, goal_choices=goal.choices)
+            else:
+                for k in range(1, scen.waypoints + 1):
+                    fed.advance(k)
+                    bar.update(1)
+            bar.close()
+            fed.touch()
+            final = pipeline.finish()
+            sink.on_step(pipeline.steps[-1]) if pipeline.steps else None
+            if writer is not None and pipeline.steps:
+                _write_final(writer, pipeline, final, model)
+        finally:
+            if writer is not None:
+                writer.close()
+        scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
+                                 model.config.symmetry)
+        gt, _ = sink.truth.at(None)
+        return FusedSessionResult(model.config.name, scen.name, int(seed), placement_index, final, scores,
+                                  servo_info, pipeline.diagnostics(), sink.track,
+                                  None if gt is None else gt.world_T_obj, time.perf_counter() - t0,
+                                  None if out is None else str(out), pipeline)
+
+
+def _write_final(writer, pipeline: Pipeline, final: dict, model) -> None:
+    stamp = pipeline.steps[-1].stamp_ns
+    fused = final.get("fused") or next(iter(final.values()))
+    summary = {m: {"world_T_obj": e.world_T_obj.tolist(), "constrained": bool(e.constrained), "solver": e.solver}
+               for m, e in final.items()}
+    writer.write_estimate(stamp + 1, fused.world_T_obj, fused.cov, {"final": True, "modes": summary})
+    writer.write_mesh(stamp + 1, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
+
+
+def _progress(enabled: bool, total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="fused approach", unit="wp", disable=not enabled, leave=False)
