@@ -15,8 +15,15 @@ hand_speed_mps: 0.1        # 30 Hz cameras: a frame every 3.3 mm of travel
 robot_rate_hz: 125.0
 goal_error: { fixed_m: [0.0, 0.0], random_max_m: 0.10 }
 play:
-  # PROVISIONAL: the vision engineer calibrates play_deg against the paper's POE table (DESIGN §4, §5.1)
-  # and commits the calibrated value on this line.
+  # Calibrated against the paper's POE table (DESIGN §4, §5.1) with `vtloc bench poe --trials 2 --methods
+  # paper` (sim world, box_cutter, rgbd camera, waypoints 0-75). Paper's-method spread std [x, y] px:
+  #   window       1 cm        5 cm       7.5 cm     10 cm      15 cm      20 cm
+  #   paper     (284, 98)  (146, 60)  (62, 55)   (19, 27)   (21, 20)   (17, 15)
+  #   0.30 deg  (151, 135) (88, 71)   (65, 60)   (64, 45)   (63, 38)   (57, 34)
+  #   0.15 deg  (137, 128) (77, 54)   (54, 40)   (61, 41)   (48, 31)   (59, 23)
+  # The 1 cm row is within 2x at both values; the 10 cm row is NOT within 1.5x at either, and barely
+  # moves with play: beyond ~5 cm the paper's estimator is limited by its tile/paraboloid step here, not
+  # by play. 0.3 deg (the design study's value) is kept, as it keeps the 1 cm row in range.
   play_deg: 0.3
   lever_m: 0.17            # wrist centre to TCP
   drift_deg: 0.0
