@@ -39,7 +39,7 @@ class AlignSettings:
     final_iterations: int = 3
     search: bool = True                       # correlation search for in-plane shifts at levels[0]
     search_margin_mm: float = 6.0
-    max_peaks: int = 5
+    max_peaks: int = 7
     model_margin_mm: float = 1.5              # reference map beyond the contact (plus the search margin)
     crop_margin_mm: float = 0.5               # mesh kept beyond the reference maps' window
     huber_sigmas: float = 3.0
@@ -47,6 +47,8 @@ class AlignSettings:
     normal_sigma_floor: float = 0.01
     correlation_px: float = 20.0              # level-0 px per independent sample (gel low-pass, misfit); see bench chi2
     max_step_mm: float = 1.0                  # trust region of one step, scaled tangent
+    max_step_deg: float = 1.0                 # and of its rotation
+    max_turn_deg: float = 8.0                 # farther from the prior than this is a divergence, not a fit
     cost_clip_mm: float = 0.05                # truncated-quadratic cost used to rank candidates
     min_hit_fraction: float = 0.6             # of the mask that the mesh must cover at the estimate
     prune_ratio: float = 3.0                  # starts this much worse than the best after levels[0] stop
@@ -160,6 +162,9 @@ class Aligner:
             norm = float(np.linalg.norm(step * best.problem.obs.scale))
             if norm > radius:
                 step *= radius / norm
+            turn = float(np.linalg.norm(step[:3]))
+            if turn > np.radians(st.max_step_deg):   # a small contact's lever makes mm cheap in rotation
+                step *= np.radians(st.max_step_deg) / turn
             T_try = retract(best.T, step)
             lin = linearize(model, T_try, pts, nrm)
             cost = truncated_cost(lin, st.cost_clip_mm)
@@ -179,15 +184,21 @@ class Aligner:
         return Problem(lin, level, self.lever_mm, self.st, self.pixels_per_point[level])
 
     def refine(self, models: list[HeightModel], T: np.ndarray, prior: np.ndarray,
-               best_cost: float | None) -> LevelResult | None:
-        """Coarse to fine from T; None when the coarse level already shows a clearly worse start."""
+               coarse_costs: list[float]) -> LevelResult | None:
+        """Coarse to fine from T; None when the coarse level is clearly worse than another start's was.
+
+        ``coarse_costs`` holds every start's cost at the coarsest level (this one's is appended).
+        """
         st = self.st
         res = None
         for i, (model, lv, n_it) in enumerate(zip(models, st.levels, st.iterations)):
             res = self.solve(model, T, lv, n_it)
             T = res.T
-            if i == 0 and best_cost is not None and res.cost > max(st.prune_ratio * best_cost, best_cost + st.tie_abs_mm2):
-                return None
+            if i == 0:
+                best = min(coarse_costs, default=None)
+                coarse_costs.append(res.cost)
+                if best is not None and res.cost > max(st.prune_ratio * best, best + st.tie_abs_mm2):
+                    return None
         if res is None or res.problem is None:
             return res
         return self.keep_observed(models[-1], res, prior, st.levels[-1])
@@ -234,9 +245,9 @@ def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfi
             peaks = shift_peaks(models[0], aligner.levels[st.levels[0]], search_mm, st.max_peaks)
             starts = [translate_in_gel(prior, pk.shift_mm) for pk in peaks]
         results: list[LevelResult] = []
+        coarse_costs: list[float] = []
         for T in starts:
-            best_cost = min((r.cost for r in results), default=None)
-            res = aligner.refine(models, T, prior, best_cost)
+            res = aligner.refine(models, T, prior, coarse_costs)
             if res is not None and res.problem is not None:
                 results.append(res)
         if not results:
@@ -254,13 +265,17 @@ def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfi
     except MeshError as exc:
         return no_contact(stamp_ns, f"the mesh is not under the contact near the prior: {exc}")
     log.debug("tactile %s: %d starts, %d renders", METHOD, len(starts), aligner.renders)
-    return _measurement(stamp_ns, best, ranked, base, st)
+    return _measurement(stamp_ns, best, ranked, base, st, prior)
 
 
-def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: AlignSettings) -> Tactile:
+def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: AlignSettings,
+                 prior: np.ndarray) -> Tactile:
     lin, prob = best.lin, best.problem
     if prob is None or lin.hit_fraction < st.min_hit_fraction:
         return no_contact(stamp_ns, f"alignment failed: the mesh covers only {lin.hit_fraction:.0%} of the contact")
+    turn_deg = float(np.degrees(np.linalg.norm(local(prior, best.T)[:3])))
+    if turn_deg > st.max_turn_deg:
+        return no_contact(stamp_ns, f"alignment diverged: {turn_deg:.1f}° from the prior (limit {st.max_turn_deg}°)")
     quality = quality_for_rank(prob.obs.rank)
     if quality == "no_contact":
         return no_contact(stamp_ns, f"under-constrained: only {prob.obs.rank} directions observed")

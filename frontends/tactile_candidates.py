@@ -63,11 +63,12 @@ def masked_ncc(image: np.ndarray, template: np.ndarray, mask: np.ndarray) -> np.
 
 
 def shift_peaks(model: HeightModel, maps: TouchMaps, margin_mm: float,
-                max_peaks: int = 6, min_score: float = 0.3, score_window: float = 0.25,
+                max_peaks: int = 7, max_best: int = 3, min_score: float = 0.3, score_window: float = 0.25,
                 nms_mm: float = 0.6) -> list[ShiftPeak]:
     """In-plane shifts of the model's pose at which the mesh's relief matches the measured one.
 
-    Peaks within ``score_window`` of the best are returned nearest the prior first, up to ``max_peaks``.
+    Of the peaks within ``score_window`` of the best, the ``max_best`` highest and then those nearest the
+    prior are returned, ``max_peaks`` in all.
 
     Matches surface slopes (from the normals), which distance and tilt errors barely change. Always
     includes the zero shift (the prior itself); returns only it when the patch has no relief.
@@ -94,10 +95,11 @@ def shift_peaks(model: HeightModel, maps: TouchMaps, margin_mm: float,
     nms = max(1, round(nms_mm / p))
     is_peak = (score == maximum_filter(score, size=2 * nms + 1)) & (score >= max(min_score, best - score_window))
     bs, as_ = np.nonzero(is_peak)
-    # Near-equal peaks (repetitive texture) are all plausible: keep those nearest the prior.
-    order = np.argsort(np.hypot(as_ - Mu, bs - Mv))
+    # Near-equal peaks (repetitive texture) are all plausible: keep the best few and those nearest the prior.
+    by_score = list(np.argsort(-score[bs, as_])[:max_best])
+    nearest = [k for k in np.argsort(np.hypot(as_ - Mu, bs - Mv)) if k not in by_score][: max_peaks - len(by_score)]
     peaks = [zero]
-    for k in order[:max_peaks]:
+    for k in by_score + nearest:
         # Template pixel x matches image pixel x + d; the object must move by −d to line up.
         d_mm = np.array([as_[k] - Mu, bs[k] - Mv], dtype=np.float64) * p
         if np.linalg.norm(d_mm) > 1e-9:

@@ -6,7 +6,8 @@ solvers work in a scaled tangent ξ_s = S·ξ with S = diag(L, L, L, 1000, 1000,
 lever L (mm) and v in mm, so every scaled unit moves some contact point by about one mm.
 
 A direction is observed only when its eigenvalue is a fair share of the strongest one and its standard
-deviation is small in mm; every other direction gets exactly zero information, never a tiny one.
+deviation is small in mm and in degrees; every other direction gets exactly zero information, never a
+tiny one.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 REL_EIG_TOL = 1e-4        # eigenvalues below this share of the largest are numerical noise
-MAX_OBSERVED_STD_MM = 0.5  # a direction known worse than this (scaled mm) is not claimed
+MAX_OBSERVED_STD_MM = 0.5   # a direction whose translation is known worse than this is not claimed
+MAX_OBSERVED_STD_DEG = 1.0  # nor one whose rotation is
 QUALITY_BY_RANK = {6: "textured", 5: "ridge", 4: "ridge", 3: "flat"}
 
 
@@ -86,18 +88,22 @@ class Observability:
 
 
 def observability(H_s: np.ndarray, scale: np.ndarray, *, noise_scale: float = 1.0,
-                  rel_tol: float = REL_EIG_TOL, max_std_mm: float = MAX_OBSERVED_STD_MM) -> Observability:
-    """Split H_s (already whitened, so that H_s⁻¹ is a covariance in scaled mm) into observed and not.
-
-    ``noise_scale`` inflates the covariance (e.g. for correlated pixels) before the std test.
+                  rel_tol: float = REL_EIG_TOL, max_std_mm: float = MAX_OBSERVED_STD_MM,
+                  max_std_deg: float = MAX_OBSERVED_STD_DEG) -> Observability:
+    """Split H_s (already whitened, so that H_s⁻¹ is a covariance in the scaled tangent) into observed
+    and not. An eigen-direction is observed when it is numerically there and both its rotation part
+    (deg) and its translation part (mm) are known better than the caps: on a small contact the lever
+    is short, and a scaled mm can hide a large turn. ``noise_scale`` inflates the covariance first.
     """
     H = 0.5 * (np.asarray(H_s, dtype=np.float64) + np.asarray(H_s, dtype=np.float64).T)
+    S = np.asarray(scale, dtype=np.float64)
     lam, vec = np.linalg.eigh(H)
     top = max(float(lam[-1]), 1e-300)
-    with np.errstate(divide="ignore"):
-        std = np.sqrt(noise_scale / np.maximum(lam, 1e-300))
-    observed = (lam > rel_tol * top) & (std < max_std_mm)
-    return Observability(np.maximum(lam, 0.0), vec, observed, np.asarray(scale, dtype=np.float64))
+    std_s = np.sqrt(noise_scale / np.maximum(lam, 1e-300))
+    rot_std_deg = np.degrees(std_s * np.linalg.norm(vec[:3] / S[:3, None], axis=0))
+    trans_std_mm = std_s * np.linalg.norm(vec[3:] / S[3:, None], axis=0) * 1000.0
+    observed = (lam > rel_tol * top) & (rot_std_deg < max_std_deg) & (trans_std_mm < max_std_mm)
+    return Observability(np.maximum(lam, 0.0), vec, observed, S)
 
 
 def quality_for_rank(rank: int) -> str:
