@@ -283,7 +283,12 @@ def pair_motion(image0: np.ndarray, image1: np.ndarray, K: np.ndarray, *,
         if agreement < 0.5:
             log.debug("homography normal disagrees with the table normal (|cos| = %.2f)", agreement)
         inl = mask.ravel().astype(bool)
-        R, u, cov_q, sigma_h, n_used = refine_with_known_normal(p0[inl], p1[inl], K, normal, R, u)
+        if inl.sum() < config.min_points:
+            return PairMotion.failed(f"too few homography inliers ({inl.sum()} of {len(inl)})")
+        try:
+            R, u, cov_q, sigma_h, n_used = refine_with_known_normal(p0[inl], p1[inl], K, normal, R, u)
+        except np.linalg.LinAlgError as exc:
+            return PairMotion.failed(f"known-normal homography refit failed: {exc}")
         spacing = config.grid_step_px * np.sqrt(max(inl.sum(), 1) / n_used)
         inflation = max(1.0, (config.flow_correlation_px / spacing) ** 2)
         model_cov = _model_poe_covariance(K, R, u, cov_q * sigma_h**2 * inflation)
