@@ -14,6 +14,7 @@ import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from .measurements import Heading
@@ -133,7 +134,10 @@ def improved_line(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str, 
             return HeadingLine(Heading.invalid(s0, s1, camera_id, method,
                                                f"frames {key}->{j}: {m.reason or 'no homography'}"))
         prev, H_prev = j, m.homography @ H_key
-        c, R = _camera_centre_from_homography(H_prev, K, normal, grid)
+        try:
+            c, R = _camera_centre_from_homography(H_prev, K, normal, grid)
+        except (np.linalg.LinAlgError, cv2.error) as exc:
+            return HeadingLine(Heading.invalid(s0, s1, camera_id, method, f"frame {j}: decomposition failed: {exc}"))
         centres.append(c)
         rotations.append(R)
         indices.append(j)
