@@ -54,6 +54,7 @@ class EdgeScreen:
         self._candidates: list[tuple[CamPose, np.ndarray]] = []
         self.dropped: dict[str, int] = {}
         self.admitted = 0
+        self.flip_check: dict | None = None     # the pipeline's half-turn check at first trust
 
     def _drop(self, why: str) -> list[CamPose]:
         self.dropped[why] = self.dropped.get(why, 0) + 1
@@ -74,6 +75,9 @@ class EdgeScreen:
             return self._drop("object off the table plane")
         if self.trusted:
             ref = estimate if estimate is not None else self.reference
+            if ref is None:            # just re-seeded: nothing to compare with yet
+                self.admitted += 1
+                return [pose]
             dt, dr = pose_gap(world_T_obj, ref)
             if dt > self.gate_m or dr > self.gate_deg:
                 return self._drop("far from the estimate")
@@ -95,4 +99,4 @@ class EdgeScreen:
 
     def report(self) -> dict:
         return {"admitted": self.admitted, "trusted": self.trusted, "pending": len(self._candidates),
-                "dropped": dict(self.dropped)}
+                "dropped": dict(self.dropped), "flip_check": self.flip_check}

@@ -24,7 +24,7 @@ import numpy as np
 from vtloc.frontends.edge_images import frame_edges
 from vtloc.frontends.edge_model import EdgeModel
 from vtloc.frontends.measurements import Tactile
-from vtloc.frontends.poses import inverse
+from vtloc.frontends.poses import adjoint, inverse
 from vtloc.frontends.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.rig import RigConfig
 
@@ -36,6 +36,7 @@ from .stream_check import StreamCheck
 log = logging.getLogger(__name__)
 
 TABLE_NORMAL_WORLD = np.array([0.0, 0.0, 1.0])
+FLIP_COST_RATIO = 0.9     # the turned solve must fit clearly better to replace the agreed pose
 
 
 @dataclass(frozen=True)
@@ -52,11 +53,15 @@ class PipelineSettings:
     edge_agree_deg: float = 8.0         # ... and orientations this close
     edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
     edge_gate_deg: float = 15.0
+    flip_check_range_m: float = 0.35    # closer, every admitted solve is also tried turned by π (see below)
+    flip_votes: int = 2                 # consecutive clearly better turned solves that re-seed the estimate
     update_every_keyframes: int = 3     # iSAM2 update cadence (sooner after a new camera pose or touch)
     poe: bool = True
     edges: bool = True
     touch: bool = True
     touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
+    paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's aligner (sequential mode): pyramid ...
+    paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)
 
 
 @dataclass
@@ -82,11 +87,17 @@ class Pipeline:
         self.obj = obj
         self.settings = settings
         self.batch = batch
-        self.estimators = {m: Estimator(rig, est_config, mode=m, mesh=obj.mesh) for m in modes}
+        self._est_config, self._modes = est_config, tuple(modes)
+        self.estimators = self._new_estimators()
+        self._inputs: list[tuple[str, object]] = []   # what the estimators got, in order (for a re-seed)
+        self._turn_votes = 0
+        self.reseeded = False
+        self.flip_checks: list[dict] = []
         self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
         self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
+        self._flip = _vertical_flip(obj.mesh.centroid)
         self._calibration = calibration
         self._fk: np.ndarray | None = None
         self._heading_anchor: dict[str, CameraFrame] = {}
@@ -100,8 +111,12 @@ class Pipeline:
         self.touches: list[TouchResult] = []
         self.headings: list = []
         self.cam_poses: list = []
-        self.timings_ms: dict[str, list[float]] = {"poe": [], "edges": [], "tactile": [], "update": []}
+        self.timings_ms: dict[str, list[float]] = {"poe": [], "edges": [], "tactile": [], "align": [],
+                                                   "align_paper": [], "update": []}
         self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0}
+
+    def _new_estimators(self) -> dict[str, Estimator]:
+        return {m: Estimator(self.rig, self._est_config, mode=m, mesh=self.obj.mesh) for m in self._modes}
 
     # ----------------------------------------------------------------------------------------- input
     @property
@@ -144,6 +159,8 @@ class Pipeline:
             "headings": {"total": len(self.headings), "valid": sum(bool(h.valid) for h in self.headings)},
             "cam_poses": {"solves": len(self.cam_poses), "converged": sum(bool(c.converged) for c in self.cam_poses),
                           **self.screen.report()},
+            "reseeded_turned": self.reseeded,
+            "flip_checks": self.flip_checks[-20:],
             "touches": [{"stamp_ns": t.stamp_ns,
                          "valid": bool(t.improved is not None and t.improved.valid),
                          "reason": getattr(t.improved, "reason", ""),
@@ -157,6 +174,7 @@ class Pipeline:
     def _robot_state(self, state: RobotState) -> Step | None:
         self.counts["robot_states"] += 1
         self._fk = state.world_T_hand
+        self._inputs.append(("state", state))
         made = [est.add_robot_state(state) for est in self.estimators.values()]
         if not any(made):
             return None
@@ -237,6 +255,7 @@ class Pipeline:
             depth0_m=prev.depth_m)
         self.timings_ms["poe"].append(1e3 * (time.perf_counter() - t0))
         self.headings.append(heading)
+        self._inputs.append(("heading", heading))
         for est in self.estimators.values():
             est.add_heading(heading)
 
@@ -269,13 +288,92 @@ class Pipeline:
                        stamp_ns=frame.stamp_ns, camera_id=cam.name)
         self.timings_ms["edges"].append(result.solve_ms)
         self.cam_poses.append(result.pose)
+        was_trusted = self.screen.trusted
         admitted = self.screen.screen(result.pose, world_T_cam, range_m, self.object_estimate())
+        if admitted and not was_trusted:
+            admitted = self._resolve_flip(admitted, edges, cam, depth, up_cam, range_m, frame, world_T_cam)
+        elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:
+            if self._turn_vote(admitted[-1], edges, cam, depth, up_cam, range_m, frame):
+                return result.pose.converged
         for pose in admitted:
+            self._inputs.append(("cam", pose))
             for e in self.estimators.values():
                 e.add_cam_pose(pose)
         if admitted:
             self._dirty = True
         return result.pose.converged
+
+    def _resolve_flip(self, admitted, edges, cam, depth, up_cam, range_m, frame, world_T_cam):
+        """At first trust, also solve from the pose turned by π about the object's vertical axis.
+
+        A long, nearly symmetric outline (the box cutter) fits almost as well turned around; agreeing
+        solves can all pick the wrong one. The lower edge cost on the same image decides.
+        """
+        from vtloc.frontends.edges_improved import solve
+
+        latest = admitted[-1]
+        flipped_prior = latest.cam_T_obj @ self._flip
+        result = solve(edges, cam.K, self.edge_model, prior=flipped_prior, depth_m=depth, up_cam=up_cam,
+                       default_depth_m=range_m, up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg),
+                       stamp_ns=frame.stamp_ns, camera_id=cam.name)
+        self.timings_ms["edges"].append(result.solve_ms)
+        turned = result.pose.converged and result.pose.cost < FLIP_COST_RATIO * latest.cost
+        self.screen.flip_check = {"cost": float(latest.cost), "turned_cost": float(result.pose.cost),
+                                  "turned": bool(turned)}
+        if not turned:
+            return admitted
+        log.info("edge pose turned by pi at first trust: cost %.3f < %.3f", result.pose.cost, latest.cost)
+        self.screen.reference = world_T_cam @ result.pose.cam_T_obj
+        return [result.pose]
+
+    def _turned_solve(self, pose, edges, cam, depth, up_cam, range_m, frame):
+        from vtloc.frontends.edges_improved import solve
+
+        result = solve(edges, cam.K, self.edge_model, prior=pose.cam_T_obj @ self._flip, depth_m=depth,
+                       up_cam=up_cam, default_depth_m=range_m,
+                       up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg), stamp_ns=frame.stamp_ns,
+                       camera_id=cam.name)
+        self.timings_ms["edges"].append(result.solve_ms)
+        return result.pose
+
+    def _turn_vote(self, pose, edges, cam, depth, up_cam, range_m, frame) -> bool:
+        """Closer in, the outline's details show: if the turned pose keeps fitting clearly better, the
+        estimate started on the wrong half turn. Re-seed every estimator (turning every camera pose they
+        got) and return True; the current solve is then already in, turned."""
+        turned = self._turned_solve(pose, edges, cam, depth, up_cam, range_m, frame)
+        better = turned.converged and turned.cost < FLIP_COST_RATIO * pose.cost
+        self.flip_checks.append({"stamp_ns": int(frame.stamp_ns), "camera": cam.name, "range_m": float(range_m),
+                                 "cost": float(pose.cost), "turned_cost": float(turned.cost), "better": bool(better)})
+        self._turn_votes = self._turn_votes + 1 if better else 0
+        if self._turn_votes < self.settings.flip_votes:
+            return False
+        log.warning("edge solves keep fitting better turned by pi: re-seeding the object pose turned")
+        self._reseed(turned)
+        return True
+
+    def _reseed(self, current) -> None:
+        self.reseeded = True
+        self.estimators = self._new_estimators()
+        inputs, self._inputs = self._inputs, []
+        for kind, item in inputs:
+            if kind == "state":
+                self._inputs.append((kind, item))
+                for e in self.estimators.values():
+                    e.add_robot_state(item)
+            elif kind == "heading":
+                self._inputs.append((kind, item))
+                for e in self.estimators.values():
+                    e.add_heading(item)
+            elif kind == "cam":
+                turned = turn_cam_pose(item, self._flip)
+                self._inputs.append((kind, turned))
+                for e in self.estimators.values():
+                    e.add_cam_pose(turned)
+        self._inputs.append(("cam", current))
+        for e in self.estimators.values():
+            e.add_cam_pose(current)
+        self.screen.reference = None
+        self.update(self.steps[-1].stamp_ns if self.steps else 0)
 
     # ------------------------------------------------------------------------------------- touch
     def _gelsight_frame(self, frame: GelSightFrame) -> None:
@@ -323,11 +421,19 @@ class Pipeline:
             world_T_gel = self._fk @ gel.hand_T_gel.matrix()
             prior = inverse(world_T_gel) @ self.object_estimate("fused")
             args = (rec.depth_mm, rec.normals, rec.mask, self.obj.mesh)
+            t1 = time.perf_counter()
             result.improved = align(*args, prior, gel, stamp_ns=frame.stamp_ns)
+            self.timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
             if "sequential" in self.estimators:
+                from vtloc.frontends.tactile_align_paper import PaperSettings
+
                 paper_prior = inverse(world_T_gel) @ (self.object_estimate("vision")
                                                       if "vision" in self.estimators else self.object_estimate())
-                result.paper = align_paper(*args, paper_prior, gel, stamp_ns=frame.stamp_ns)
+                t1 = time.perf_counter()
+                result.paper = align_paper(*args, paper_prior, gel, stamp_ns=frame.stamp_ns,
+                                           settings=PaperSettings(levels=self.settings.paper_levels,
+                                                                  max_iterations=self.settings.paper_iterations))
+                self.timings_ms["align_paper"].append(1e3 * (time.perf_counter() - t1))
         self.timings_ms["tactile"].append(1e3 * (time.perf_counter() - t0))
         for mode, est in self.estimators.items():
             meas = result.paper if mode == "sequential" and result.paper is not None else result.improved
@@ -339,3 +445,19 @@ class Pipeline:
 def _decision_dict(decision) -> dict:
     return {k: v for k, v in vars(decision).items() if isinstance(v, (bool, int, float, str))} \
         if hasattr(decision, "__dict__") else {"decision": str(decision)}
+
+
+def _vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
+    """``obj_T_obj'``: a half turn about the vertical (obj z) axis through the centroid."""
+    c = np.array([centroid_obj[0], centroid_obj[1], 0.0])
+    F = np.diag([-1.0, -1.0, 1.0, 1.0])
+    F[:3, 3] = c - F[:3, :3] @ c
+    return F
+
+
+def turn_cam_pose(pose, obj_T_turned: np.ndarray):
+    """A camera pose of the turned object frame: ``cam_T_obj · F``, its covariance moved by Ad(F⁻¹)."""
+    import dataclasses
+
+    Ad = adjoint(inverse(obj_T_turned))
+    return dataclasses.replace(pose, cam_T_obj=pose.cam_T_obj @ obj_T_turned, cov=Ad @ pose.cov @ Ad.T)

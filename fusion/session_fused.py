@@ -9,6 +9,7 @@ their errors against the ground truth in the world and contact frames, and the p
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import time
@@ -170,7 +171,8 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                       placement_index: int = 0, out: str | Path | None = None, *,
                       scenario_overrides: dict | None = None, estimator_overrides: dict | None = None,
                       settings: PipelineSettings | None = None, servo: bool = True,
-                      progress: bool = False, rig_name: str = "ur5e_collocated") -> FusedSessionResult:
+                      progress: bool = False, rig_name: str = "ur5e_collocated",
+                      color_encoding: str = "jpeg") -> FusedSessionResult:
     """One closed-loop fused approach and touch; records to ``out`` (MCAP) when given."""
     import dataclasses
 
@@ -197,7 +199,10 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
         if out is not None:
             metadata = {"object": object_metadata(model.config.name, getattr(model, "source_path", None)),
                         **world.metadata()}
-            writer = LogWriter(out, rig=rig, metadata=metadata, flush_interval_s=math.inf, background_flush=False)
+            metadata["vtloc_session"] = {"estimator_config": json.dumps(dataclasses.asdict(est_cfg)),
+                                         "pipeline_settings": json.dumps(dataclasses.asdict(pipeline.settings))}
+            writer = LogWriter(out, rig=rig, metadata=metadata, color_encoding=color_encoding,
+                               flush_interval_s=math.inf, background_flush=False)
         try:
             sink = RecordingSink(pipeline, writer)
             fed = FeedingWorld(world, sink)
@@ -246,3 +251,61 @@ def _progress(enabled: bool, total: int):
     from tqdm import tqdm
 
     return tqdm(total=total, desc="fused approach", unit="wp", disable=not enabled, leave=False)
+
+
+# The demo's budget on a loaded 2-core machine: the paper scenario with the hand at 0.25 m/s (fewer
+# frames to render), keyframes every 1 cm, and the paper's tactile aligner on its two coarsest levels.
+DEMO_SCENARIO_OVERRIDES = {"hand_speed_mps": 0.25}
+DEMO_ESTIMATOR_OVERRIDES = {"keyframe_travel_m": DEMO_KEYFRAME_TRAVEL_M}
+DEMO_SETTINGS = PipelineSettings(paper_levels=(3, 4), paper_iterations=10)
+
+
+def error_rows(result: FusedSessionResult) -> tuple[list[str], list[list[str]]]:
+    """The demo's table: per mode, world and contact-frame errors (or why there is none)."""
+    headers = ["mode", "constrained", "world trans mm", "world rot deg", "contact trans mm", "contact rot deg"]
+    rows = []
+    modes = result.scores.get("modes", {})
+    for mode, est in result.final.items():
+        s = modes.get(mode)
+        if s is None:
+            rows.append([mode, str(est.constrained), "n/a", "n/a", "n/a", "n/a"])
+            continue
+        c = s.get("contact") or {}
+        rows.append([mode, str(est.constrained), f"{s['world']['trans_mm']:.2f}", f"{s['world']['rot_deg']:.2f}",
+                     f"{c.get('trans_mm', float('nan')):.2f}", f"{c.get('rot_deg', float('nan')):.2f}"])
+    floor = result.scores.get("play_floor")
+    if floor:
+        rows.append(["play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-"])
+    return headers, rows
+
+
+def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,
+             progress: bool = True, servo: bool = True) -> tuple[FusedSessionResult, dict]:
+    """The main job on the embedded default: fused servo, touch, scores; writes an MCAP and a PNG."""
+    from .report_plots import write_report_png
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log_path, png_path = out_dir / "fused.mcap", out_dir / "report.png"
+    result = run_fused_session(object_name, scenario, seed, out=log_path, scenario_overrides=DEMO_SCENARIO_OVERRIDES,
+                               estimator_overrides=DEMO_ESTIMATOR_OVERRIDES, settings=DEMO_SETTINGS,
+                               servo=servo, progress=progress)
+    headers, rows = error_rows(result)
+    model = result.pipeline.obj
+    write_report_png(png_path, result.track, result.final, model.visual_mesh, result.truth_world_T_obj,
+                     model.config.contact_point_m,
+                     f"vtloc demo: {result.object}, scenario {result.scenario} (hand 0.25 m/s), seed {seed}",
+                     [headers, *rows])
+    summary = {"object": result.object, "scenario": result.scenario, "seed": seed, "log": str(log_path),
+               "report_png": str(png_path), "wall_s": result.wall_s, "scores": result.scores,
+               "servo": result.servo, "diagnostics": result.diagnostics,
+               "final": {m: estimate_json(e) for m, e in result.final.items()}}
+    return result, summary
+
+
+def estimate_json(est) -> dict:
+    """An estimate as JSON: pose, covariance, predicted contact point, whether it is constrained."""
+    contact = est.predicted_contact_obj
+    return {"world_T_obj": np.asarray(est.world_T_obj).tolist(), "cov": np.asarray(est.cov).tolist(),
+            "constrained": bool(est.constrained), "solver": est.solver,
+            "predicted_contact_obj": None if contact is None else np.asarray(contact).tolist()}

@@ -1,0 +1,170 @@
+"""``vtloc replay LOG.mcap --out OUT.mcap``: the fused pipeline on a recorded log (DESIGN §8.2).
+
+The inputs are copied into OUT.mcap unchanged and the estimates (object pose and covariance per update,
+POE overlays, the mesh at the final estimate) are written alongside, for Foxglove. ``--batch`` solves the
+final estimate with Levenberg-Marquardt. ``--json`` writes the final fused estimate (``world_T_obj``, its
+6×6 covariance, the predicted contact point), every mode's, the diagnostics (missing streams, gaps,
+out-of-order records) and, when the log holds ground truth, the errors (``trans_mm``, ``rot_deg``).
+
+The estimator and pipeline settings come from the log's ``vtloc_session`` metadata when a fused session
+wrote it (so a replay reproduces the live run), else the demo's defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", type=Path, help="the recorded MCAP log")
+    parser.add_argument("--out", type=Path, required=True, help="output MCAP: the inputs plus the estimates")
+    parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
+    parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
+    parser.add_argument("--json", metavar="PATH", help="write the final estimate and errors as JSON (- = stdout)")
+
+
+def _settings_from(metadata: dict):
+    import dataclasses
+
+    from .estimator_config import load_estimator_config
+    from .pipeline import PipelineSettings
+    from .session_fused import DEMO_ESTIMATOR_OVERRIDES, DEMO_SETTINGS
+
+    session = metadata.get("vtloc_session", {})
+    base = load_estimator_config()
+    if "estimator_config" in session:
+        est = dataclasses.replace(base, **_tuples(json.loads(session["estimator_config"])))
+    else:
+        est = dataclasses.replace(base, **DEMO_ESTIMATOR_OVERRIDES)
+        scen = json.loads(metadata.get("sim", {}).get("scenario_config", "{}") or "{}")
+        if scen.get("play", {}).get("play_deg"):
+            est = dataclasses.replace(est, play_deg=float(scen["play"]["play_deg"]))
+    settings = (PipelineSettings(**_tuples(json.loads(session["pipeline_settings"])))
+                if "pipeline_settings" in session else DEMO_SETTINGS)
+    return est, settings
+
+
+def _tuples(d: dict) -> dict:
+    """JSON lists back to the tuples the frozen configs hold."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def _object_name(metadata: dict, override: str | None) -> str:
+    if override:
+        return override
+    return (metadata.get("object", {}).get("path") or metadata.get("object", {}).get("name")
+            or metadata.get("sim", {}).get("object") or "box_cutter")
+
+
+def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
+               progress: bool = False) -> dict:
+    """Replay a log through the pipeline into ``out``; returns the summary (the ``--json`` content)."""
+    from vtloc.frontends.rig import load_rig
+    from vtloc.sim.object_library import load_object
+
+    from .mcap_reader import LogReader
+    from .mcap_writer import LogWriter
+    from .metrics import score_estimates
+    from .pipeline import Pipeline
+    from .session_fused import RecordingSink, estimate_json
+
+    t0 = time.perf_counter()
+    with LogReader(log_path) as reader:
+        metadata = reader.metadata
+        rig = reader.rig or load_rig()
+        model = load_object(_object_name(metadata, object_name))
+        est_cfg, settings = _settings_from(metadata)
+        pipeline = Pipeline(rig, model, est_cfg, settings=settings, batch=batch)
+        first = last = None
+        with LogWriter(out, rig=rig) as writer:
+            writer.copy_from(reader)
+            sink = RecordingSink(pipeline, None)
+            sink.writer = _EstimateOnly(writer)
+            for record in _progress(reader.records(), progress):
+                first = record.stamp_ns if first is None else first
+                last = record.stamp_ns
+                sink(record)
+            final = pipeline.finish()
+            if pipeline.steps:
+                sink.on_step(pipeline.steps[-1])
+                stamp = pipeline.steps[-1].stamp_ns + 1
+                fused = final.get("fused")
+                writer.write_estimate(stamp, fused.world_T_obj, fused.cov, {"final": True, "batch": batch})
+                writer.write_mesh(stamp, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
+        skipped = dict(getattr(reader, "skipped", {}) or {})
+    wall = time.perf_counter() - t0
+    scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
+                             model.config.symmetry)
+    diagnostics = pipeline.diagnostics()
+    diagnostics["reader_skipped"] = skipped
+    diagnostics["missing"] = _missing(diagnostics)
+    fused = final.get("fused")
+    summary = {"log": str(log_path), "out": str(out), "object": model.config.name, "batch": batch,
+               **estimate_json(fused), "modes": {m: estimate_json(e) for m, e in final.items()},
+               "diagnostics": diagnostics, "wall_s": wall,
+               "log_duration_s": None if first is None else (last - first) / 1e9}
+    if scores:
+        fw = scores["modes"]["fused"]["world"]
+        summary.update(trans_mm=fw["trans_mm"], rot_deg=fw["rot_deg"], scores=scores)
+    return summary
+
+
+def _missing(diag: dict) -> list[str]:
+    """Plain sentences on what the log lacked."""
+    out = []
+    streams = diag["streams"]
+    for s in streams["missing"]:
+        out.append(f"no {s} stream in the log" + (" (no touch: vision only)" if s == "gelsight" else ""))
+    for s, g in streams["gaps"].items():
+        out.append(f"{s}: {g['count']} gap(s), about {g['missing_records']} records dropped (longest {g['longest_s']:.3f} s)")
+    for s, n in streams["out_of_order_dropped"].items():
+        out.append(f"{s}: {n} out-of-order record(s) dropped")
+    return out
+
+
+class _EstimateOnly:
+    """The sink's writer during replay: inputs are already copied, so only estimates and POEs go out."""
+
+    def __init__(self, writer):
+        self._w = writer
+
+    def write(self, record) -> None:
+        pass
+
+    def __getattr__(self, name):
+        return getattr(self._w, name)
+
+
+def _progress(it, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(it, desc="replay", unit="rec", disable=not enabled, leave=False)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .report_io import write_json
+
+    summary = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-")
+    if args.json != "-":
+        T = np.asarray(summary["world_T_obj"])
+        sigma = np.sqrt(np.diag(np.asarray(summary["cov"])))
+        print(f"replayed {args.log} -> {args.out} in {summary['wall_s']:.1f} s "
+              f"({'batch' if args.batch else 'iSAM2'}; log {summary['log_duration_s'] or 0:.1f} s)")
+        print(f"fused world_T_obj t = {np.round(1e3 * T[:3, 3], 2).tolist()} mm, "
+              f"1σ t = {np.round(1e3 * sigma[3:], 3).tolist()} mm, constrained = {summary['constrained']}")
+        if "trans_mm" in summary:
+            for m, s in summary["scores"]["modes"].items():
+                print(f"  {m:10s} error {s['world']['trans_mm']:.2f} mm, {s['world']['rot_deg']:.2f} deg (world)")
+        for line in summary["diagnostics"]["missing"]:
+            print(f"  diagnostic: {line}")
+    if args.json:
+        write_json(args.json, summary)
+    return 0
