@@ -92,6 +92,13 @@ def truncated_cost(lin: Linearization, clip_mm: float) -> float:
     return (float(np.minimum(lin.r_d**2, c2).sum()) + (lin.n_mask - lin.n_hit) * c2) / max(1, lin.n_mask)
 
 
+def huber_cost(lin: Linearization, k: float) -> float:
+    """Mean Huber loss of the depth residuals over the contact, uncovered pixels at the loss of 2k (mm²)."""
+    a = np.abs(lin.r_d)
+    rho = np.where(a <= k, 0.5 * a**2, k * (a - 0.5 * k))
+    return (float(rho.sum()) + (lin.n_mask - lin.n_hit) * 1.5 * k**2) / max(1, lin.n_mask)
+
+
 @dataclass
 class LevelResult:
     T: np.ndarray
@@ -154,6 +161,10 @@ class Aligner:
         pts, nrm = self.points[level]
         lin = linearize(model, T, pts, nrm)
         best = LevelResult(T, lin, self._problem(lin, level), truncated_cost(lin, st.cost_clip_mm))
+        # Steps are judged by a Huber cost scaled to the start's misfit: a truncated cost is flat (and
+        # would refuse every step) when the prior is farther off than its clip, e.g. mm along the normal.
+        k = max(st.cost_clip_mm, st.huber_sigmas * best.problem.sigma_d) if best.problem else st.cost_clip_mm
+        best_h = huber_cost(lin, k)
         radius = st.max_step_mm
         for _ in range(iterations):
             if best.problem is None:
@@ -167,9 +178,10 @@ class Aligner:
                 step *= np.radians(st.max_step_deg) / turn
             T_try = retract(best.T, step)
             lin = linearize(model, T_try, pts, nrm)
-            cost = truncated_cost(lin, st.cost_clip_mm)
-            if cost <= best.cost:
-                best = LevelResult(T_try, lin, self._problem(lin, level), cost)
+            cost_h = huber_cost(lin, k)
+            if cost_h <= best_h:
+                best_h = cost_h
+                best = LevelResult(T_try, lin, self._problem(lin, level), truncated_cost(lin, st.cost_clip_mm))
                 if norm < 1e-4:
                     break
             else:

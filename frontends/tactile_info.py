@@ -50,8 +50,9 @@ class Observability:
 
     eigvals: np.ndarray        # ascending
     eigvecs: np.ndarray        # columns, scaled tangent
-    observed: np.ndarray       # bool per eigenpair
+    observed: np.ndarray       # bool per eigenpair: claimed (numerically there and within the std caps)
     scale: np.ndarray          # S
+    present: np.ndarray | None = None   # bool per eigenpair: numerically there (Gauss-Newton may step)
 
     @property
     def rank(self) -> int:
@@ -80,9 +81,12 @@ class Observability:
         return (U @ (U.T @ xs)) / self.scale
 
     def solve(self, H_s: np.ndarray, g_s: np.ndarray, damping: float = 0.0) -> np.ndarray:
-        """Gauss-Newton/LM step −(H + μ)⁻¹ g restricted to the observed subspace, in the unscaled tangent."""
-        U = self.observed_basis
-        lam = self.eigvals[self.observed]
+        """Gauss-Newton/LM step −(H + μ)⁻¹ g in the unscaled tangent, restricted to the directions that are
+        numerically present. Far from the optimum the misfit inflates every std, so the caps would freeze
+        the solve; whatever a weak direction gains is put back to the prior at the end (``project_observed``)."""
+        use = self.present if self.present is not None else self.observed
+        U = self.eigvecs[:, use]
+        lam = self.eigvals[use]
         step_s = -U @ ((U.T @ g_s) / (lam + damping * lam.max() if lam.size else 1.0))
         return step_s / self.scale
 
@@ -102,8 +106,9 @@ def observability(H_s: np.ndarray, scale: np.ndarray, *, noise_scale: float = 1.
     std_s = np.sqrt(noise_scale / np.maximum(lam, 1e-300))
     rot_std_deg = np.degrees(std_s * np.linalg.norm(vec[:3] / S[:3, None], axis=0))
     trans_std_mm = std_s * np.linalg.norm(vec[3:] / S[3:, None], axis=0) * 1000.0
-    observed = (lam > rel_tol * top) & (rot_std_deg < max_std_deg) & (trans_std_mm < max_std_mm)
-    return Observability(np.maximum(lam, 0.0), vec, observed, S)
+    present = lam > rel_tol * top
+    observed = present & (rot_std_deg < max_std_deg) & (trans_std_mm < max_std_mm)
+    return Observability(np.maximum(lam, 0.0), vec, observed, S, present)
 
 
 def quality_for_rank(rank: int) -> str:
