@@ -1,10 +1,11 @@
 """Improved tactile alignment: contact-masked point-to-plane Gauss-Newton, coarse to fine (DESIGN §5.4).
 
 The paper's residuals (depth and normal differences), but only over the contact mask, where the gel
-really touches; minimized by Gauss-Newton with analytic Jacobians (``tactile_heightmap``) on pyramid
-levels 3 → 2 → 1, one render per level. Steps are taken only in the observed subspace
-(``tactile_info``), so a flat patch never moves the pose along directions it cannot see; and whatever a
-search moved there is put back to the prior at the end. A coarse correlation search
+really touches; minimized by trust-region Gauss-Newton with analytic Jacobians (``tactile_heightmap``)
+on pyramid levels 3 → 2 (optionally a final level-1 pass), against one reference render shared by all
+starts. Steps are taken only in the numerically present subspace (``tactile_info``), so a flat patch
+never moves the pose along directions it cannot see, and at the end every direction that is not
+claimed (too weak) is put back to the prior, at the estimate. A coarse correlation search
 (``tactile_candidates``) widens the basin to the vision prior's few mm and gives several candidates on
 repetitive texture. The result is a ``Tactile`` with the rank-aware information matrix.
 """
