@@ -172,8 +172,9 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                       scenario_overrides: dict | None = None, estimator_overrides: dict | None = None,
                       settings: PipelineSettings | None = None, servo: bool = True,
                       progress: bool = False, rig_name: str = "ur5e_collocated",
-                      color_encoding: str = "jpeg") -> FusedSessionResult:
-    """One closed-loop fused approach and touch; records to ``out`` (MCAP) when given."""
+                      color_encoding: str = "jpeg", touch: bool = True,
+                      contact_name: str | None = None) -> FusedSessionResult:
+    """One closed-loop fused approach and touch (``touch=False``: approach only); records to ``out``."""
     import dataclasses
 
     from vtloc.frontends.rig import load_rig
@@ -206,8 +207,10 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
         try:
             sink = RecordingSink(pipeline, writer)
             fed = FeedingWorld(world, sink)
-            goal = FusedGoal(pipeline, model.config.contact_point_m,
-                             POECorrector(rig, "improved", OracleTarget(world.contact_world)))
+            contact_obj = np.asarray(model.config.contact(contact_name).point_m if contact_name
+                                     else model.config.contact_point_m, dtype=np.float64)
+            target = (world.world_T_obj @ np.r_[contact_obj, 1.0])[:3]
+            goal = FusedGoal(pipeline, contact_obj, POECorrector(rig, "improved", OracleTarget(target)))
             bar = _progress(progress, scen.waypoints)
             servo_info: dict = {"enabled": servo}
             if servo:
@@ -221,7 +224,8 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                     fed.advance(k)
                     bar.update(1)
             bar.close()
-            fed.touch()
+            if touch:
+                fed.touch()
             final = pipeline.finish()
             sink.on_step(pipeline.steps[-1]) if pipeline.steps else None
             if writer is not None and pipeline.steps:

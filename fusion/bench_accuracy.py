@@ -1,0 +1,131 @@
+"""``vtloc bench accuracy``: vision, sequential and fused against the truth (DESIGN §9, issue 6).
+
+The paper's protocol: each procedural object, 3 placements × 3 repeats, approaching from 1 m with the
+fused servo, touching a contact point (the default one; with ``--random-contacts`` one drawn among the
+object's named contacts, featureless ones included, as in the paper's Table II). Errors in the world
+frame (``world_T_obj``) and in the contact frame (the object seen from the GelSight at contact). The play
+floor is the GelSight's displacement/rotation caused by the wrist play at contact, from the same trials.
+
+The default is reduced (one object, one placement, one repeat: about 3 minutes per trial on a loaded
+2-core machine); ``--full`` runs the whole protocol. Each trial uses the demo's decimation.
+
+JSON per mode: ``median_trans_mm``, ``median_rot_deg``, ``p95_trans_mm``, ``worst_trans_mm`` (world),
+``contact_median_trans_mm``, ``contact_median_rot_deg``, ``std_axis_mm`` (per-axis std, Table I),
+best/worst trials; once: ``play_floor_trans_mm``, ``play_floor_rot_deg`` (medians), and over
+featureless-touch trials ``worst_excess_over_vision_mm`` (fused minus vision, world frame; None if none).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+MODES = ("vision", "sequential", "fused")
+FEATURELESS = ("flat", "repetitive")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--objects", nargs="*", default=None, help="objects (default: box_cutter; --full: all)")
+    parser.add_argument("--placements", type=int, default=None, help="placements per object (default 1; full 3)")
+    parser.add_argument("--repeats", type=int, default=None, help="seeded repeats per placement (default 1; full 3)")
+    parser.add_argument("--full", action="store_true", help="the paper's protocol: all objects, 3 x 3")
+    parser.add_argument("--random-contacts", action="store_true", help="touch a random named contact per trial")
+    parser.add_argument("--scenario", default="paper")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
+
+
+def _plan(args) -> list[tuple[str, int, int]]:
+    from vtloc.sim.object_library import list_objects
+
+    objects = args.objects or (list_objects() if args.full else ["box_cutter"])
+    placements = args.placements or (3 if args.full else 1)
+    repeats = args.repeats or (3 if args.full else 1)
+    return [(o, p, args.seed + r) for o in objects for p in range(placements) for r in range(repeats)]
+
+
+def _mode_figures(trials: list[dict], mode: str) -> dict:
+    world = [t["scores"]["modes"][mode]["world"] for t in trials if mode in t["scores"].get("modes", {})]
+    contact = [t["scores"]["modes"][mode]["contact"] for t in trials
+               if mode in t["scores"].get("modes", {}) and t["scores"]["modes"][mode]["contact"]]
+    if not world:
+        return {"trials": 0}
+    tr = np.array([w["trans_mm"] for w in world])
+    rot = np.array([w["rot_deg"] for w in world])
+    axes = np.array([w["per_axis_mm"] for w in world])
+    order = np.argsort(tr)
+    return {
+        "trials": len(world),
+        "median_trans_mm": float(np.median(tr)), "median_rot_deg": float(np.median(rot)),
+        "p95_trans_mm": float(np.percentile(tr, 95)), "worst_trans_mm": float(tr.max()),
+        "contact_median_trans_mm": float(np.median([c["trans_mm"] for c in contact])) if contact else None,
+        "contact_median_rot_deg": float(np.median([c["rot_deg"] for c in contact])) if contact else None,
+        "std_axis_mm": axes.std(axis=0).tolist() if len(axes) > 1 else None,
+        "best": trials_id(trials, world, order[0]), "worst": trials_id(trials, world, order[-1]),
+    }
+
+
+def trials_id(trials, world, i) -> dict:
+    t = [t for t in trials if t["scores"].get("modes")][int(i)]
+    return {"object": t["object"], "placement": t["placement"], "seed": t["seed"], "contact": t["contact"],
+            "trans_mm": world[int(i)]["trans_mm"]}
+
+
+def run(args: argparse.Namespace) -> int:
+    import random
+
+    from tqdm import tqdm
+
+    from vtloc.sim.object_library import load_object
+
+    from .report_io import markdown_table, write_json
+    from .session_fused import (
+        DEMO_ESTIMATOR_OVERRIDES,
+        DEMO_SCENARIO_OVERRIDES,
+        DEMO_SETTINGS,
+        run_fused_session,
+    )
+
+    rng = random.Random(args.seed)
+    trials = []
+    for obj, placement, seed in tqdm(_plan(args), desc="accuracy", unit="trial"):
+        config = load_object(obj).config
+        contact = rng.choice(config.contacts) if (args.random_contacts and config.contacts) else None
+        try:
+            r = run_fused_session(obj, args.scenario, seed, placement, scenario_overrides=DEMO_SCENARIO_OVERRIDES,
+                                  estimator_overrides=DEMO_ESTIMATOR_OVERRIDES, settings=DEMO_SETTINGS,
+                                  contact_name=contact.name if contact else None)
+        except Exception as exc:   # one failed trial is reported, not fatal to the bench
+            log.error("trial %s/%d/%d failed: %s", obj, placement, seed, exc)
+            trials.append({"object": obj, "placement": placement, "seed": seed, "error": str(exc), "scores": {},
+                           "contact": None, "kind": None})
+            continue
+        kind = contact.kind if contact else (config.contacts[0].kind if config.contacts else "textured")
+        trials.append({"object": obj, "placement": placement, "seed": seed, "scores": r.scores,
+                       "contact": contact.name if contact else "default", "kind": kind, "wall_s": r.wall_s,
+                       "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"}})
+    ok = [t for t in trials if t["scores"].get("modes")]
+    out: dict = {m: _mode_figures(ok, m) for m in MODES}
+    floors = [t["scores"]["play_floor"] for t in ok if "play_floor" in t["scores"]]
+    out["play_floor_trans_mm"] = float(np.median([f["trans_mm"] for f in floors])) if floors else None
+    out["play_floor_rot_deg"] = float(np.median([f["rot_deg"] for f in floors])) if floors else None
+    excess = [t["scores"]["modes"]["fused"]["world"]["trans_mm"] - t["scores"]["modes"]["vision"]["world"]["trans_mm"]
+              for t in ok if t["kind"] in FEATURELESS]
+    out["worst_excess_over_vision_mm"] = float(max(excess)) if excess else None
+    out["trials"] = trials
+    rows = [[m, out[m].get("trials", 0), *(f"{out[m].get(k):.2f}" if out[m].get(k) is not None else "n/a"
+                                           for k in ("median_trans_mm", "median_rot_deg", "p95_trans_mm",
+                                                     "worst_trans_mm", "contact_median_trans_mm",
+                                                     "contact_median_rot_deg"))] for m in MODES]
+    if args.json != "-":
+        print(markdown_table(["mode", "trials", "median mm", "median deg", "p95 mm", "worst mm", "contact mm",
+                              "contact deg"], rows))
+        print(f"play floor: {out['play_floor_trans_mm']} mm, {out['play_floor_rot_deg']} deg; "
+              f"worst excess over vision (featureless): {out['worst_excess_over_vision_mm']}")
+    if args.json:
+        write_json(args.json, out)
+    return 0

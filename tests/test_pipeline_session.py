@@ -1,0 +1,72 @@
+"""The fused pipeline on a short sim run, and its replay (fast: ideal scenario, 30 cm approach, no touch)."""
+
+import numpy as np
+import pytest
+
+from vtloc.frontends.poses import make_pose
+from vtloc.fusion.cmd_replay import replay_log
+from vtloc.fusion.metrics import pose_error
+from vtloc.fusion.session_fused import DEMO_ESTIMATOR_OVERRIDES, DEMO_SETTINGS, run_fused_session
+
+SHORT = {"start_height_m": 0.3, "waypoints": 10, "hand_speed_mps": 0.2}
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    path = tmp_path_factory.mktemp("pipeline") / "short.mcap"
+    result = run_fused_session("box_cutter", "ideal", seed=0, out=path, scenario_overrides=SHORT,
+                               estimator_overrides=DEMO_ESTIMATOR_OVERRIDES, settings=DEMO_SETTINGS,
+                               servo=False, touch=False, color_encoding="raw")
+    return result, path
+
+
+def test_short_run_gives_a_constrained_accurate_estimate(live):
+    result, _ = live
+    for mode in ("vision", "fused"):
+        est = result.final[mode]
+        assert est.constrained, mode
+        err = result.scores["modes"][mode]["world"]
+        # ideal scenario: exact images; edge fits at 15-30 cm are good to a few mm and degrees
+        assert err["trans_mm"] < 3.0 and err["rot_deg"] < 2.0, (mode, err)
+        sigma_mm = 1e3 * np.sqrt(np.diag(est.cov)[3:])
+        assert np.all(sigma_mm < 5.0), sigma_mm
+    assert result.diagnostics["cam_poses"]["trusted"]
+    assert result.diagnostics["headings"]["valid"] > 0
+
+
+def test_replay_matches_the_live_run_and_reports_missing_gelsight(live, tmp_path):
+    result, path = live
+    summary = replay_log(path, tmp_path / "out.mcap")
+    live_T = result.final["fused"].world_T_obj
+    err = pose_error(np.asarray(summary["world_T_obj"]), live_T)
+    assert err.trans_mm < 0.5 and err.rot_deg < 0.3, err
+    assert summary["constrained"]
+    assert np.asarray(summary["cov"]).shape == (6, 6)
+    assert len(summary["predicted_contact_obj"]) == 3
+    assert "trans_mm" in summary and summary["trans_mm"] < 3.0
+    # the approach-only log has no GelSight stream: the replay says so
+    assert any("gelsight" in line for line in summary["diagnostics"]["missing"])
+    from vtloc.fusion.mcap_reader import LogReader
+
+    with LogReader(tmp_path / "out.mcap") as reader:
+        topics = reader.topics()
+    assert any(t.startswith("/estimate/") for t in topics)
+    assert any(t.startswith("/camera/") for t in topics) or len(topics) > 5
+
+
+def test_under_constrained_run_is_reported_as_such():
+    # no frontends at all: the estimate must not claim a pose
+    from vtloc.frontends.records import RobotState
+    from vtloc.frontends.rig import load_rig
+    from vtloc.fusion.estimator_config import EstimatorConfig
+    from vtloc.fusion.pipeline import Pipeline, PipelineSettings
+    from vtloc.sim.object_library import load_object
+
+    p = Pipeline(load_rig(), load_object("box_cutter"), EstimatorConfig(),
+                 settings=PipelineSettings(poe=False, edges=False, touch=False))
+    for k in range(20):
+        p.consume(RobotState(1_000_000_000 + k * 8_000_000, make_pose(np.eye(3), [0.5, 0.0, 0.5 - 0.002 * k]),
+                             np.zeros(6)))
+    final = p.finish()
+    assert all(not e.constrained for e in final.values())
+    assert np.all(np.diag(final["fused"].cov) > 1.0)

@@ -1,0 +1,125 @@
+"""Fast checks of the pipeline's pieces: stream order/gaps, edge screening, the half turn, metrics."""
+
+import numpy as np
+import pytest
+
+from vtloc.frontends.errors import InputError
+from vtloc.frontends.measurements import CamPose
+from vtloc.frontends.poses import inverse, make_pose
+from vtloc.frontends.records import RobotState
+from vtloc.frontends.rig import load_rig
+from vtloc.fusion.edge_screen import EdgeScreen, despeckle_depth, pose_gap
+from vtloc.fusion.metrics import contact_frame_error, play_floor, pose_error, symmetric_rotation_error_deg
+from vtloc.fusion.pipeline import _vertical_flip, turn_cam_pose
+from vtloc.fusion.stream_check import StreamCheck
+
+
+def _rz(deg):
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+
+
+def test_stream_check_drops_out_of_order_and_counts_gaps():
+    check = StreamCheck(load_rig())
+    stamps = [0, 8, 16, 12, 24, 80, 88]          # ms: one out of order, one 56 ms gap (~6 missing)
+    kept = [check.accept(RobotState(10**9 + s * 10**6, np.eye(4))) for s in stamps]
+    assert kept == [True, True, True, False, True, True, True]
+    rep = check.report()
+    assert rep["out_of_order_dropped"] == {"robot": 1}
+    assert rep["gaps"]["robot"]["count"] == 1 and rep["gaps"]["robot"]["missing_records"] == 6
+    assert "gelsight" in rep["missing"] and "camera/rgbd" in rep["missing"]
+
+
+def _cam_pose(T, stamp=1, cost=1.0):
+    return CamPose(stamp, "rgbd", T, np.eye(6) * 1e-6, cost, 0.8, True, "improved")
+
+
+def test_edge_screen_needs_agreement_then_gates():
+    screen = EdgeScreen(2, 0.015, 8.0, 0.03, 15.0)
+    world_T_cam = make_pose(np.eye(3), [0.5, 0.0, 0.4])       # looking down +z of the camera... any pose
+    obj_world = make_pose(_rz(20), [0.5, 0.0, 0.0])
+    cam_T_obj = inverse(world_T_cam) @ obj_world
+    cam_T_obj[2, 3] = abs(cam_T_obj[2, 3])
+    world_T_cam = obj_world @ inverse(cam_T_obj)
+    wrong = cam_T_obj.copy()
+    wrong[:3, 3] += [0.2, 0.0, 0.0]
+    assert screen.screen(_cam_pose(wrong), world_T_cam, 0.4, None) == []       # alone: pending
+    assert screen.screen(_cam_pose(cam_T_obj), world_T_cam, 0.4, None) == []   # disagrees with the first
+    admitted = screen.screen(_cam_pose(cam_T_obj, 2), world_T_cam, 0.4, None)
+    assert len(admitted) == 2 and screen.trusted
+    assert screen.screen(_cam_pose(wrong, 3), world_T_cam, 0.4, obj_world) == []  # gated after trust
+    assert screen.dropped["far from the estimate"] == 1
+    far = cam_T_obj.copy()
+    far[2, 3] *= 3                                                               # implausible range
+    assert screen.screen(_cam_pose(far, 4), world_T_cam, 0.4, obj_world) == []
+    assert screen.dropped["range far from the expected one"] == 1
+
+
+def test_turned_cam_pose_is_the_half_turned_object():
+    rng = np.random.default_rng(3)
+    F = _vertical_flip(np.array([0.01, -0.002, 0.007]))
+    assert np.allclose(F @ F, np.eye(4))
+    T = make_pose(_rz(rng.uniform(0, 360)), rng.normal(0, 0.1, 3) + np.array([0.0, 0.0, 0.4]))
+    cov = np.diag(rng.uniform(1e-6, 1e-4, 6))
+    turned = turn_cam_pose(_cam_pose(T), F)
+    assert pose_gap(turned.cam_T_obj, T @ F)[0] < 1e-12
+    assert np.allclose(turned.cov, turned.cov.T) and np.all(np.linalg.eigvalsh(turned.cov) > 0)
+    # T·exp(ξ)·F = (T·F)·exp(Ad(F⁻¹)ξ): the same perturbation, expressed in the turned frame
+    from scipy.linalg import expm
+
+    from vtloc.frontends.poses import adjoint, skew
+
+    def hat(xi):
+        H = np.zeros((4, 4))
+        H[:3, :3], H[:3, 3] = skew(xi[:3]), xi[3:]
+        return H
+
+    xi = rng.normal(0, 1e-2, 6)
+    lhs = T @ expm(hat(xi)) @ F
+    rhs = (T @ F) @ expm(hat(adjoint(inverse(F)) @ xi))
+    assert np.allclose(lhs, rhs, atol=1e-12)
+    Ad = adjoint(inverse(F))
+    assert np.allclose(turn_cam_pose(CamPose(1, "rgbd", T, cov, 1.0, 0.8, True, "improved"), F).cov, Ad @ cov @ Ad.T)
+
+
+def test_pose_error_and_symmetry():
+    T = make_pose(_rz(30), [0.5, 0.1, 0.0])
+    E = make_pose(_rz(31), [0.501, 0.1, 0.002])
+    err = pose_error(E, T)
+    assert err.trans_mm == pytest.approx(np.sqrt(5.0), abs=1e-9)
+    assert err.rot_deg == pytest.approx(1.0, abs=1e-9)
+    flipped = T @ make_pose(_rz(180), [0, 0, 0])
+    assert symmetric_rotation_error_deg(flipped[:3, :3], T[:3, :3], "none") == pytest.approx(180.0, abs=1e-6)
+    assert symmetric_rotation_error_deg(flipped[:3, :3], T[:3, :3], "c2_z") == pytest.approx(0.0, abs=1e-6)
+    spun = T @ make_pose(_rz(77), [0, 0, 0])
+    assert symmetric_rotation_error_deg(spun[:3, :3], T[:3, :3], "cinf_z") == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(InputError):
+        symmetric_rotation_error_deg(T[:3, :3], T[:3, :3], "c3_q")
+    with pytest.raises(InputError):
+        pose_error(np.full((4, 4), np.nan), T)
+
+
+def test_contact_frame_and_play_floor():
+    hand_T_gel = make_pose(np.eye(3), [0.0, 0.0, 0.05])
+    obj = make_pose(_rz(10), [0.5, 0.0, 0.0])
+    hand_true = make_pose(_rz(5), [0.5, 0.0, 0.1])
+    # an estimate off by the same rigid motion in world for hand and object: the contact frame is exact
+    D = make_pose(_rz(2), [0.003, -0.001, 0.0])
+    c = contact_frame_error(D @ obj, D @ hand_true, obj, hand_true, hand_T_gel)
+    assert c.trans_mm < 1e-9 and c.rot_deg < 1e-6
+    assert pose_error(D @ obj, obj).trans_mm > 1.0
+    floor = play_floor(hand_true, hand_true, hand_T_gel)
+    assert floor.trans_mm == 0.0 and floor.rot_deg == 0.0
+
+
+def test_despeckle_removes_isolated_returns_and_keeps_holes():
+    rng = np.random.default_rng(0)
+    d = np.full((40, 40), 0.35)
+    d[10:30, 10:30] = 0.33
+    d[rng.integers(0, 40, 30), rng.integers(0, 40, 30)] = 0.2     # speckle
+    d[0:3, 0:3] = np.nan
+    out = despeckle_depth(d, 5)
+    assert np.isnan(out[0:2, 0:2]).all()
+    inner = out[12:28, 12:28]
+    assert np.nanmax(np.abs(inner - 0.33)) < 1e-6
+    assert despeckle_depth(d, 0) is d and despeckle_depth(None, 5) is None
