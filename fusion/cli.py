@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tactile": ("vtloc.fusion.cmd_tactile", "reconstruct one GelSight image: depth, normals, contact mask, shaded PNG"),
     "sim": ("vtloc.fusion.cmd_sim", "simulate one approach (cameras, robot, GelSight, ground truth) into an MCAP log"),
     "demo": ("vtloc.fusion.cmd_demo", "the default synthetic approach: a log and a contact sheet PNG, no downloads"),
+    "replay": ("vtloc.fusion.cmd_replay", "the fused estimator on a recorded log: estimates into a new MCAP, summary, JSON"),
 }
 
 # name -> (module, one-line help); run as `vtloc bench NAME`.
@@ -33,6 +34,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "isam": ("vtloc.fusion.bench_isam", "estimator iSAM2 update time per keyframe at 100 and 1,000 keyframes"),
     "poe": ("vtloc.fusion.bench_poe", "POE std against the window of hand travel, paper's method vs improved"),
     "servo": ("vtloc.fusion.bench_servo", "final contact error of the closed-loop approach from ±10 cm goal errors"),
+    "accuracy": ("vtloc.fusion.bench_accuracy", "vision, sequential and fused against the truth, world and contact frames"),
 }
 
 

@@ -59,8 +59,9 @@ class FusedSessionResult:
 class RecordingSink:
     """Every record goes to the log, the truth tracker and the pipeline; estimates go back to the log."""
 
-    def __init__(self, pipeline: Pipeline, writer=None, truth: TruthTracker | None = None, track: Track | None = None):
-        self.pipeline, self.writer = pipeline, writer
+    def __init__(self, pipeline: Pipeline, writer=None, truth: TruthTracker | None = None, track: Track | None = None,
+                 on_record=None):
+        self.pipeline, self.writer, self.on_record = pipeline, writer, on_record
         self.truth = truth or TruthTracker()
         self.track = track or Track()
         self._headings_written = 0
@@ -70,6 +71,8 @@ class RecordingSink:
         if self.writer is not None:
             self.writer.write(record)
         self.truth(record)
+        if self.on_record is not None:
+            self.on_record(record)
         if hasattr(record, "world_T_hand") and type(record).__name__ == "RobotState":
             self._fk = record.world_T_hand
         step = self.pipeline.consume(record)
@@ -173,7 +176,7 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                       settings: PipelineSettings | None = None, servo: bool = True,
                       progress: bool = False, rig_name: str = "ur5e_collocated",
                       color_encoding: str = "jpeg", touch: bool = True,
-                      contact_name: str | None = None) -> FusedSessionResult:
+                      contact_name: str | None = None, on_record=None) -> FusedSessionResult:
     """One closed-loop fused approach and touch (``touch=False``: approach only); records to ``out``."""
     import dataclasses
 
@@ -205,7 +208,7 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
             writer = LogWriter(out, rig=rig, metadata=metadata, color_encoding=color_encoding,
                                flush_interval_s=math.inf, background_flush=False)
         try:
-            sink = RecordingSink(pipeline, writer)
+            sink = RecordingSink(pipeline, writer, on_record=on_record)
             fed = FeedingWorld(world, sink)
             contact_obj = np.asarray(model.config.contact(contact_name).point_m if contact_name
                                      else model.config.contact_point_m, dtype=np.float64)
@@ -284,7 +287,7 @@ def error_rows(result: FusedSessionResult) -> tuple[list[str], list[list[str]]]:
 
 
 def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,
-             progress: bool = True, servo: bool = True) -> tuple[FusedSessionResult, dict]:
+             progress: bool = True, servo: bool = True, on_record=None) -> tuple[FusedSessionResult, dict]:
     """The main job on the embedded default: fused servo, touch, scores; writes an MCAP and a PNG."""
     from .report_plots import write_report_png
 
@@ -293,7 +296,7 @@ def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str
     log_path, png_path = out_dir / "fused.mcap", out_dir / "report.png"
     result = run_fused_session(object_name, scenario, seed, out=log_path, scenario_overrides=DEMO_SCENARIO_OVERRIDES,
                                estimator_overrides=DEMO_ESTIMATOR_OVERRIDES, settings=DEMO_SETTINGS,
-                               servo=servo, progress=progress)
+                               servo=servo, progress=progress, on_record=on_record)
     headers, rows = error_rows(result)
     model = result.pipeline.obj
     write_report_png(png_path, result.track, result.final, model.visual_mesh, result.truth_world_T_obj,
