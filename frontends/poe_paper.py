@@ -169,7 +169,7 @@ def paper_poe_from_flow(flow: np.ndarray, config: PaperPOEConfig = PaperPOEConfi
     half = tile // 2
     scores = []
     for cu, cv in candidates:
-        u0, v0 = int(max(cu - half, 0)), int(max(cv - half, 0))
+        u0, v0 = round(cu) - half, round(cv) - half          # centred; the box clips at the border
         scores.append(uniformity_from_counts(hists.box(u0, v0, u0 + tile, v0 + tile)))
     poe = candidates[int(np.argmax(scores))]
     floor = (tile / 4.0) ** 2
@@ -190,6 +190,8 @@ def estimate_poe_paper(image0: np.ndarray, image1: np.ndarray, *, stamp0_ns: int
         flow = dense_flow(g0, g1, config.flow)
     except InputError as exc:
         return Heading.invalid(stamp0_ns, stamp1_ns, camera_id, METHOD, str(exc))
+    if rng is None:   # the "random tile" must differ between pairs, yet be reproducible
+        rng = np.random.default_rng((config.seed, stamp0_ns % 2**63))
     poe, cov, reason = paper_poe_from_flow(flow, config, rng)
     if reason:
         return Heading.invalid(stamp0_ns, stamp1_ns, camera_id, METHOD, reason)
