@@ -33,6 +33,18 @@ def _run_args(address, out, *extra):
             "--approach-height", str(APPROACH_M), "--out", str(out), *extra]
 
 
+def _start_moving(controller, out):
+    """Start `vtloc run` and return once the simulator has received its first motion command."""
+    proc = subprocess.Popen(_run_args(controller.address, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 300
+    while not controller.motion_commands() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert controller.motion_commands(), "the run never started moving"
+    time.sleep(1.0)
+    return proc
+
+
 @pytest.fixture
 def controller(request):
     index = abs(hash(request.node.name)) % 200 + 20
@@ -54,14 +66,8 @@ def test_dry_run_estimates_and_sends_no_motion(controller, tmp_path):
 
 def test_killed_controller_ends_the_run_non_zero_with_a_readable_log(controller, tmp_path):
     out = tmp_path / "killed.mcap"
-    proc = subprocess.Popen(_run_args(controller.address, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = _start_moving(controller, out)
     try:
-        deadline = time.monotonic() + 300
-        while not controller.motion_commands() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert controller.motion_commands(), "the run never started moving"
-        time.sleep(1.0)
         controller.kill()
         t_kill = time.monotonic()
         _, stderr = proc.communicate(timeout=60)
@@ -79,13 +85,8 @@ def test_killed_controller_ends_the_run_non_zero_with_a_readable_log(controller,
 
 def test_sigint_stops_the_arm_and_flushes_the_log(controller, tmp_path):
     out = tmp_path / "sigint.mcap"
-    proc = subprocess.Popen(_run_args(controller.address, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    proc = _start_moving(controller, out)
     try:
-        deadline = time.monotonic() + 300
-        while not controller.motion_commands() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
     finally:
