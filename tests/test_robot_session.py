@@ -40,7 +40,9 @@ def _start_moving(controller, out):
     deadline = time.monotonic() + 300
     while not controller.motion_commands() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
-    assert controller.motion_commands(), "the run never started moving"
+    if not controller.motion_commands():
+        proc.kill()
+        pytest.fail(f"the run never started moving: {proc.communicate()[1][-2000:]}")
     time.sleep(1.0)
     return proc
 
