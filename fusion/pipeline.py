@@ -15,6 +15,7 @@ their stream are dropped and counted; gaps and missing streams are reported by `
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -53,6 +54,10 @@ class PipelineSettings:
     edge_agree_deg: float = 8.0         # ... and orientations this close
     edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
     edge_gate_deg: float = 15.0
+    # Successive edge solves of one static object share their errors (same outline, similar views), yet
+    # enter the graph as independent: ~25 of them shrink the covariance ~5x below the real error, and
+    # the touch is then gated out (chi2 67 for rank 6 in the demo). Inflate each solve's covariance.
+    edge_cov_inflation: float = 10.0
     flip_check_range_m: float = 0.35    # closer, every admitted solve is also tried turned by π (see below)
     flip_votes: int = 2                 # consecutive clearly better turned solves that re-seed the estimate
     update_every_keyframes: int = 3     # iSAM2 update cadence (sooner after a new camera pose or touch)
@@ -295,6 +300,7 @@ class Pipeline:
         elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:
             if self._turn_vote(admitted[-1], edges, cam, depth, up_cam, range_m, frame):
                 return result.pose.converged
+        admitted = [dataclasses.replace(p, cov=self.settings.edge_cov_inflation * p.cov) for p in admitted]
         for pose in admitted:
             self._inputs.append(("cam", pose))
             for e in self.estimators.values():
@@ -369,6 +375,7 @@ class Pipeline:
                 self._inputs.append((kind, turned))
                 for e in self.estimators.values():
                     e.add_cam_pose(turned)
+        current = dataclasses.replace(current, cov=self.settings.edge_cov_inflation * current.cov)
         self._inputs.append(("cam", current))
         for e in self.estimators.values():
             e.add_cam_pose(current)
@@ -457,7 +464,5 @@ def _vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
 
 def turn_cam_pose(pose, obj_T_turned: np.ndarray):
     """A camera pose of the turned object frame: ``cam_T_obj · F``, its covariance moved by Ad(F⁻¹)."""
-    import dataclasses
-
     Ad = adjoint(inverse(obj_T_turned))
     return dataclasses.replace(pose, cam_T_obj=pose.cam_T_obj @ obj_T_turned, cov=Ad @ pose.cov @ Ad.T)
