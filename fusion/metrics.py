@@ -114,6 +114,28 @@ class TruthTracker:
     def has_truth(self) -> bool:
         return bool(self.truth)
 
+    def at_contact(self):
+        """The last truth in contact (the settled press), else the last one."""
+        touching = [s for s, gt in self.truth.items() if gt.in_contact]
+        return self.truth[max(touching) if touching else max(self.truth)]
+
+    def fk_near(self, stamp_ns: int, max_gap_ns: int = 20_000_000) -> np.ndarray | None:
+        """FK at ``stamp_ns``, between the robot states around it (truth comes at camera and GelSight ticks,
+        FK at robot ones): translation interpolated, rotation of the nearer state (it barely turns in 8 ms)."""
+        if not self.fk:
+            return None
+        stamps = np.array(sorted(self.fk))
+        j = int(np.searchsorted(stamps, stamp_ns))
+        if j < len(stamps) and stamps[j] == stamp_ns:
+            return self.fk[int(stamps[j])]
+        if j == 0 or j == len(stamps) or stamps[j] - stamps[j - 1] > max_gap_ns:
+            return None
+        a, b = self.fk[int(stamps[j - 1])], self.fk[int(stamps[j])]
+        w = (stamp_ns - stamps[j - 1]) / (stamps[j] - stamps[j - 1])
+        out = (a if w < 0.5 else b).copy()
+        out[:3, 3] = (1 - w) * a[:3, 3] + w * b[:3, 3]
+        return out
+
     def at(self, stamp_ns: int | None):
         """(GroundTruth, FK) at the newest stamp ≤ ``stamp_ns`` (the newest overall when None)."""
         if not self.truth:
@@ -130,7 +152,6 @@ def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_g
     if not truth.has_truth:
         return {}
     out: dict = {"modes": {}}
-    floor_stamp = None
     for mode, est in final.items():
         gt, _ = truth.at(est.stamp_ns)
         world = pose_error(est.world_T_obj, gt.world_T_obj, symmetry)
@@ -143,8 +164,8 @@ def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_g
             entry["contact"] = contact_frame_error(est.world_T_obj, hand, gt.world_T_obj, gt.world_T_hand,
                                                    hand_T_gel, symmetry).as_dict()
         out["modes"][mode] = entry
-        floor_stamp = est.stamp_ns
-    gt, fk = truth.at(floor_stamp)
+    gt = truth.at_contact()
+    fk = truth.fk_near(gt.stamp_ns)
     if fk is not None:
         out["play_floor"] = play_floor(fk, gt.world_T_hand, hand_T_gel).as_dict()
     return out

@@ -31,6 +31,8 @@ def test_short_run_gives_a_constrained_accurate_estimate(live):
         sigma_mm = 1e3 * np.sqrt(np.diag(est.cov)[3:])
         assert np.all(sigma_mm < 5.0), sigma_mm
     assert result.diagnostics["cam_poses"]["trusted"]
+    floor = result.scores["play_floor"]          # the ideal scenario has no wrist play
+    assert floor["trans_mm"] < 0.01 and floor["rot_deg"] < 0.01, floor
     assert result.diagnostics["headings"]["valid"] > 0
 
 
