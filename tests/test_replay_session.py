@@ -72,3 +72,26 @@ def test_under_constrained_run_is_reported_as_such():
     final = p.finish()
     assert all(not e.constrained for e in final.values())
     assert np.all(np.diag(final["fused"].cov) > 1.0)
+
+
+def test_replay_of_a_log_with_dropped_frames_reports_the_gap(live, tmp_path):
+    from vtloc.frontends.records import CameraFrame
+    from vtloc.fusion.mcap_reader import LogReader
+    from vtloc.fusion.mcap_writer import LogWriter
+
+    _, path = live
+    damaged = tmp_path / "damaged.mcap"
+    with LogReader(path) as reader, LogWriter(damaged, rig=reader.rig, metadata=reader.metadata,
+                                              color_encoding="raw") as writer:
+        wide = 0
+        for rec in reader.records():
+            if isinstance(rec, CameraFrame) and rec.camera_id == "wide":
+                wide += 1
+                if 5 <= wide < 11:          # six wide frames lost in a row
+                    continue
+            writer.write(rec)
+    summary = replay_log(damaged, tmp_path / "out.mcap")
+    gaps = summary["diagnostics"]["streams"]["gaps"]
+    assert gaps["camera/wide"]["count"] == 1 and gaps["camera/wide"]["missing_records"] == 6, gaps
+    assert any("camera/wide" in line and "gap" in line for line in summary["diagnostics"]["missing"])
+    assert summary["constrained"] and summary["trans_mm"] < 3.0
