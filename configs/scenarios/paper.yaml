@@ -19,11 +19,11 @@ play:
   # paper` (sim world, box_cutter, rgbd camera, waypoints 0-75). Paper's-method spread std [x, y] px:
   #   window       1 cm        5 cm       7.5 cm     10 cm      15 cm      20 cm
   #   paper     (284, 98)  (146, 60)  (62, 55)   (19, 27)   (21, 20)   (17, 15)
-  #   0.30 deg  (151, 135) (88, 71)   (65, 60)   (64, 45)   (63, 38)   (57, 34)
-  #   0.15 deg  (137, 128) (77, 54)   (54, 40)   (61, 41)   (48, 31)   (59, 23)
-  # The 1 cm row is within 2x at both values; the 10 cm row is NOT within 1.5x at either, and barely
-  # moves with play: beyond ~5 cm the paper's estimator is limited by its tile/paraboloid step here, not
-  # by play. 0.3 deg (the design study's value) is kept, as it keeps the 1 cm row in range.
+  #   0.30 deg  (188, 145) (94, 76)   (70, 54)   (77, 56)   (55, 41)   (65, 42)
+  #   0.15 deg  (137, 128) (77, 54)   (54, 40)   (61, 41)   (48, 31)   (59, 23)  (before the random-tile fix)
+  # The 1 cm row is within 2x; the 10 cm row is NOT within 1.5x at either value and barely moves with
+  # play: beyond ~5 cm the paper's estimator is limited by its tile/paraboloid step here, not by play.
+  # 0.3 deg (the design study's value) is kept, as it keeps the 1 cm row in range.
   play_deg: 0.3
   lever_m: 0.17            # wrist centre to TCP
   drift_deg: 0.0
