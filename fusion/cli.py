@@ -22,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate-gelsight": ("vtloc.fusion.cmd_calibrate_gelsight", "fit a GelSight calibration from ball presses"),
     "tactile": ("vtloc.fusion.cmd_tactile", "reconstruct one GelSight image: depth, normals, contact mask, shaded PNG"),
     "sim": ("vtloc.fusion.cmd_sim", "simulate one approach (cameras, robot, GelSight, ground truth) into an MCAP log"),
-    "demo": ("vtloc.fusion.cmd_demo", "the default synthetic approach: a log and a contact sheet PNG, no downloads"),
+    "demo": ("vtloc.fusion.cmd_demo", "the main job on the default: fused servo, touch, truth vs vision/sequential/fused, MCAP + PNG"),
     "replay": ("vtloc.fusion.cmd_replay", "the fused estimator on a recorded log: estimates into a new MCAP, summary, JSON"),
 }
 

@@ -1,12 +1,20 @@
-"""``vtloc demo`` (first version): simulate the default approach and show it (DESIGN §8.4).
+"""``vtloc demo``: the main job on the embedded default (DESIGN §8.4, issue 6).
+
+A simulated approach to the procedural box cutter (the ``paper`` scenario: goal off by up to 10 cm, wrist
+play, sensor noise), with the fused servo (the goal from the fused object pose and the default contact
+point, replanned at waypoints 40 and 80; the POE correction while vision is not yet trusted), the touch,
+and the final estimates of ``vision``, ``sequential`` and ``fused`` scored against the truth in the
+world and the contact frame. To fit in a few minutes on a small machine the hand moves at 0.25 m/s
+(fewer frames to render) and the paper's tactile aligner runs on its two coarsest levels.
 
 Writes, into ``--out-dir`` (default ``./vtloc_demo``):
-- ``approach.mcap``: the whole log, as ``vtloc sim`` writes it;
-- ``contact_sheet.png``: both cameras at a few heights along the path, the RGB-D depth, and the GelSight
-  before and at full press with its true indentation.
+- ``fused.mcap``: the inputs, the estimates after every update, the POE overlays and the mesh at the
+  final estimate (open it in Foxglove);
+- ``report.png``: error and 1σ along the approach per mode, and the final estimates seen from above;
+- ``contact_sheet.png``: both cameras at a few heights along the path and the GelSight at the press.
 
-It needs no downloads: the object is procedural and the GelSight calibration ships with ``taxim``. A later
-issue extends the demo to estimation against the ground truth.
+It needs no downloads: the object is procedural and the GelSight calibration ships with ``taxim``. A bad
+estimate is reported in the table (and an unconstrained one said to be so), never a crash.
 """
 
 from __future__ import annotations
@@ -23,8 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
     parser.add_argument("--open-loop", action="store_true",
-                        help="keep the erroneous goal to the end (by default the goal is corrected from ground "
-                             "truth at waypoint 80, standing in for the servo, so the touch lands on the object)")
+                        help="keep the erroneous goal to the end (by default the fused servo corrects it)")
     parser.add_argument("--json", metavar="PATH", help="also write the run summary as JSON (- = stdout)")
 
 
@@ -108,31 +115,35 @@ def write_contact_sheet(path: Path, sheet: SheetCollector, camera_names: list[st
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import asdict
-
     from vtloc.frontends.rig import load_rig
     from vtloc.sim.scenario import load_scenario
 
-    from .report_io import write_json
-    from .session_sim import record_sim_run
+    from .report_io import markdown_table, write_json
+    from .session_fused import error_rows, run_demo
 
     scenario = load_scenario(args.scenario)
     rig = load_rig()
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    log_path = args.out_dir / "approach.mcap"
     sheet_path = args.out_dir / "contact_sheet.png"
     sheet = SheetCollector(scenario.start_height_m)
-    replan_at = None if args.open_loop else round(0.8 * scenario.waypoints)
-    summary = record_sim_run(log_path, object_name=args.object, scenario=args.scenario, seed=args.seed,
-                             progress=True, on_record=sheet, oracle_replan_at=replan_at)
-    ex, ey = summary.goal_error_xy_m
-    how = "open loop" if replan_at is None else f"goal corrected from ground truth at waypoint {replan_at}"
+    result, summary = run_demo(args.out_dir, args.object, args.scenario, args.seed, progress=args.json != "-",
+                               servo=not args.open_loop, on_record=sheet)
     write_contact_sheet(sheet_path, sheet, [c.name for c in rig.cameras],
-                        f"vtloc demo: {summary.object}, scenario {summary.scenario}, seed {summary.seed}; "
-                        f"goal off by ({ex * 1000:+.0f}, {ey * 1000:+.0f}) mm; {how}")
+                        f"vtloc demo: {result.object}, scenario {result.scenario}, seed {result.seed}")
+    summary["contact_sheet"] = str(sheet_path)
     if args.json != "-":
-        print(f"wrote the log to {log_path} ({summary.duration_s:.1f} s of sim time, {summary.wall_s:.1f} s wall)")
-        print(f"wrote the contact sheet to {sheet_path}")
+        headers, rows = error_rows(result)
+        print(f"vtloc demo: {result.object}, scenario {result.scenario} (hand at 0.25 m/s), seed {result.seed}, "
+              f"{'fused servo' if not args.open_loop else 'open loop'}; {result.wall_s:.0f} s")
+        print(markdown_table(headers, rows))
+        if "final_xy_error_mm" in result.servo:
+            print(f"servo: final lateral contact error {result.servo['final_xy_error_mm']:.2f} mm")
+        for t in result.diagnostics["touches"]:
+            for mode, d in t["decisions"].items():
+                print(f"touch, {mode}: {d.get('reason', '')}")
+        if not result.final["fused"].constrained:
+            print("the fused estimate is NOT constrained: nothing localized the object")
+        print(f"wrote {summary['log']}, {summary['report_png']} and {sheet_path}")
     if args.json:
-        write_json(args.json, {**asdict(summary), "contact_sheet": str(sheet_path)})
+        write_json(args.json, summary)
     return 0
