@@ -9,12 +9,14 @@ solves (before vision is trusted) or lies near the current estimate (after).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import cv2
 import numpy as np
 
 from vtloc.frontends.measurements import CamPose
+from vtloc.frontends.poses import adjoint, inverse
 
 log = logging.getLogger(__name__)
 
@@ -100,3 +102,17 @@ class EdgeScreen:
     def report(self) -> dict:
         return {"admitted": self.admitted, "trusted": self.trusted, "pending": len(self._candidates),
                 "dropped": dict(self.dropped), "flip_check": self.flip_check}
+
+
+def vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
+    """``obj_T_obj'``: a half turn about the vertical (obj z) axis through the centroid."""
+    c = np.array([centroid_obj[0], centroid_obj[1], 0.0])
+    F = np.diag([-1.0, -1.0, 1.0, 1.0])
+    F[:3, 3] = c - F[:3, :3] @ c
+    return F
+
+
+def turn_cam_pose(pose, obj_T_turned: np.ndarray):
+    """A camera pose of the turned object frame: ``cam_T_obj · F``, its covariance moved by Ad(F⁻¹)."""
+    Ad = adjoint(inverse(obj_T_turned))
+    return dataclasses.replace(pose, cam_T_obj=pose.cam_T_obj @ obj_T_turned, cov=Ad @ pose.cov @ Ad.T)

@@ -25,11 +25,11 @@ import numpy as np
 from vtloc.frontends.edge_images import frame_edges
 from vtloc.frontends.edge_model import EdgeModel
 from vtloc.frontends.measurements import Tactile
-from vtloc.frontends.poses import adjoint, inverse
+from vtloc.frontends.poses import inverse
 from vtloc.frontends.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.rig import RigConfig
 
-from .edge_screen import EdgeScreen, despeckle_depth
+from .edge_screen import EdgeScreen, despeckle_depth, turn_cam_pose, vertical_flip
 from .estimator import MODES, Estimate, Estimator
 from .estimator_config import EstimatorConfig
 from .stream_check import StreamCheck
@@ -102,7 +102,7 @@ class Pipeline:
         self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
-        self._flip = _vertical_flip(obj.mesh.centroid)
+        self._flip = vertical_flip(obj.mesh.centroid)
         self._calibration = calibration
         self._fk: np.ndarray | None = None
         self._heading_anchor: dict[str, CameraFrame] = {}
@@ -452,17 +452,3 @@ class Pipeline:
 def _decision_dict(decision) -> dict:
     return {k: v for k, v in vars(decision).items() if isinstance(v, (bool, int, float, str))} \
         if hasattr(decision, "__dict__") else {"decision": str(decision)}
-
-
-def _vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
-    """``obj_T_obj'``: a half turn about the vertical (obj z) axis through the centroid."""
-    c = np.array([centroid_obj[0], centroid_obj[1], 0.0])
-    F = np.diag([-1.0, -1.0, 1.0, 1.0])
-    F[:3, 3] = c - F[:3, :3] @ c
-    return F
-
-
-def turn_cam_pose(pose, obj_T_turned: np.ndarray):
-    """A camera pose of the turned object frame: ``cam_T_obj · F``, its covariance moved by Ad(F⁻¹)."""
-    Ad = adjoint(inverse(obj_T_turned))
-    return dataclasses.replace(pose, cam_T_obj=pose.cam_T_obj @ obj_T_turned, cov=Ad @ pose.cov @ Ad.T)

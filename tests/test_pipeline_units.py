@@ -8,9 +8,8 @@ from vtloc.frontends.measurements import CamPose
 from vtloc.frontends.poses import inverse, make_pose
 from vtloc.frontends.records import RobotState
 from vtloc.frontends.rig import load_rig
-from vtloc.fusion.edge_screen import EdgeScreen, despeckle_depth, pose_gap
+from vtloc.fusion.edge_screen import EdgeScreen, despeckle_depth, pose_gap, turn_cam_pose, vertical_flip
 from vtloc.fusion.metrics import contact_frame_error, play_floor, pose_error, symmetric_rotation_error_deg
-from vtloc.fusion.pipeline import _vertical_flip, turn_cam_pose
 from vtloc.fusion.stream_check import StreamCheck
 
 
@@ -57,7 +56,7 @@ def test_edge_screen_needs_agreement_then_gates():
 
 def test_turned_cam_pose_is_the_half_turned_object():
     rng = np.random.default_rng(3)
-    F = _vertical_flip(np.array([0.01, -0.002, 0.007]))
+    F = vertical_flip(np.array([0.01, -0.002, 0.007]))
     assert np.allclose(F @ F, np.eye(4))
     T = make_pose(_rz(rng.uniform(0, 360)), rng.normal(0, 0.1, 3) + np.array([0.0, 0.0, 0.4]))
     cov = np.diag(rng.uniform(1e-6, 1e-4, 6))
