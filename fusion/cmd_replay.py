@@ -63,8 +63,11 @@ def _object_name(metadata: dict, override: str | None) -> str:
 
 
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
-               progress: bool = False) -> dict:
-    """Replay a log through the pipeline into ``out``; returns the summary (the ``--json`` content)."""
+               progress: bool = False, settings=None) -> dict:
+    """Replay a log through the pipeline into ``out``; returns the summary (the ``--json`` content).
+
+    ``settings`` (PipelineSettings) overrides the ones the log's metadata names.
+    """
     from vtloc.frontends.rig import load_rig
     from vtloc.sim.object_library import load_object
 
@@ -79,7 +82,8 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         metadata = reader.metadata
         rig = reader.rig or load_rig()
         model = load_object(_object_name(metadata, object_name))
-        est_cfg, settings = _settings_from(metadata)
+        est_cfg, logged = _settings_from(metadata)
+        settings = settings or logged
         pipeline = Pipeline(rig, model, est_cfg, settings=settings, batch=batch)
         first = last = None
         with LogWriter(out, rig=rig) as writer:

@@ -90,7 +90,9 @@ def test_replay_of_a_log_with_dropped_frames_reports_the_gap(live, tmp_path):
                 if 5 <= wide < 11:          # six wide frames lost in a row
                     continue
             writer.write(rec)
-    summary = replay_log(damaged, tmp_path / "out.mcap")
+    from dataclasses import replace
+
+    summary = replay_log(damaged, tmp_path / "out.mcap", settings=replace(DEMO_SETTINGS, poe=False))  # edges suffice
     gaps = summary["diagnostics"]["streams"]["gaps"]
     assert gaps["camera/wide"]["count"] == 1 and gaps["camera/wide"]["missing_records"] == 6, gaps
     assert any("camera/wide" in line and "gap" in line for line in summary["diagnostics"]["missing"])
