@@ -63,10 +63,12 @@ def test_shipped_scenarios_load():
     assert ideal.goal_error.max_abs_m == (0.0, 0.0)
 
 
-def test_paper_play_line_is_marked_provisional():
-    text = open(load_scenario_path("paper")).read()
-    line = next(i for i, s in enumerate(text.splitlines()) if s.strip().startswith("play_deg:"))
-    assert "PROVISIONAL" in "\n".join(text.splitlines()[line - 3: line + 1])
+def test_paper_play_value_carries_its_calibration_table():
+    # The play magnitude is calibrated against the paper's POE table; the table obtained sits beside it.
+    lines = open(load_scenario_path("paper")).read().splitlines()
+    line = next(i for i, s in enumerate(lines) if s.strip().startswith("play_deg:"))
+    comment = "\n".join(lines[max(0, line - 12): line])
+    assert "(19, 27)" in comment and "10 cm" in comment and "calibrated" in comment.lower()
 
 
 @pytest.mark.parametrize(("key", "value", "message"), [
