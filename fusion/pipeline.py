@@ -110,6 +110,7 @@ class Pipeline:
         self._edge_at: dict[str, np.ndarray] = {}
         self._gel_background: GelSightFrame | None = None
         self._touch_frame: GelSightFrame | None = None
+        self._touch_departure = 0.0
         self._keyframes_since_update = 0
         self._dirty = False
         self.steps: list[Step] = []
@@ -395,9 +396,12 @@ class Pipeline:
             return
         diff = np.abs(frame.image.astype(np.int16) - self._gel_background.image.astype(np.int16)).mean(axis=2)
         k = max(1, diff.size // 20)
-        in_contact = float(np.partition(diff.ravel(), -k)[-k:].mean()) > self.settings.touch_departure_dn
-        if in_contact:
-            self._touch_frame = frame  # keep the latest: the press is deepest and settled at the end
+        departure = float(np.partition(diff.ravel(), -k)[-k:].mean())
+        if departure > self.settings.touch_departure_dn:
+            # keep the deepest press of this touch (the largest departure), not a frame of the lift-off;
+            # on ties the later, settled frame wins
+            if self._touch_frame is None or departure >= self._touch_departure:
+                self._touch_frame, self._touch_departure = frame, departure
         elif self._touch_frame is not None:
             self._process_touch(self._touch_frame)
             self._touch_frame = None

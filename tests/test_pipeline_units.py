@@ -122,3 +122,27 @@ def test_despeckle_removes_isolated_returns_and_keeps_holes():
     inner = out[12:28, 12:28]
     assert np.nanmax(np.abs(inner - 0.33)) < 1e-6
     assert despeckle_depth(d, 0) is d and despeckle_depth(None, 5) is None
+
+
+def test_touch_uses_the_deepest_press_not_the_lift_off():
+    from vtloc.frontends.records import GelSightFrame
+    from vtloc.fusion.estimator_config import load_estimator_config
+    from vtloc.fusion.pipeline import Pipeline, PipelineSettings
+    from vtloc.sim.object_library import load_object
+
+    pipe = Pipeline(load_rig(), load_object("box_cutter"), load_estimator_config(),
+                    settings=PipelineSettings(poe=False, edges=False))
+    processed = []
+    pipe._process_touch = processed.append
+    background = np.full((480, 640, 3), 100, np.uint8)
+
+    def frame(stamp, press_dn):
+        img = background.copy()
+        img[200:280, 280:360] += np.uint8(press_dn)
+        return GelSightFrame(stamp, img)
+
+    frames = [GelSightFrame(0, background), frame(1, 20), frame(2, 60), frame(3, 60), frame(4, 30), frame(5, 10),
+              GelSightFrame(6, background)]
+    for f in frames:
+        pipe.consume(f)
+    assert [f.stamp_ns for f in processed] == [3]  # the deepest press; on a tie the later, settled frame
