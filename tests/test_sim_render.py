@@ -7,16 +7,14 @@ true object pose (IoU ≥ 0.98), and depth, blur and noise behave as configured.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 import pytest
 import trimesh
+from _box_object import box_object
 from matplotlib.path import Path
 from scipy.spatial import ConvexHull
 
-from vtloc.frontends.object_model import ObjectConfig
 from vtloc.frontends.poses import inverse
 from vtloc.frontends.rig import load_rig
 from vtloc.sim import scene as scene_mod
@@ -26,20 +24,6 @@ from vtloc.sim.world import SimWorld
 
 OBJECT_THRESHOLD = 115    # DN: half way between the dimmest paint (≥ 166) and the dark table (≈ 30, ≤ 75)
 UNIFORM_EDGE_THRESHOLD = 135   # DN: half way between uniformly lit paint (237) and the table (≈ 30)
-
-
-@dataclass
-class BoxObject:
-    config: ObjectConfig
-    mesh: trimesh.Trimesh
-    visual_mesh: trimesh.Trimesh
-
-
-def box_object(size=(0.1, 0.04, 0.02)) -> BoxObject:
-    mesh = trimesh.creation.box(size)
-    mesh.apply_translation((0.0, 0.0, size[2] / 2))
-    cfg = ObjectConfig(name="box", source="test", bbox_m=size, contact_point_m=(0.0, 0.0, size[2]))
-    return BoxObject(cfg, mesh, mesh)
 
 
 def quick(scenario: str, **changes):

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
-import trimesh
 import yaml
+from _box_object import box_object
 
 from vtloc.frontends.errors import ConfigError, VtlocError
 from vtloc.frontends.object_model import ObjectConfig
@@ -16,20 +14,6 @@ from vtloc.frontends.typed_config import from_dict
 from vtloc.sim import world as world_mod
 from vtloc.sim.scenario import ScenarioConfig, draw_goal_error, load_scenario
 from vtloc.sim.world import SimWorld
-
-
-@dataclass
-class BoxObject:
-    config: ObjectConfig
-    mesh: trimesh.Trimesh
-    visual_mesh: trimesh.Trimesh
-
-
-def box_object(size=(0.1, 0.04, 0.02)) -> BoxObject:
-    mesh = trimesh.creation.box(size)
-    mesh.apply_translation((0.0, 0.0, size[2] / 2))
-    cfg = ObjectConfig(name="box", source="test", bbox_m=size, contact_point_m=(0.0, 0.0, size[2]))
-    return BoxObject(cfg, mesh, mesh)
 
 
 def write_scenario(tmp_path, base: str = "paper", **changes) -> str:
