@@ -123,7 +123,8 @@ class EdgeImage:
     @classmethod
     def invalid(cls, shape: tuple[int, int], source: str, reason: str) -> EdgeImage:
         h, w = tuple(shape[:2]) if len(shape) >= 2 and min(shape[:2]) > 0 else (1, 1)
-        log.warning("edge image invalid (%s): %s", source, reason)
+        # an edge-less view is routine on an approach (object out of view, blur); the reason travels with it
+        log.info("edge image invalid (%s): %s", source, reason)
         return cls(np.zeros((h, w), bool), np.zeros((h, w), np.float32), source, False, reason)
 
 
