@@ -39,3 +39,14 @@ def max_relative_jacobian_error(factor: gtsam.NoiseModelFactor, values: gtsam.Va
     for Ja, Jn in zip(analytic_jacobians(factor, values), numerical_jacobians(factor, values)):
         worst = max(worst, float(np.linalg.norm(Ja - Jn) / max(np.linalg.norm(Jn), 1e-12)))
     return worst
+
+
+def pose_values(*poses, rng: np.random.Generator | None = None, scale: float = 0.0) -> gtsam.Values:
+    """Values with keys 0..n-1 holding 4×4 ``poses``; with ``rng``, each retracted by N(0, scale²) noise."""
+    from vtloc.frontends.poses import to_pose3
+
+    values = gtsam.Values()
+    for key, pose in enumerate(poses):
+        p = to_pose3(pose)
+        values.insert(key, p if rng is None else p.retract(rng.normal(scale=scale, size=6)))
+    return values

@@ -10,7 +10,7 @@ from vtloc.factors.camera_pose import (
     camera_pose_factor_with_extrinsic,
     camera_pose_noise,
 )
-from vtloc.factors.jacobian_check import max_relative_jacobian_error, whitened_error
+from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
 from vtloc.frontends.poses import adjoint, inverse, make_pose, to_pose3
 from vtloc.frontends.rig import load_rig
 
@@ -31,13 +31,9 @@ def test_between_zero_at_truth_and_jacobians():
         X, obj = _random_pose(rng), _random_pose(rng)
         cam_T_obj = inverse(X @ hand_T_cam) @ obj
         f = camera_pose_factor(0, 1, hand_T_cam, cam_T_obj, camera_pose_noise(_spd(rng)))
-        v = gtsam.Values()
-        v.insert(0, to_pose3(X))
-        v.insert(1, to_pose3(obj))
+        v = pose_values(X, obj)
         assert np.abs(whitened_error(f, v)).max() < 1e-8
-        w = gtsam.Values()
-        w.insert(0, to_pose3(X).retract(rng.normal(scale=0.05, size=6)))
-        w.insert(1, to_pose3(obj).retract(rng.normal(scale=0.05, size=6)))
+        w = pose_values(X, obj, rng=rng, scale=0.05)
         assert max_relative_jacobian_error(f, w) < 1e-6
 
 

@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vtloc.factors.heading import bearing_from_pixel, heading_factor
-from vtloc.factors.jacobian_check import max_relative_jacobian_error, whitened_error
+from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
 from vtloc.frontends.errors import MeasurementError
 from vtloc.frontends.poses import inverse, make_pose, to_pose3
 from vtloc.frontends.rig import load_rig
@@ -39,13 +39,9 @@ def test_zero_at_truth_and_jacobians():
         Mb = M if trial % 2 == 0 else M @ make_pose(t=[0.0, 0.0, 0.001])  # frame offset from its keyframe
         poe = _true_poe(Xa, Xb, M, Mb)
         f = heading_factor(0, 1, CAM.K, M, Mb, poe, np.diag([4.0, 9.0]))
-        v = gtsam.Values()
-        v.insert(0, to_pose3(Xa))
-        v.insert(1, to_pose3(Xb))
+        v = pose_values(Xa, Xb)
         assert np.abs(whitened_error(f, v)).max() < 1e-9
-        w = gtsam.Values()
-        w.insert(0, to_pose3(Xa).retract(rng.normal(scale=0.01, size=6)))
-        w.insert(1, to_pose3(Xb).retract(rng.normal(scale=0.01, size=6)))
+        w = pose_values(Xa, Xb, rng=rng, scale=0.01)
         assert max_relative_jacobian_error(f, w) < 1e-6
 
 

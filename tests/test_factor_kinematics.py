@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from vtloc.factors.jacobian_check import max_relative_jacobian_error, whitened_error
+from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
 from vtloc.factors.kinematics import kinematics_odometry, kinematics_prior, play_noise
 from vtloc.factors.noise import pivot_rotation_covariance
 from vtloc.frontends.poses import make_pose, to_pose3
@@ -22,17 +22,13 @@ def test_zero_error_at_truth_and_jacobians():
     noise = play_noise(np.radians(0.3), 1e-4, PIVOT)
     for _ in range(5):
         A, B = _random_pose(rng), _random_pose(rng)
-        v = gtsam.Values()
-        v.insert(0, to_pose3(A))
-        v.insert(1, to_pose3(B))
+        v = pose_values(A, B)
         prior = kinematics_prior(0, A, noise)
         odo = kinematics_odometry(0, 1, A, B, noise)
         assert np.abs(whitened_error(prior, v)).max() < 1e-9
         assert np.abs(whitened_error(odo, v)).max() < 1e-9
         # random linearization points away from truth
-        w = gtsam.Values()
-        w.insert(0, to_pose3(A).retract(rng.normal(scale=0.05, size=6)))
-        w.insert(1, to_pose3(B).retract(rng.normal(scale=0.05, size=6)))
+        w = pose_values(A, B, rng=rng, scale=0.05)
         assert max_relative_jacobian_error(prior, w) < 1e-6
         assert max_relative_jacobian_error(odo, w) < 1e-6
 

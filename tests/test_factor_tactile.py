@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from vtloc.factors.jacobian_check import max_relative_jacobian_error, whitened_error
+from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
 from vtloc.factors.noise import diagonal_sigmas, gaussian_from_covariance, robust
 from vtloc.factors.tactile import tactile_factor, tactile_whitening
 from vtloc.frontends.errors import MeasurementError
@@ -51,13 +51,9 @@ def test_zero_at_truth_and_jacobians(rank):
         gel_T_obj = inverse(X @ HAND_T_GEL) @ obj
         f = tactile_factor(0, 1, HAND_T_GEL, gel_T_obj, tactile_whitening(_information(rng, rank)))
         assert f.dim() == rank
-        v = gtsam.Values()
-        v.insert(0, to_pose3(X))
-        v.insert(1, to_pose3(obj))
+        v = pose_values(X, obj)
         assert np.abs(whitened_error(f, v)).max() < 1e-6  # whitened by up to 2e4 per unit
-        w = gtsam.Values()
-        w.insert(0, to_pose3(X).retract(rng.normal(scale=0.01, size=6)))
-        w.insert(1, to_pose3(obj).retract(rng.normal(scale=0.01, size=6)))
+        w = pose_values(X, obj, rng=rng, scale=0.01)
         assert max_relative_jacobian_error(f, w) < 1e-6
 
 
@@ -66,8 +62,7 @@ def test_unobserved_direction_has_no_pull():
     X, obj = _random_pose(rng), _random_pose(rng)
     wh = tactile_whitening(_information(rng, 3))
     f = tactile_factor(0, 1, HAND_T_GEL, inverse(X @ HAND_T_GEL) @ obj, wh)
-    v = gtsam.Values()
-    v.insert(0, to_pose3(X))
+    v = pose_values(X)
     v.insert(1, to_pose3(obj).retract(1e-3 * wh.unobserved @ np.array([1.0, -2.0, 0.5])))
     # first order zero; the second-order remainder of a 2 mm / 2 mrad step is tiny in whitened units
     assert np.linalg.norm(whitened_error(f, v)) < 0.1
