@@ -59,6 +59,14 @@ class Reconstruction:
         return cls(z, n, np.zeros((h, w), bool), z.copy(), z.copy(), pixmm, False, reason)
 
 
+def departure_dn(image: np.ndarray, background: np.ndarray) -> float:
+    """How far a GelSight frame departs from its no-contact background: the mean absolute colour change
+    (0–255 scale) over the most changed 5 % of pixels, so a small contact is not averaged away."""
+    diff = np.abs(np.asarray(image, np.float32) - np.asarray(background, np.float32)).mean(axis=2).ravel()
+    k = max(1, diff.size // 20)
+    return float(np.partition(diff, -k)[-k:].mean())
+
+
 def normals_from_slopes(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
     n = np.stack([-gx, -gy, -np.ones_like(gx)], axis=-1).astype(np.float32)
     return n / np.linalg.norm(n, axis=-1, keepdims=True)

@@ -24,6 +24,7 @@ import numpy as np
 
 from vtloc.frontends.edge_images import frame_edges
 from vtloc.frontends.edge_model import EdgeModel
+from vtloc.frontends.gel_reconstruct import departure_dn
 from vtloc.frontends.measurements import Tactile
 from vtloc.frontends.poses import inverse
 from vtloc.frontends.records import CameraFrame, GelSightFrame, RobotState
@@ -394,9 +395,7 @@ class Pipeline:
             log.warning("GelSight frame %s differs from the background %s; skipped", frame.image.shape,
                         self._gel_background.image.shape)
             return
-        diff = np.abs(frame.image.astype(np.int16) - self._gel_background.image.astype(np.int16)).mean(axis=2)
-        k = max(1, diff.size // 20)
-        departure = float(np.partition(diff.ravel(), -k)[-k:].mean())
+        departure = departure_dn(frame.image, self._gel_background.image)
         if departure > self.settings.touch_departure_dn:
             # keep the deepest press of this touch (the largest departure), not a frame of the lift-off;
             # on ties the later, settled frame wins

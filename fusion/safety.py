@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from vtloc.frontends.errors import SafetyError
+from vtloc.frontends.gel_reconstruct import departure_dn
 from vtloc.frontends.rig import SafetyConfig
 
 log = logging.getLogger(__name__)
@@ -60,9 +61,7 @@ class ContactMonitor:
             raise SafetyError(
                 f"GelSight frame {image_rgb.shape} does not match its background {self.background.shape}"
             )
-        diff = np.abs(image_rgb.astype(np.float32) - self.background).mean(axis=2).ravel()
-        k = max(1, diff.size // 20)
-        return float(np.partition(diff, -k)[-k:].mean())
+        return departure_dn(image_rgb, self.background)
 
     def in_contact(self, image_rgb: np.ndarray | None = None, force_n: np.ndarray | None = None) -> bool:
         if image_rgb is not None and self.image_departure(image_rgb) > self.image_threshold:
