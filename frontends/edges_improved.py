@@ -38,6 +38,7 @@ from .edge_model import EdgeModel
 from .edge_tensor import DistanceTensor
 from .errors import InputError, MeasurementError
 from .measurements import CamPose
+from .poses import skew
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     """4×4 Exp of a [ω, v] twist (GTSAM's Pose3.Expmap convention), by Rodrigues' formula."""
     w, v = np.asarray(xi[:3], float), np.asarray(xi[3:], float)
     th2 = float(w @ w)
-    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    W = skew(w)
     W2 = W @ W
     if th2 < 1e-18:
         a, b, c = 1.0, 0.5, 1.0 / 6.0

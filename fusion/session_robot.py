@@ -55,6 +55,11 @@ class OnlineResult:
     truth_world_T_obj: np.ndarray | None = None
 
 
+def _position_std_mm(estimate) -> float:
+    """The largest 1σ of the estimate's translation (mm): how far the object may still be off."""
+    return 1e3 * float(np.sqrt(np.max(np.linalg.eigvalsh(estimate.cov[3:, 3:]))))
+
+
 def _hand_down(position) -> np.ndarray:
     from vtloc.sim.motion import hand_pose
 
@@ -123,7 +128,7 @@ class OnlineSession:
         est = self.pipeline.steps[-1].estimates.get("fused") if self.pipeline.steps else None
         if est is None or not est.constrained:
             return False
-        std_mm = 1e3 * float(np.sqrt(np.max(np.linalg.eigvalsh(est.cov[3:, 3:]))))
+        std_mm = _position_std_mm(est)
         if std_mm > self.settings.min_confidence_mm:
             log.info("waypoint %d: fused estimate not confident (%.1f mm); goal kept", self._waypoint, std_mm)
             return False
@@ -217,6 +222,6 @@ class OnlineSession:
         est = self.pipeline.steps[-1].estimates.get("fused") if self.pipeline.steps else None
         conf = "unseen"
         if est is not None and est.constrained:
-            conf = f"±{1e3 * float(np.sqrt(np.max(np.linalg.eigvalsh(est.cov[3:, 3:])))):.1f} mm"
+            conf = f"±{_position_std_mm(est):.1f} mm"
         self.status(f"waypoint {self._waypoint:3d}/{self.settings.waypoints} | hand z {state.world_T_hand[2, 3]:.3f} m"
                     f" | object {conf} | touch {'yes' if self.touched else 'no'}")
