@@ -93,16 +93,6 @@ def render_color_depth(scene, width: int, height: int, flags=None) -> tuple[np.n
     return np.ascontiguousarray(color[..., :3]), depth
 
 
-def mesh_depth(mesh, cam_T_obj: np.ndarray, K: np.ndarray, width: int, height: int,
-               znear: float = 0.01, zfar: float = 10.0) -> np.ndarray:
-    """Depth image (m, 0 where empty) of a trimesh ``mesh`` at ``cam_T_obj`` through intrinsics K."""
-    pr = pyrender()
-    scene = pr.Scene(bg_color=[0, 0, 0, 0])
-    scene.add(pr.Mesh.from_trimesh(mesh, smooth=False), pose=np.asarray(cam_T_obj, dtype=np.float64))
-    scene.add(intrinsics_camera(K, znear, zfar), pose=CV_T_GL)
-    return render_depth(scene, width, height)
-
-
 def orthographic_depth(mesh, cam_T_obj: np.ndarray, width: int, height: int, pixmm: float,
                        znear: float = 1e-4, zfar: float = 1.0) -> np.ndarray:
     """Orthographic depth (m along z, 0 where empty) of ``mesh`` at ``cam_T_obj`` with pixmm mm per pixel.
