@@ -5,11 +5,15 @@ the hand follows the paper's 100-waypoint schedule with corrections at 40 and 80
 lateral distance between the true TCP at the end (with the wrist play) and the true contact point. The
 paper corrected ±10 cm to within 5 mm.
 
-``--estimator poe`` uses the POE loop (``--method paper|improved``, both by default); ``--estimator`` is
-a choice so that ``fused`` can be added when the estimator supplies the goal. The goal's pixel comes from
-the oracle target observer (a perfect detector in each image; see ``fusion.servo.OracleTarget``).
+``--estimator poe`` uses the POE loop (``--method paper|improved``, both by default). The goal's pixel
+comes from the oracle target observer (a perfect detector in each image; see ``fusion.servo.OracleTarget``).
+``--estimator fused`` runs the fused session instead (``fusion.bench_servo_fused``): the goal comes from
+the fused object pose and its contact point once vision is trusted, the improved POE before that; it
+needs the sim world. Its options that make a trial cheaper: ``--modes`` (only ``fused`` by default) and
+``--hand-speed`` (fewer frames: the demo uses 0.25 m/s).
 
-JSON per method: ``median_mm``, ``max_mm``, ``trials``, plus each trial's error and corrections.
+JSON per method (``fused`` for the fused estimator): ``median_mm``, ``max_mm``, ``trials``, plus each
+trial's error and corrections.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-ESTIMATORS = ("poe",)          # "fused" joins when the estimator can supply a goal
+ESTIMATORS = ("poe", "fused")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +40,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=20, help="seeded trials per method (default 20)")
     parser.add_argument("--play-deg", type=float, default=None, help="override the scenario's play_deg")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--modes", default="fused",
+                        help="fused: estimators run beside the steering fused one, comma-separated (default fused)")
+    parser.add_argument("--hand-speed", type=float, default=None,
+                        help="fused: override the scenario's hand speed (m/s; fewer frames to render)")
+    parser.add_argument("--keyframe-travel", type=float, default=None,
+                        help="fused: override the estimator's keyframe spacing (m)")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
 
@@ -60,22 +70,30 @@ def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int) -> di
         initial_error = np.asarray(world.initial_goal) - world_target(world)
         corrector = POECorrector(rig, method, OracleTarget(world_target(world)), table_z_m=scenario.table.z_m)
         result = run_servo(world, corrector)
+        fk = world.motion.current_fk[:3, 3].copy() if hasattr(world, "motion") else None
     finally:
         if hasattr(world, "close"):
             world.close()
-    return {
+    final = result.final_position - result.target
+    out = {
         "seed": seed,
         "initial_error_mm": (initial_error[:2] * 1000).round(2).tolist(),
         "final_error_mm": round(result.final_error_m * 1000, 3),
+        "final_error_xy_mm": (final[:2] * 1000).round(3).tolist(),
         "goal_error_after_mm": [((c.goal_after - result.target)[:2] * 1000).round(2).tolist()
                                 for c in result.corrections],
     }
+    if fk is not None:   # the split as in the fused bench: the FK goal's error, and the play at the end
+        out["goal_error_mm"] = round(float(np.linalg.norm((fk - result.target)[:2]) * 1000), 3)
+        out["play_offset_mm"] = round(float(np.linalg.norm((result.final_position - fk)[:2]) * 1000), 3)
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from vtloc.frontends.rig import load_rig
+    from vtloc.fusion.bench_servo_fused import summarize
     from vtloc.fusion.report_io import markdown_table, write_json
     from vtloc.sim.scenario import load_scenario
 
@@ -87,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
         import dataclasses
 
         scenario = scenario.with_overrides(play=dataclasses.replace(scenario.play, play_deg=args.play_deg))
+    if args.estimator == "fused":
+        return run_fused(args, scenario)
     rig = load_rig()
     methods = ("paper", "improved") if args.method == "both" else (args.method,)
     out = {"bench": "servo", "estimator": args.estimator, "world": args.world, "scenario": scenario.name,
@@ -95,14 +115,49 @@ def run(args: argparse.Namespace) -> int:
     for method in methods:
         trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i)
                   for i in tqdm(range(args.trials), desc=f"servo {method}", file=sys.stderr)]
-        errs = np.array([t["final_error_mm"] for t in trials])
-        summary = {"median_mm": round(float(np.median(errs)), 3), "max_mm": round(float(errs.max()), 3),
-                   "trials": len(trials), "per_trial": trials}
+        summary = summarize(trials)
         out["methods"][method] = summary
         rows.append([f"{args.estimator}/{method}", summary["median_mm"], summary["max_mm"], len(trials), "≤ 5 mm"])
     print(f"Servo final contact error ({args.world} world, scenario {scenario.name}, "
           f"play {scenario.play.play_deg}°, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")
     print(markdown_table(["estimator", "median mm", "max mm", "trials", "paper"], rows))
+    if args.json:
+        write_json(args.json, out)
+    return 0
+
+
+def run_fused(args: argparse.Namespace, scenario) -> int:
+    """``--estimator fused``: seeded fused sessions (sim world only), the same figures and JSON keys."""
+    from tqdm import tqdm
+
+    from vtloc.fusion.bench_servo_fused import run_fused_trial, summarize
+    from vtloc.fusion.report_io import markdown_table, write_json
+
+    if args.world != "sim":
+        print("vtloc bench servo: --estimator fused needs --world sim", file=sys.stderr)
+        return 2
+    modes = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+    if "fused" not in modes:
+        modes = ("fused", *modes)
+    overrides: dict = {} if args.play_deg is None else {"play__play_deg": args.play_deg}
+    if args.hand_speed is not None:
+        overrides["hand_speed_mps"] = args.hand_speed
+    est_overrides = None if args.keyframe_travel is None else {"keyframe_travel_m": args.keyframe_travel}
+    trials = []
+    bar = tqdm(range(args.trials), desc="servo fused", file=sys.stderr)
+    for i in bar:
+        trials.append(run_fused_trial(args.scenario, args.seed + i, obj=args.object, modes=modes,
+                                      scenario_overrides=overrides or None, estimator_overrides=est_overrides))
+        bar.set_postfix(last_mm=trials[-1]["final_error_mm"])
+    summary = summarize(trials)
+    hand_speed = args.hand_speed if args.hand_speed is not None else scenario.hand_speed_mps
+    out = {"bench": "servo", "estimator": "fused", "world": "sim", "scenario": scenario.name,
+           "play_deg": scenario.play.play_deg, "hand_speed_mps": hand_speed, "modes": list(modes),
+           "methods": {"fused": summary}}
+    print(f"Servo final contact error (fused, sim world, scenario {scenario.name}, play {scenario.play.play_deg}°, "
+          f"hand {hand_speed} m/s, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")
+    print(markdown_table(["estimator", "median mm", "max mm", "trials", "target"],
+                         [["fused", summary["median_mm"], summary["max_mm"], summary["trials"], "≤ 1 mm, max ≤ 3 mm"]]))
     if args.json:
         write_json(args.json, out)
     return 0

@@ -164,6 +164,7 @@ class FusedGoal:
             if cov_xy is None or np.trace(cov[:2, :2]) <= np.trace(cov_xy):
                 goal = np.r_[point[:2], poe_goal[2]]   # keep the planned height: the touch finds the surface
                 self.choices.append({"waypoint": waypoint, "source": "fused", "goal": goal.tolist(),
+                                     "poe_goal": poe_goal.tolist(),
                                      "sigma_xy_mm": (1e3 * np.sqrt(np.diag(cov[:2, :2]))).tolist()})
                 return goal
         self.choices.append({"waypoint": waypoint, "source": "poe", "goal": poe_goal.tolist()})
@@ -176,7 +177,8 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                       settings: PipelineSettings | None = None, servo: bool = True,
                       progress: bool = False, rig_name: str = "ur5e_collocated",
                       color_encoding: str = "jpeg", touch: bool = True,
-                      contact_name: str | None = None, on_record=None) -> FusedSessionResult:
+                      contact_name: str | None = None, on_record=None,
+                      modes: tuple[str, ...] | None = None) -> FusedSessionResult:
     """One closed-loop fused approach and touch (``touch=False``: approach only); records to ``out``."""
     import dataclasses
 
@@ -198,7 +200,8 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
     est_cfg = dataclasses.replace(est_cfg, play_deg=max(scen.play.play_deg, 0.01), **(estimator_overrides or {}))
     with SimWorld(scen, rig, object_name, seed=seed, placement_index=placement_index) as world:
         model = world.object
-        pipeline = Pipeline(rig, model, est_cfg, settings=settings or PipelineSettings())
+        pipeline = Pipeline(rig, model, est_cfg, settings=settings or PipelineSettings(),
+                            **({} if modes is None else {"modes": tuple(modes)}))
         writer = None
         if out is not None:
             metadata = {"object": object_metadata(model.config.name, getattr(model, "source_path", None)),
@@ -221,7 +224,10 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                 schedule = ServoSchedule(windows=((round(0.2 * n), round(0.4 * n)), (round(0.6 * n), round(0.8 * n))),
                                          final_waypoint=n)
                 result = run_servo(fed, goal, schedule, goal_hook=goal)
-                servo_info.update(final_xy_error_mm=1e3 * result.final_error_m, goal_choices=goal.choices)
+                servo_info.update(final_xy_error_mm=1e3 * result.final_error_m, goal_choices=goal.choices,
+                                  initial_goal=world.initial_goal.tolist(), target=target.tolist(),
+                                  final_position=result.final_position.tolist(),
+                                  final_fk_position=world.motion.current_fk[:3, 3].tolist())
             else:
                 for k in range(1, scen.waypoints + 1):
                     fed.advance(k)

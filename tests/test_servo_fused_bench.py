@@ -1,0 +1,99 @@
+"""``vtloc bench servo --estimator fused``: the summary's keys and figures, and one cheap fused trial."""
+
+import argparse
+
+import numpy as np
+import pytest
+
+from vtloc.fusion import bench_servo
+from vtloc.fusion.bench_servo_fused import run_fused_trial, summarize, trial_summary
+
+# A short approach in the exact world: 0.3 m from start, 10 waypoints (windows 2-4 and 6-8).
+SHORT = {"start_height_m": 0.3, "waypoints": 10, "hand_speed_mps": 0.2}
+GOAL_OFF_M = (0.02, -0.015)          # 25 mm off the contact point
+
+
+def _servo(target, goal_offsets_m, fk_offset_m, play_m):
+    target = np.asarray(target, dtype=np.float64)
+    fk = target + np.r_[fk_offset_m, 0.002]
+    return {"target": target.tolist(), "initial_goal": (target + np.r_[goal_offsets_m[0], 0.0]).tolist(),
+            "goal_choices": [{"waypoint": 40, "source": "poe", "goal": (target + np.r_[goal_offsets_m[1], 0]).tolist()}],
+            "final_fk_position": fk.tolist(), "final_position": (fk + np.r_[play_m, 0.0]).tolist(),
+            "final_xy_error_mm": 1e3 * float(np.linalg.norm(np.asarray(fk_offset_m) + play_m))}
+
+
+def test_trial_summary_splits_goal_error_and_play():
+    servo = _servo([0.5, 0.0, 0.0], [(0.08, -0.05), (0.003, 0.0)], (0.0003, 0.0004), np.array([0.0006, 0.0008]))
+    t = trial_summary(servo, seed=3, wall_s=1.0)
+    assert t["seed"] == 3
+    assert t["initial_error_mm"] == pytest.approx([80.0, -50.0])
+    assert t["windows"][0]["goal_error_mm"] == pytest.approx([3.0, 0.0])
+    assert t["goal_error_mm"] == pytest.approx(0.5)          # the 3-4-5 triangle, in tenths of a mm
+    assert t["play_offset_mm"] == pytest.approx(1.0)
+    assert t["final_error_mm"] == pytest.approx(1.5)
+    assert t["final_error_xy_mm"] == pytest.approx([0.9, 1.2])
+
+
+def test_summarize_gives_the_poe_bench_keys():
+    rng = np.random.default_rng(0)
+    trials = [trial_summary(_servo([0.5, 0.0, 0.0], [(0.05, 0.05), (0.0, 0.0)], rng.normal(0, 1e-3, 2),
+                                   rng.normal(0, 1e-3, 2)), seed=i, wall_s=1.0) for i in range(7)]
+    s = summarize(trials)
+    errs = [t["final_error_mm"] for t in trials]
+    assert s["trials"] == 7 and s["per_trial"] == trials
+    assert s["median_mm"] == pytest.approx(np.median(errs), abs=1e-3)
+    assert s["max_mm"] == pytest.approx(max(errs), abs=1e-3)
+    assert s["goal_error_median_mm"] == pytest.approx(np.median([t["goal_error_mm"] for t in trials]), abs=1e-3)
+    with pytest.raises(ValueError):
+        summarize([])
+
+
+def test_bench_accepts_the_fused_estimator():
+    p = argparse.ArgumentParser()
+    bench_servo.add_arguments(p)
+    args = p.parse_args(["--estimator", "fused", "--trials", "2", "--hand-speed", "0.25"])
+    assert args.estimator == "fused" and args.hand_speed == 0.25 and args.modes == "fused"
+
+
+def test_one_cheap_fused_trial():
+    """The plumbing end to end on a short exact approach with a 25 mm goal error.
+
+    The ideal world has no play, so the true TCP is the FK one (play offset exactly 0). The bound: the
+    servo must at least halve the 25 mm initial error; a goal left where it was planned, or a correction
+    of the wrong sign, fails it.
+    """
+    overrides = {**SHORT, "goal_error__fixed_m": GOAL_OFF_M}
+    t = run_fused_trial("ideal", seed=0, scenario_overrides=overrides)
+    assert t["initial_error_mm"] == pytest.approx([20.0, -15.0], abs=1e-6)
+    assert len(t["windows"]) == 2 and all(w["source"] in ("fused", "poe") for w in t["windows"])
+    assert t["play_offset_mm"] == 0.0
+    assert np.isfinite(t["final_error_mm"]) and t["final_error_mm"] < 12.5
+    s = summarize([t])
+    assert {"median_mm", "max_mm", "trials", "per_trial"} <= set(s)
+
+
+def test_fused_bench_writes_the_poe_bench_json(monkeypatch, tmp_path):
+    """The CLI path with the session stubbed out: seeds in order, overrides passed on, the JSON keys."""
+    import json
+
+    from vtloc.fusion import bench_servo_fused
+
+    calls = []
+
+    def fake_trial(scenario, seed, *, obj=None, modes=("fused",), scenario_overrides=None, estimator_overrides=None):
+        calls.append((seed, modes, scenario_overrides, estimator_overrides))
+        return trial_summary(_servo([0.5, 0.0, 0.0], [(0.05, 0.0), (0.0, 0.0)], (0.001 * seed, 0.0),
+                                    np.zeros(2)), seed, 1.0)
+
+    monkeypatch.setattr(bench_servo_fused, "run_fused_trial", fake_trial)
+    p = argparse.ArgumentParser()
+    bench_servo.add_arguments(p)
+    out = tmp_path / "servo.json"
+    args = p.parse_args(["--estimator", "fused", "--trials", "3", "--seed", "5", "--hand-speed", "0.25",
+                         "--keyframe-travel", "0.01", "--json", str(out)])
+    assert bench_servo.run(args) == 0
+    assert [c[0] for c in calls] == [5, 6, 7]
+    assert calls[0][1] == ("fused",) and calls[0][2] == {"hand_speed_mps": 0.25}
+    assert calls[0][3] == {"keyframe_travel_m": 0.01}
+    s = json.loads(out.read_text())["methods"]["fused"]
+    assert s["trials"] == 3 and s["median_mm"] == pytest.approx(6.0) and s["max_mm"] == pytest.approx(7.0)
