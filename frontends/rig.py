@@ -94,6 +94,11 @@ class GelSightConfig:
     hand_T_gel: PoseConfig = field(default_factory=PoseConfig)
     calibration: str = "default"      # "default" (shipped, fitted on the real presses) or a path
     rate_hz: float = 30.0
+    # The reconstruction's systematic pose error, added to every touch's information (tactile_info):
+    # calibration bias and Poisson drift do not average out over pixels. Measured through the whole
+    # chain (image simulator -> reconstruction -> alignment) by `vtloc bench tactile --source gelsight`.
+    systematic_rot_deg: float = 1.5
+    systematic_trans_mm: float = 0.3
 
     def __post_init__(self):
         if self.width <= 0 or self.height <= 0:
@@ -102,6 +107,9 @@ class GelSightConfig:
             raise ValueError(f"pixmm: must be positive, got {self.pixmm}")
         if not self.gel_distance_mm > 0:
             raise ValueError(f"gel_distance_mm: must be positive, got {self.gel_distance_mm}")
+        if not (self.systematic_rot_deg >= 0 and self.systematic_trans_mm >= 0):
+            raise ValueError(f"systematic_rot_deg/systematic_trans_mm: must be non-negative, got "
+                             f"{self.systematic_rot_deg}, {self.systematic_trans_mm}")
 
     @property
     def field_mm(self) -> tuple[float, float]:

@@ -278,11 +278,11 @@ def align(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfi
     except MeshError as exc:
         return no_contact(stamp_ns, f"the mesh is not under the contact near the prior: {exc}")
     log.debug("tactile %s: %d starts, %d renders", METHOD, len(starts), aligner.renders)
-    return _measurement(stamp_ns, best, ranked, base, st, prior)
+    return _measurement(stamp_ns, best, ranked, base, st, prior, gel_cfg)
 
 
 def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: AlignSettings,
-                 prior: np.ndarray) -> Tactile:
+                 prior: np.ndarray, gel_cfg: GelSightConfig) -> Tactile:
     lin, prob = best.lin, best.problem
     if prob is None or lin.hit_fraction < st.min_hit_fraction:
         return no_contact(stamp_ns, f"alignment failed: the mesh covers only {lin.hit_fraction:.0%} of the contact")
@@ -294,7 +294,9 @@ def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: 
         return no_contact(stamp_ns, f"under-constrained: only {prob.obs.rank} directions observed")
     rms = float(np.sqrt(np.mean(lin.r_d**2)))
     cands = [TactileCandidate(P, float(c)) for P, c in ranked]
-    return Tactile(stamp_ns, best.T, prob.obs.information(), quality, base.area_mm2, rms, METHOD, cands)
+    info = prob.obs.information_with_systematic(np.radians(gel_cfg.systematic_rot_deg),
+                                                gel_cfg.systematic_trans_mm / 1000.0)
+    return Tactile(stamp_ns, best.T, info, quality, base.area_mm2, rms, METHOD, cands)
 
 
 def no_contact(stamp_ns: int, reason: str, method: str = METHOD) -> Tactile:

@@ -74,6 +74,26 @@ class Observability:
         info = S @ H_s @ S
         return 0.5 * (info + info.T)
 
+    def information_with_systematic(self, sigma_rot_rad: float, sigma_trans_m: float) -> np.ndarray:
+        """``information()`` with a systematic pose error ξ_sys ~ N(0, diag(σ_r², σ_r², σ_r², σ_t², σ_t², σ_t²))
+        added to what the patch observes: the reconstruction's own bias (calibration, integration), which
+        no amount of pixels averages away.
+
+        The patch measures z = Aᵀξ with A = S·U (observed eigenvectors, unscaled), noise diag(1/λ); the
+        systematic term adds Aᵀ C_sys A to that noise. The result A (diag(1/λ) + Aᵀ C_sys A)⁻¹ Aᵀ is still
+        exactly zero along every unobserved direction, and never stronger than the floor allows.
+        """
+        if sigma_rot_rad <= 0 and sigma_trans_m <= 0:
+            return self.information()
+        U = self.observed_basis
+        if U.shape[1] == 0:
+            return np.zeros((6, 6))
+        A = self.scale[:, None] * U
+        C_sys = np.diag([sigma_rot_rad**2] * 3 + [sigma_trans_m**2] * 3)
+        C_z = np.diag(1.0 / self.eigvals[self.observed]) + A.T @ C_sys @ A
+        info = A @ np.linalg.solve(C_z, A.T)
+        return 0.5 * (info + info.T)
+
     def project_observed(self, xi: np.ndarray) -> np.ndarray:
         """The part of a tangent step that lies in the observed subspace (unobserved part removed)."""
         xs = self.scale * xi

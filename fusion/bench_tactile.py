@@ -2,13 +2,19 @@
 
 Seeded touches on four procedural patch classes (``vtloc.sim.tactile_patches``): textured, ridge, flat
 and repetitive (a row of teeth with a 1.2 mm period). Each trial presses the patch 0.4–0.8 mm into the
-gel at a random in-plane offset and turn, synthesizes the reconstruction's maps (gel low-pass, depth and
-normal noise), and starts both aligners from a prior at the vision level: up to 5 mm and 3° off (for the
-repetitive class, up to one period and 3°, the acceptance protocol).
+gel at a random in-plane offset and turn and starts both aligners from a prior at the vision level: up to
+5 mm and 3° off (for the repetitive class, up to one period and 3°, the acceptance protocol). The maps
+the aligners get come from one of two sources (``--source``):
+- ``maps``: the reconstruction's output synthesized from the true indentation (gel low-pass, depth and
+  normal noise): the aligner's own accuracy, free of the reconstruction's bias;
+- ``gelsight``: the whole chain of a real touch: the raw image from the GelSight simulator (real
+  calibration tables), reconstructed with the rig's calibration (``--calib``), then aligned. Its errors
+  are what sets the rig's ``systematic_rot_deg`` / ``systematic_trans_mm``.
 
 Figures per class and method: ``median_trans_mm``, ``median_rot_deg``, ``success_rate`` (< 1 mm and
 < 1°), ``median_ms`` (wall) and ``median_cpu_ms`` (this process's CPU time), the reported ``rank`` (most common), ``median_chi2`` (the error's Mahalanobis
-norm under the reported information: about the rank when the information is honest), and
+norm under the reported information: about the rank when the information is honest), ``within_gate_rate``
+(the share the estimator's χ² gate would accept), and
 - for flat patches, the errors split into the directions a plane observes (distance along its normal,
   two tilts) and those it cannot (in-plane shift, turn about the normal), with whether the estimate
   moved farther than the prior in the latter;
@@ -43,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--classes", default=",".join(CLASSES), help="comma list of " + ",".join(CLASSES))
     parser.add_argument("--max-trans-mm", type=float, default=5.0, help="prior translation error bound")
     parser.add_argument("--max-rot-deg", type=float, default=3.0, help="prior rotation error bound")
+    parser.add_argument("--source", choices=("maps", "gelsight"), default="maps",
+                        help="maps: synthesized reconstruction maps; gelsight: simulated raw image, reconstructed")
+    parser.add_argument("--calib", default="default", help="calibration for --source gelsight (default: shipped)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
@@ -72,13 +81,17 @@ def split_error(T_true: np.ndarray, T: np.ndarray) -> dict[str, float]:
     }
 
 
-def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args) -> dict:
+def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args, chain=None) -> dict:
+    """One touch; ``chain`` = (GelSightSimulator, calibration) renders and reconstructs it (``--source gelsight``)."""
     from vtloc.frontends.poses import pose_error
-    from vtloc.sim.tactile_patches import TEETH_PERIOD_MM, touch, touching_pose
+    from vtloc.sim.tactile_patches import TEETH_PERIOD_MM, gelsight_touch, touch, touching_pose
 
     T_true = touching_pose(mesh, gel_cfg, press_mm=rng.uniform(0.4, 0.8), rotvec_deg=rng.uniform(-5, 5, 3),
                            offset_mm=rng.uniform(-3, 3, 2))
-    maps = touch(mesh, T_true, gel_cfg, rng=rng)
+    if chain is None:
+        maps = touch(mesh, T_true, gel_cfg, rng=rng)
+    else:
+        maps = gelsight_touch(mesh, T_true, *chain, stamp_ns=int(rng.integers(1, 2**40)))
     max_mm = min(args.max_trans_mm, TEETH_PERIOD_MM) if kind == "teeth" else args.max_trans_mm
     prior = random_prior(T_true, rng, max_mm, args.max_rot_deg)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -114,6 +127,11 @@ def summarize(kind: str, trials: list[dict]) -> dict:
     s["median_trans_mm"] = float(np.median([t["trans_mm"] for t in ok]))
     s["median_rot_deg"] = float(np.median([t["rot_deg"] for t in ok]))
     s["median_chi2"] = float(np.median([t["chi2"] for t in ok]))
+    # The estimator's gate (chi-square at 0.999 per rank): the share of valid touches whose true error
+    # it would accept. Far below 1 means the information claims more than the touch knows.
+    from scipy.stats import chi2
+
+    s["within_gate_rate"] = sum(t["chi2"] <= chi2.ppf(0.999, max(1, t["rank"])) for t in ok) / len(ok)
     s["success_rate"] = sum(t["trans_mm"] < SUCCESS_MM and t["rot_deg"] < SUCCESS_DEG for t in ok) / len(trials)
     if kind == "flat":
         s["max_distance_mm"] = max(t["est"]["distance_mm"] for t in ok)
@@ -153,6 +171,16 @@ def run(args: argparse.Namespace) -> int:
     def paper_fn(*a):
         return align_paper(*a, settings=paper_st)
 
+    chain = None
+    if args.source == "gelsight":
+        import dataclasses
+
+        from vtloc.frontends.gel_calibration import calibration_for
+        from vtloc.sim.gelsight_sim import GelSightSimulator
+
+        chain = (GelSightSimulator(gel_cfg, seed=args.seed),
+                 calibration_for(dataclasses.replace(gel_cfg, calibration=args.calib)))
+
     results: dict[str, dict] = {}
     rows = []
     for cls in classes:
@@ -163,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
             if n <= 0:
                 continue
             rng = np.random.default_rng([args.seed, list(CLASSES).index(cls)])
-            trials = [run_trial(fn, kind, mesh, gel_cfg, rng, args)
+            trials = [run_trial(fn, kind, mesh, gel_cfg, rng, args, chain)
                       for _ in tqdm(range(n), desc=f"{cls}/{method}", file=sys.stderr, leave=False)]
             summ = summarize(kind, trials)
             results[cls][method] = summ
@@ -171,16 +199,19 @@ def run(args: argparse.Namespace) -> int:
                      "teeth": "truth_in_candidates_rate"}.get(kind)
             rows.append([cls, method, n, summ.get("median_trans_mm"), summ.get("median_rot_deg"),
                          summ.get("success_rate"), summ.get("median_ms"), summ.get("rank"),
+                         summ.get("median_chi2"), summ.get("within_gate_rate"),
                          f"{extra}={summ.get(extra, float('nan')):.2f}" if extra else ""])
     print(markdown_table(["class", "method", "trials", "median_trans_mm", "median_rot_deg", "success_rate",
-                          "median_ms", "rank", "class check"], rows))
+                          "median_ms", "rank", "median_chi2", "within_gate", "class check"], rows))
     if "flat" in results:
         f = results["flat"]["improved"]
         print(f"\nflat, improved: unobserved directions no farther than the prior in "
               f"{f.get('unobserved_no_farther_than_prior', float('nan')):.0%} of trials; "
               f"max distance error {f.get('max_distance_mm', float('nan')):.3f} mm, "
               f"max tilt error {f.get('max_tilt_deg', float('nan')):.3f} deg")
-    report = {"classes": results, "prior": {"max_trans_mm": args.max_trans_mm, "max_rot_deg": args.max_rot_deg},
+    report = {"classes": results, "source": args.source, "calib": args.calib if chain else None,
+              "systematic": {"rot_deg": gel_cfg.systematic_rot_deg, "trans_mm": gel_cfg.systematic_trans_mm},
+              "prior": {"max_trans_mm": args.max_trans_mm, "max_rot_deg": args.max_rot_deg},
               "paper_settings": {"levels": list(paper_st.levels), "max_iterations": paper_st.max_iterations},
               "seed": args.seed, "load_average": list(os.getloadavg())}
     if args.json:

@@ -5,7 +5,9 @@ Each patch is a height-field sheet in the obj frame (metres, z up) with relief i
 - ``ridge``: one straight rounded ridge along obj y (the along-ridge shift is unobservable);
 - ``flat``: a plane (only distance and two tilts are observable);
 - ``teeth``: a row of rounded teeth along obj x with a fixed period, on a raised band (repetitive).
-``touch`` presses a patch into the gel and returns the measured maps the reconstruction would give.
+``touch`` presses a patch into the gel and returns maps shaped like the reconstruction's (a fast, idealized
+stand-in); ``gelsight_touch`` renders the press through the GelSight simulator and reconstructs it with a
+calibration, the whole chain a real touch goes through.
 """
 
 from __future__ import annotations
@@ -109,3 +111,17 @@ def normals_from_depth(depth_mm: np.ndarray, pixmm: float) -> np.ndarray:
     gy, gx = np.gradient(np.asarray(depth_mm, dtype=np.float64), pixmm)
     n = np.stack([-gx, -gy, -np.ones_like(gx)], axis=-1)
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def gelsight_touch(mesh: trimesh.Trimesh, gel_T_obj: np.ndarray, simulator, calib, stamp_ns: int = 1,
+                   method: str = "dst") -> Touch:
+    """Press the mesh at ``gel_T_obj`` through ``simulator`` (a ``GelSightSimulator``), then reconstruct
+    the raw frame against the simulator's background with ``calib``: the maps a real touch would give.
+
+    An invalid reconstruction comes back with an empty mask (the aligner then reports no contact)."""
+    from vtloc.frontends.gel_reconstruct import reconstruct
+
+    frame, _ = simulator.render(mesh, gel_T_obj, stamp_ns)
+    background = simulator.background(stamp_ns + 1)
+    rec = reconstruct(frame.image, background.image, calib, simulator.cfg.pixmm, method=method)
+    return Touch(rec.depth_mm, rec.normals, rec.mask if rec.valid else np.zeros_like(rec.mask))
