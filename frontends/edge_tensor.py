@@ -24,7 +24,8 @@ class DistanceTensor:
     table: np.ndarray          # n_bins × H × W × 3 float32: distance, ∂D/∂u, ∂D/∂v (px)
     origin: tuple[int, int]    # (u0, v0) of the ROI's first pixel in the full image
     truncate_px: float
-    nearest: np.ndarray        # n_bins × H × W int32: index of the nearest same-bin edge point, −1 if none
+    labels: np.ndarray         # n_bins × H × W int32: the nearest same-bin edge pixel's label (0: none)
+    members: np.ndarray        # n_bins × (1 + max count) int64: edge point index of each label, −1 at 0
     edge_points: np.ndarray    # M×2 sub-pixel edge positions (full-image px)
     edge_normals: np.ndarray   # M×2 unit normals
 
@@ -46,69 +47,85 @@ class DistanceTensor:
         uv_px, point_angles = edges.points()
         u0, u1 = max(0, int(uv_px[:, 0].min()) - margin), min(w, int(uv_px[:, 0].max()) + margin + 1)
         v0, v1 = max(0, int(uv_px[:, 1].min()) - margin), min(h, int(uv_px[:, 1].max()) + margin + 1)
-        mask = edges.mask[v0:v1, u0:u1]
-        angle = edges.line_angle[v0:v1, u0:u1]
-        bins = np.mod(np.round(angle / (np.pi / n_bins)).astype(int), n_bins)
+        # Bin the edge pixels by orientation (bins centred on k·π/n) and stamp each bin's pixels as the
+        # zeros of its distance transform; the edge points come in the same row-major order.
+        point_bins = _bin_of(point_angles, n_bins)
+        rows = uv_px[:, 1].astype(np.int64) - v0
+        cols = uv_px[:, 0].astype(np.int64) - u0
+        src = np.ones((n_bins, v1 - v0, u1 - u0), np.uint8)
+        src[point_bins, rows, cols] = 0
         big = np.float32(truncate_px + orientation_penalty_px * n_bins)
-        dist = np.empty((n_bins, v1 - v0, u1 - u0), np.float32)
-        nearest = np.full(dist.shape, -1, np.int32)
-        points, normals = edges.subpixel_points()   # row-major, like the ROI pixels below
-        point_bins = np.mod(np.round(point_angles.astype(np.float32) / (np.pi / n_bins)).astype(int), n_bins)
+        dist = np.empty(src.shape, np.float32)
+        labels = np.zeros(src.shape, np.int32)
+        counts = np.bincount(point_bins, minlength=n_bins)
+        # members[k, l]: the edge point whose pixel is bin k's l-th zero pixel (labels count them from 1
+        # in row-major order, as the points come); column 0 (no label) is -1. Mapping labels at query
+        # time, for the few samples asked about, is cheaper than mapping the whole ROI here.
+        members = np.full((n_bins, int(counts.max()) + 1), -1, np.int64)
         for k in range(n_bins):
-            members = np.flatnonzero(point_bins == k)
-            if len(members):
-                sel = mask & (bins == k)
-                dist[k], labels = cv2.distanceTransformWithLabels(
-                    (~sel).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_5, labelType=cv2.DIST_LABEL_PIXEL)
-                # Labels number this bin's edge pixels 1.. in row-major order, as ``members`` lists them.
-                nearest[k] = members[labels - 1]
+            if counts[k]:
+                members[k, 1:counts[k] + 1] = np.flatnonzero(point_bins == k)
+                dist[k], labels[k] = cv2.distanceTransformWithLabels(
+                    src[k], cv2.DIST_L2, cv2.DIST_MASK_5, labelType=cv2.DIST_LABEL_PIXEL)
             else:
                 dist[k] = big
         dist = _smooth_orientation(dist, np.float32(orientation_penalty_px))
         np.minimum(dist, np.float32(truncate_px), out=dist)
-        table = np.empty((*dist.shape, 3), np.float32)
-        for k in range(n_bins):
-            d = cv2.GaussianBlur(dist[k], (0, 0), blur_sigma_px) if blur_sigma_px > 0 else dist[k]
-            table[k, ..., 0] = d
-            table[k, ..., 1] = cv2.Sobel(d, cv2.CV_32F, 1, 0, ksize=1) * 0.5   # central differences
-            table[k, ..., 2] = cv2.Sobel(d, cv2.CV_32F, 0, 1, ksize=1) * 0.5
-        return cls(table, (int(u0), int(v0)), float(truncate_px), nearest, points, normals)
+        if blur_sigma_px > 0:
+            for k in range(n_bins):
+                dist[k] = cv2.GaussianBlur(dist[k], (0, 0), blur_sigma_px)
+        table = np.zeros((*dist.shape, 3), np.float32)
+        table[..., 0] = dist
+        # Central differences; zero on the border rows and columns (OpenCV's reflect-101 border gives that).
+        table[:, :, 1:-1, 1] = 0.5 * (dist[:, :, 2:] - dist[:, :, :-2])
+        table[:, 1:-1, :, 2] = 0.5 * (dist[:, 2:] - dist[:, :-2])
+        points, normals = edges.subpixel_points()
+        return cls(table, (int(u0), int(v0)), float(truncate_px), labels, members, points, normals)
 
-    def lookup(self, uv: np.ndarray, line_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distance (N,) and spatial gradient (N×2) at pixel positions ``uv`` for edge-line angles (rad).
-
-        Points outside the tensor read the truncation distance with a zero gradient.
-        """
+    def _corners(self, uv: np.ndarray, line_angle: np.ndarray):
+        """Flat table rows (N×8) of the 2 × 2 × 2 (bin, v, u) neighbours of each lookup, their
+        interpolation weights (N×8), and which lookups fall inside the tensor."""
         uv = np.asarray(uv, dtype=np.float64)
         nb, h, w, _ = self.table.shape
         x = uv[:, 0] - self.origin[0]
         y = uv[:, 1] - self.origin[1]
-        inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1) & np.isfinite(x) & np.isfinite(y)
+        inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)   # False for NaN too
         x = np.where(inside, x, 0.0)
         y = np.where(inside, y, 0.0)
-        x0 = np.minimum(np.floor(x).astype(np.int64), w - 2) if w > 1 else np.zeros(len(x), np.int64)
-        y0 = np.minimum(np.floor(y).astype(np.int64), h - 2) if h > 1 else np.zeros(len(y), np.int64)
-        fx = (x - x0)[:, None]
-        fy = (y - y0)[:, None]
+        x0 = np.minimum(x.astype(np.int64), w - 2) if w > 1 else np.zeros(len(x), np.int64)
+        y0 = np.minimum(y.astype(np.int64), h - 2) if h > 1 else np.zeros(len(y), np.int64)
+        fx, fy = x - x0, y - y0
         a = np.mod(np.asarray(line_angle, dtype=np.float64), np.pi) / (np.pi / nb)
         b0 = np.floor(a).astype(np.int64)
-        fb = (a - b0)[:, None]
+        fb = a - b0
         b0 %= nb
         b1 = (b0 + 1) % nb
-        flat = self.table.reshape(-1, 3)
         dx = 1 if w > 1 else 0
         dy = w if h > 1 else 0
+        cell = y0 * w + x0
+        base = np.stack([b0 * (h * w) + cell, b1 * (h * w) + cell], axis=1)            # N×2
+        rows = (base[:, :, None] + np.array([0, dx, dy, dy + dx])).reshape(-1, 8)      # N×8
+        wu = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+        weights = (np.stack([1 - fb, fb], axis=1)[:, :, None] * wu[:, None, :]).reshape(-1, 8)
+        return rows, weights, inside
 
-        def bilinear(b):
-            base = b * (h * w) + y0 * w + x0
-            return ((flat[base] * (1 - fx) + flat[base + dx] * fx) * (1 - fy)
-                    + (flat[base + dy] * (1 - fx) + flat[base + dy + dx] * fx) * fy)
+    def lookup(self, uv: np.ndarray, line_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (N,) and spatial gradient (N×2) at pixel positions ``uv`` for edge-line angles (rad).
 
-        val = bilinear(b0) * (1 - fb) + bilinear(b1) * fb
+        Points outside the tensor read the truncation distance with a zero gradient. One gather of the
+        eight neighbours' rows, then one weighted sum (this is the solver's innermost call).
+        """
+        rows, weights, inside = self._corners(uv, line_angle)
+        val = np.einsum("nk,nkc->nc", weights, self.table.reshape(-1, 3)[rows])
         dist = np.where(inside, val[:, 0], self.truncate_px)
         grad = np.where(inside[:, None], val[:, 1:], 0.0)
         return dist, grad
 
+    def lookup_distance(self, uv: np.ndarray, line_angle: np.ndarray) -> np.ndarray:
+        """The distance alone, as ``lookup`` gives it (for trial steps, which need no gradient)."""
+        rows, weights, inside = self._corners(uv, line_angle)
+        val = np.einsum("nk,nk->n", weights, self.table.reshape(-1)[rows * 3])
+        return np.where(inside, val, self.truncate_px)
 
     def nearest_edges(self, uv: np.ndarray, line_angle: np.ndarray, max_px: float = 3.0):
         """Nearest observed edge point of a similar orientation (its bin or a neighbour) for each position.
@@ -117,24 +134,28 @@ class DistanceTensor:
         such edge exists, or where the nearest one is farther than ``max_px``.
         """
         uv = np.asarray(uv, dtype=np.float64)
-        nb, h, w = self.nearest.shape
-        x = np.round(uv[:, 0] - self.origin[0]).astype(np.int64)
-        y = np.round(uv[:, 1] - self.origin[1]).astype(np.int64)
-        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-        x, y = np.where(inside, x, 0), np.where(inside, y, 0)
-        b = np.mod(np.round(np.mod(line_angle, np.pi) / (np.pi / nb)).astype(np.int64), nb)
-        best = np.full(len(uv), -1, np.int64)
-        best_d = np.full(len(uv), np.inf)
-        for db in (-1, 0, 1):
-            idx = self.nearest[(b + db) % nb, y, x]
-            has = inside & (idx >= 0)
-            d = np.full(len(uv), np.inf)
-            d[has] = np.linalg.norm(self.edge_points[idx[has]] - uv[has], axis=1)
-            better = d < best_d
-            best[better], best_d[better] = idx[better], d[better]
-        found = best_d <= max_px
-        safe = np.where(found, best, 0)
+        nb, h, w = self.labels.shape
+        with np.errstate(invalid="ignore"):
+            x = np.round(uv[:, 0] - self.origin[0])
+            y = np.round(uv[:, 1] - self.origin[1])
+            inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        x, y = np.where(inside, x, 0).astype(np.int64), np.where(inside, y, 0).astype(np.int64)
+        b = _bin_of(line_angle, nb)
+        bins = (b[:, None] + np.array([-1, 0, 1])) % nb                                   # N×3
+        idx = self.members[bins, self.labels[bins, y[:, None], x[:, None]]]              # N×3
+        idx[~inside] = -1
+        d = np.linalg.norm(self.edge_points[np.maximum(idx, 0)] - uv[:, None, :], axis=2)
+        d[idx < 0] = np.inf
+        pick = np.argmin(d, axis=1)
+        rows = np.arange(len(uv))
+        found = d[rows, pick] <= max_px
+        safe = np.where(found, idx[rows, pick], 0)
         return self.edge_points[safe], self.edge_normals[safe], found
+
+
+def _bin_of(angle: np.ndarray, n_bins: int) -> np.ndarray:
+    """Orientation bin (bins centred on k·π/n) of line angles in rad."""
+    return np.mod(np.round(np.asarray(angle, np.float32) / np.float32(np.pi / n_bins)).astype(np.int64), n_bins)
 
 
 def _smooth_orientation(dist: np.ndarray, penalty: np.float32) -> np.ndarray:

@@ -249,7 +249,7 @@ class _Fit:
                     lam *= 10
                     continue
                 T_new = T @ se3_exp(delta)
-                r_new, _ = self.tensor.lookup(project(P, T_new, self.K), angles)
+                r_new = self.tensor.lookup_distance(project(P, T_new, self.K), angles)
                 rp_new, _ = self.prior_terms(T_new)
                 cost_new = _huber_cost(r_new, s.huber_px, sw) + 0.5 * float(rp_new @ rp_new)
                 if cost_new < cost:
@@ -399,7 +399,7 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     fit = _Fit(tensor, model, K, w, h, settings, up_prior)
 
     def mean_cost(T, P, D):
-        r, _ = tensor.lookup(project(P, T, K), projected_line_angle(P, D, T, K))
+        r = tensor.lookup_distance(project(P, T, K), projected_line_angle(P, D, T, K))
         sw = fit.sample_weights(T)
         return _huber_cost(r, settings.huber_px, sw) / max(float(sw.sum()), 1e-9)
 
