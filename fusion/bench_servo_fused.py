@@ -27,10 +27,13 @@ def run_fused_trial(scenario: str, seed: int, *, obj: str | None = None, modes=(
     result = run_fused_session(obj or load_scenario(scenario).object, scenario, seed,
                                scenario_overrides=scenario_overrides, estimator_overrides=estimator_overrides,
                                servo=True, touch=False, modes=tuple(modes))
-    return trial_summary(result.servo, seed, result.wall_s, result.final.get("fused"), result.truth_world_T_obj)
+    contact_obj = result.pipeline.obj.config.contact_point_m
+    return trial_summary(result.servo, seed, result.wall_s, result.final.get("fused"), result.truth_world_T_obj,
+                         contact_obj)
 
 
-def trial_summary(servo: dict, seed: int, wall_s: float, fused=None, truth_world_T_obj=None) -> dict:
+def trial_summary(servo: dict, seed: int, wall_s: float, fused=None, truth_world_T_obj=None,
+                  contact_obj=None) -> dict:
     """The per-trial JSON: initial and final errors, and where each window's goal landed (mm, x y)."""
     target = np.asarray(servo["target"], dtype=np.float64)
     initial = np.asarray(servo["initial_goal"], dtype=np.float64) - target
@@ -55,6 +58,9 @@ def trial_summary(servo: dict, seed: int, wall_s: float, fused=None, truth_world
         out["play_offset_mm"] = round(float(np.linalg.norm((final - (fk - target))[:2]) * 1000), 3)
     if fused is not None and truth_world_T_obj is not None and fused.constrained:
         out["fused_final_obj_error_mm"] = _xy_mm(fused.world_T_obj[:3, 3] - truth_world_T_obj[:3, 3])
+        if contact_obj is not None:   # where the end-of-approach estimate puts the contact point (no replan uses it)
+            p = np.r_[np.asarray(contact_obj, dtype=np.float64), 1.0]
+            out["fused_final_contact_error_mm"] = _xy_mm((fused.world_T_obj @ p - truth_world_T_obj @ p)[:3])
     return out
 
 
