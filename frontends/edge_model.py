@@ -56,6 +56,11 @@ class EdgeModel:
         if len(self.samples) == 0:
             raise MeshError("mesh has no sharp, smooth or boundary edges to sample")
         self._scenes: dict[tuple[int, int], list] = {}
+        # n·p per sample and face: a face faces the camera at cam_T_obj = (R, t) when
+        # (R n)·(R p + t) = n·p + n·(Rᵀ t) < 0, which needs no per-sample rotation.
+        s = self.samples
+        self._np_a = np.einsum("ij,ij->i", s.normals_a, s.points)
+        self._np_b = np.einsum("ij,ij->i", s.normals_b, s.points)
         # Surface points for the splatted depth buffer (seeded, so that visibility repeats).
         self.surface, faces = trimesh.sample.sample_surface(mesh, surface_points, seed=0)
         self.surface_normals = mesh.face_normals[faces]
@@ -107,12 +112,19 @@ class EdgeModel:
         On a white object against black, the outline always shows; a crease shows only where the
         lighting makes its two faces differ, so the solver can trust it less.
         """
+        return self.silhouette_test(idx)(cam_T_obj)
+
+    def silhouette_test(self, idx: np.ndarray):
+        """``silhouette`` for a fixed set of samples, as a function of the pose (gathers once)."""
         s = self.samples
-        R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]
-        p_cam = s.points[idx] @ R.T + t
-        fa = np.einsum("ij,ij->i", s.normals_a[idx] @ R.T, p_cam) < 0
-        fb = np.einsum("ij,ij->i", s.normals_b[idx] @ R.T, p_cam) < 0
-        return (fa ^ fb) | (s.kinds[idx] == BOUNDARY)
+        na, nb, np_a, np_b = s.normals_a[idx], s.normals_b[idx], self._np_a[idx], self._np_b[idx]
+        boundary = s.kinds[idx] == BOUNDARY
+
+        def outline(cam_T_obj: np.ndarray) -> np.ndarray:
+            c = cam_T_obj[:3, :3].T @ cam_T_obj[:3, 3]
+            return ((na @ c + np_a < 0) ^ (nb @ c + np_b < 0)) | boundary
+
+        return outline
 
     def visible(self, cam_T_obj: np.ndarray, K: np.ndarray, width: int, height: int,
                 depth: np.ndarray | None = None, depth_scale: float = 0.25, tol_m: float = 0.003,
@@ -127,9 +139,9 @@ class EdgeModel:
         s = self.samples
         R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]
         p_cam = s.points @ R.T + t
-        view = p_cam / np.linalg.norm(p_cam, axis=1, keepdims=True)     # camera → point
-        fa = np.einsum("ij,ij->i", s.normals_a @ R.T, view) < 0          # face a front-facing
-        fb = np.einsum("ij,ij->i", s.normals_b @ R.T, view) < 0
+        c = R.T @ t
+        fa = s.normals_a @ c + self._np_a < 0                             # face a front-facing
+        fb = s.normals_b @ c + self._np_b < 0
         facing = np.where(s.kinds == SHARP, fa | fb, np.where(s.kinds == SMOOTH, fa ^ fb, True))
         z = p_cam[:, 2]
         u = K[0, 0] * p_cam[:, 0] / np.maximum(z, 1e-9) + K[0, 2]

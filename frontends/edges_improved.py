@@ -35,10 +35,10 @@ import numpy as np
 from .edge_coarse import coarse_poses
 from .edge_images import EdgeImage
 from .edge_model import EdgeModel
+from .edge_projection import linearize, project, projected_line_angle, se3_exp
 from .edge_tensor import DistanceTensor
 from .errors import InputError, MeasurementError
 from .measurements import CamPose
-from .poses import skew
 
 log = logging.getLogger(__name__)
 
@@ -85,74 +85,6 @@ class EdgeSolve:
     solve_cpu_ms: float = float("nan")   # this process's CPU time: robust to a machine shared with others
 
 
-def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """4×4 Exp of a [ω, v] twist (GTSAM's Pose3.Expmap convention), by Rodrigues' formula."""
-    w, v = np.asarray(xi[:3], float), np.asarray(xi[3:], float)
-    th2 = float(w @ w)
-    W = skew(w)
-    W2 = W @ W
-    if th2 < 1e-18:
-        a, b, c = 1.0, 0.5, 1.0 / 6.0
-    else:
-        th = np.sqrt(th2)
-        a, b, c = np.sin(th) / th, (1 - np.cos(th)) / th2, (th - np.sin(th)) / (th2 * th)
-    T = np.eye(4)
-    T[:3, :3] = np.eye(3) + a * W + b * W2
-    T[:3, 3] = (np.eye(3) + b * W + c * W2) @ v
-    return T
-
-
-def project(points_obj: np.ndarray, cam_T_obj: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Pinhole pixels (N×2) of object-frame points."""
-    p = points_obj @ cam_T_obj[:3, :3].T + cam_T_obj[:3, 3]
-    return np.column_stack([K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2], K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]])
-
-
-def project_with_jacobian(points_obj: np.ndarray, cam_T_obj: np.ndarray, K: np.ndarray):
-    """Pixels (N×2), depths (N,) and ∂u/∂ξ (N×2×6) for a right perturbation of ``cam_T_obj``.
-
-    With a = ∂u/∂p_cam · R (one row per image axis), the translation block is a and the rotation block
-    is −a [p_obj]× = (p_obj × a)ᵀ, which avoids forming N 3×3 products.
-    """
-    R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]
-    p = points_obj @ R.T + t
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    fx, fy = K[0, 0], K[1, 1]
-    iz = 1.0 / z
-    uv = np.column_stack([fx * x * iz + K[0, 2], fy * y * iz + K[1, 2]])
-    a_u = (fx * iz)[:, None] * R[0] - (fx * x * iz**2)[:, None] * R[2]
-    a_v = (fy * iz)[:, None] * R[1] - (fy * y * iz**2)[:, None] * R[2]
-    a = np.stack([a_u, a_v], axis=1)                                  # N×2×3
-    P = points_obj[:, None, :]
-    # p_obj × a, written out (np.cross is slow on short calls)
-    rot = np.stack([P[..., 1] * a[..., 2] - P[..., 2] * a[..., 1],
-                    P[..., 2] * a[..., 0] - P[..., 0] * a[..., 2],
-                    P[..., 0] * a[..., 1] - P[..., 1] * a[..., 0]], axis=-1)
-    J = np.concatenate([rot, a], axis=2)
-    return uv, z, J
-
-
-def projected_line_angle(points_obj, directions_obj, cam_T_obj, K) -> np.ndarray:
-    """Image orientation in [0, π) of each model edge sample's projected direction."""
-    R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]
-    p = points_obj @ R.T + t
-    d = directions_obj @ R.T
-    z = p[:, 2]
-    du = K[0, 0] * (d[:, 0] * z - p[:, 0] * d[:, 2]) / z**2
-    dv = K[1, 1] * (d[:, 1] * z - p[:, 1] * d[:, 2]) / z**2
-    return np.mod(np.arctan2(dv, du), np.pi)
-
-
-def residuals_and_jacobian(tensor: DistanceTensor, points_obj, directions_obj, cam_T_obj, K,
-                           angles: np.ndarray | None = None):
-    """Residuals (N,) in px and their Jacobian (N×6) w.r.t. the right perturbation ξ = [ω, v]."""
-    uv, _, J_uv = project_with_jacobian(points_obj, cam_T_obj, K)
-    if angles is None:
-        angles = projected_line_angle(points_obj, directions_obj, cam_T_obj, K)
-    r, grad = tensor.lookup(uv, angles)
-    return r, np.einsum("nk,nkj->nj", grad, J_uv)
-
-
 def _huber_weights(r: np.ndarray, k: float) -> np.ndarray:
     a = np.abs(r)
     return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
@@ -195,7 +127,7 @@ class _Fit:
         R = T[:3, :3]
         r = B @ (R[:, 2] - up) * k
         J = np.zeros((2, 6))
-        J[:, :3] = B @ (-R @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])) * k
+        J[:, :3] = B @ (R @ _MINUS_SKEW_EZ) * k
         return r, J
 
     def _visible(self, T, occlusion: bool = True):
@@ -207,10 +139,19 @@ class _Fit:
         self.idx = idx
         return self.model.samples.points[idx], self.model.samples.directions[idx]
 
+    @property
+    def idx(self) -> np.ndarray:
+        """Indices of the model samples in use (the current visible set)."""
+        return self._idx
+
+    @idx.setter
+    def idx(self, idx: np.ndarray) -> None:
+        self._idx = idx
+        self._outline = self.model.silhouette_test(idx)    # gathered once per visible set
+
     def sample_weights(self, T) -> np.ndarray:
         """Per-sample weights: 1 on the outline, ``crease_weight`` on creases (they may not show)."""
-        outline = self.model.silhouette(self.idx, T)
-        return np.where(outline, 1.0, self.s.crease_weight)
+        return np.where(self._outline(T), 1.0, self.s.crease_weight)
 
     def run(self, T0: np.ndarray, max_iterations: int, occlusion: bool = True):
         """LM on the distance tensor from T0: (pose, samples, directions, converged, iterations, reason).
@@ -232,8 +173,10 @@ class _Fit:
                 T_seen = T
                 if len(P) < s.min_samples:
                     return T, P, D, False, it, f"only {len(P)} model edge samples visible"
-            angles = projected_line_angle(P, D, T, self.K)
-            r, J = residuals_and_jacobian(self.tensor, P, D, T, self.K, angles)
+            # The samples' image orientations are held fixed within a step.
+            uv, J_uv, angles = linearize(P, D, T, self.K)
+            r, grad = self.tensor.lookup(uv, angles)
+            J = np.matmul(grad[:, None, :], J_uv)[:, 0]      # ∇D · ∂u/∂ξ
             rp, Jp = self.prior_terms(T)
             sw = self.sample_weights(T)
             cost = _huber_cost(r, s.huber_px, sw) + 0.5 * float(rp @ rp)
@@ -294,30 +237,38 @@ class _Fit:
             rp_new, _ = self.prior_terms(T_new, s.finish_prior_px)
             # Compare on the samples matched both times, so a changed association cannot fake a gain.
             both = found & found_new
-            if (_huber_cost(r_new[both], s.finish_huber_px, sw[both]) + 0.5 * float(rp_new @ rp_new)
-                    >= _huber_cost(r[both], s.finish_huber_px, sw[both]) + 0.5 * float(rp @ rp)):
+            cost_new = _huber_cost(r_new[both], s.finish_huber_px, sw[both]) + 0.5 * float(rp_new @ rp_new)
+            cost = _huber_cost(r[both], s.finish_huber_px, sw[both]) + 0.5 * float(rp @ rp)
+            if cost_new >= cost:
                 lam *= 10
                 if lam > 1e4:
                     break
                 continue
             T, lam = T_new, max(lam / 10, 1e-8)
-            if np.linalg.norm(delta[:3]) < s.step_tol_rad and np.linalg.norm(delta[3:]) < s.step_tol_m:
+            # The finish starts at the basin's minimum and settles in 2–3 steps; past that the gains
+            # are below the tolerance (the same rule as the basin stage).
+            small_step = np.linalg.norm(delta[:3]) < s.step_tol_rad and np.linalg.norm(delta[3:]) < s.step_tol_m
+            if small_step or cost - cost_new < s.cost_tol * cost:
                 break
         r, J, found = self._point_to_line(T, P, D)
         return T, r, J, found, it
 
     def _point_to_line(self, T, P, D, jacobian: bool = True):
         if jacobian:
-            uv, _, J_uv = project_with_jacobian(P, T, self.K)
+            uv, J_uv, angles = linearize(P, D, T, self.K)
         else:
-            uv, J_uv = project(P, T, self.K), None
-        angles = projected_line_angle(P, D, T, self.K)
+            uv, J_uv, angles = project(P, T, self.K), None, projected_line_angle(P, D, T, self.K)
         q, n, found = self.tensor.nearest_edges(uv, angles, self.s.finish_gate_px)
-        r = np.where(found, np.einsum("nk,nk->n", n, uv - q), 0.0)
+        r = np.einsum("nk,nk->n", n, uv - q)
+        r[~found] = 0.0
         if J_uv is None:
             return r, None, found
-        J = np.einsum("nk,nkj->nj", n, J_uv)
-        return r, np.where(found[:, None], J, 0.0), found
+        J = np.matmul(n[:, None, :], J_uv)[:, 0]
+        J[~found] = 0.0
+        return r, J, found
+
+
+_MINUS_SKEW_EZ = -np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])   # −[e_z]×
 
 
 def _perpendicular_basis(n: np.ndarray) -> np.ndarray:

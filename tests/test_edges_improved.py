@@ -7,6 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from vtloc.frontends import edge_projection as ep
 from vtloc.frontends import edges_improved as ei
 from vtloc.frontends.edge_images import EdgeImage, color_edges
 from vtloc.frontends.edge_model import EdgeModel
@@ -58,7 +59,7 @@ def test_from_the_coarse_step_the_pose_is_sub_millimetre(scene):
 
 def test_from_a_perturbed_prior(scene):
     model, edges, _, truth, up = scene
-    start = truth @ ei.se3_exp(np.array([0.04, -0.03, 0.05, 0.003, -0.004, 0.004]))   # ~4°, 6 mm
+    start = truth @ ep.se3_exp(np.array([0.04, -0.03, 0.05, 0.003, -0.004, 0.004]))   # ~4°, 6 mm
     pose = ei.estimate_pose(edges, K, model, prior=start, up_cam=up, up_sigma_rad=np.radians(1.0))
     assert pose.converged, pose.reason
     lateral, along, rot = _errors(pose.cam_T_obj, truth)
@@ -67,7 +68,7 @@ def test_from_a_perturbed_prior(scene):
 
 def test_without_the_up_prior_tilt_is_weak_and_the_covariance_says_so(scene):
     model, edges, _, truth, _ = scene
-    start = truth @ ei.se3_exp(np.array([0.04, -0.03, 0.05, 0.003, -0.004, 0.004]))
+    start = truth @ ep.se3_exp(np.array([0.04, -0.03, 0.05, 0.003, -0.004, 0.004]))
     pose = ei.estimate_pose(edges, K, model, prior=start)
     assert pose.converged, pose.reason
     lateral, _, _ = _errors(pose.cam_T_obj, truth)
@@ -98,7 +99,7 @@ def test_failures_are_reported_not_bogus(scene):
     assert not pose.converged and "blank" in pose.reason and np.isnan(pose.cam_T_obj).all()
     assert not ei.estimate_pose(edges, np.full((3, 3), np.nan), model).converged
     one_step = replace(ei.ImprovedSettings(), max_iterations=1, screen_iterations=1)
-    far = truth @ ei.se3_exp(np.array([0.1, 0.0, 0.0, 0.01, 0.0, 0.0]))
+    far = truth @ ep.se3_exp(np.array([0.1, 0.0, 0.0, 0.01, 0.0, 0.0]))
     pose = ei.estimate_pose(edges, K, model, prior=far, settings=one_step)
     assert not pose.converged and "no convergence" in pose.reason
     assert not ei.estimate_pose(edges, K, model, up_cam=(np.nan, 0, 1), up_sigma_rad=0.01).converged
