@@ -35,6 +35,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "poe": ("vtloc.fusion.bench_poe", "POE std against the window of hand travel, paper's method vs improved"),
     "servo": ("vtloc.fusion.bench_servo", "final contact error of the closed-loop approach from ±10 cm goal errors"),
     "accuracy": ("vtloc.fusion.bench_accuracy", "vision, sequential and fused against the truth, world and contact frames"),
+    "speed": ("vtloc.fusion.bench_speed", "per-stage time (POE, edges, iSAM2), paper vs improved, and the replay real-time factor"),
 }
 
 

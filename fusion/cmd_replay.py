@@ -27,6 +27,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate and errors as JSON (- = stdout)")
+    parser.add_argument("--modes", type=_modes, default=None,
+                        help="comma list of estimator modes to run, fused among them (default: "
+                             "vision,sequential,fused); without sequential the paper's tactile aligner is skipped")
+
+
+def _modes(text: str) -> tuple[str, ...]:
+    from .estimator import MODES
+
+    modes = tuple(m for m in text.split(",") if m)
+    if not modes or set(modes) - set(MODES) or "fused" not in modes:
+        raise argparse.ArgumentTypeError(f"expected a comma list from {','.join(MODES)} including fused, got {text!r}")
+    return modes
 
 
 def _settings_from(metadata: dict):
@@ -63,14 +75,16 @@ def _object_name(metadata: dict, override: str | None) -> str:
 
 
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
-               progress: bool = False, settings=None) -> dict:
+               progress: bool = False, settings=None, modes: tuple[str, ...] | None = None) -> dict:
     """Replay a log through the pipeline into ``out``; returns the summary (the ``--json`` content).
 
-    ``settings`` (PipelineSettings) overrides the ones the log's metadata names.
+    ``settings`` (PipelineSettings) overrides the ones the log's metadata names; ``modes`` (default: all,
+    and it must hold ``fused``) picks the estimators to run.
     """
     from vtloc.frontends.rig import load_rig
     from vtloc.sim.object_library import load_object
 
+    from .estimator import MODES
     from .mcap_reader import LogReader
     from .mcap_writer import LogWriter
     from .metrics import score_estimates
@@ -84,10 +98,12 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         model = load_object(_object_name(metadata, object_name))
         est_cfg, logged = _settings_from(metadata)
         settings = settings or logged
-        pipeline = Pipeline(rig, model, est_cfg, settings=settings, batch=batch)
+        pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch)
         first = last = None
         with LogWriter(out, rig=rig) as writer:
+            t_copy = time.perf_counter()
             writer.copy_from(reader)
+            copy_s = time.perf_counter() - t_copy
             sink = RecordingSink(pipeline, None)
             sink.writer = _EstimateOnly(writer)
             for record in _progress(reader.records(), progress):
@@ -111,7 +127,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
     fused = final.get("fused")
     summary = {"log": str(log_path), "out": str(out), "object": model.config.name, "batch": batch,
                **estimate_json(fused), "modes": {m: estimate_json(e) for m, e in final.items()},
-               "diagnostics": diagnostics, "wall_s": wall,
+               "diagnostics": diagnostics, "wall_s": wall, "copy_inputs_s": copy_s,
                "log_duration_s": None if first is None else (last - first) / 1e9}
     if scores:
         fw = scores["modes"]["fused"]["world"]
@@ -156,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
 
     from .report_io import write_json
 
-    summary = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-")
+    summary = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
+                         modes=args.modes)
     if args.json != "-":
         T = np.asarray(summary["world_T_obj"])
         sigma = np.sqrt(np.diag(np.asarray(summary["cov"])))

@@ -118,8 +118,8 @@ class Pipeline:
         self.touches: list[TouchResult] = []
         self.headings: list = []
         self.cam_poses: list = []
-        self.timings_ms: dict[str, list[float]] = {"poe": [], "edges": [], "tactile": [], "align": [],
-                                                   "align_paper": [], "update": []}
+        self.timings_ms: dict[str, list[float]] = {"poe": [], "edge_images": [], "edges": [], "tactile": [],
+                                                   "align": [], "align_paper": [], "update": []}
         self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0}
 
     def _new_estimators(self) -> dict[str, Estimator]:
@@ -173,8 +173,8 @@ class Pipeline:
                          "reason": getattr(t.improved, "reason", ""),
                          "decisions": {m: _decision_dict(d) for m, d in t.decisions.items()}}
                         for t in self.touches],
-            "timings_ms": {k: {"n": len(v), "median": float(np.median(v)) if v else None}
-                           for k, v in self.timings_ms.items()},
+            "timings_ms": {k: {"n": len(v), "median": float(np.median(v)) if v else None,
+                               "total": float(np.sum(v))} for k, v in self.timings_ms.items()},
         }
 
     # ------------------------------------------------------------------------------------- handlers
@@ -286,8 +286,10 @@ class Pipeline:
         world_T_obj = self.object_estimate()
         prior = None if world_T_obj is None else inverse(world_T_cam) @ world_T_obj
         up_cam = world_T_cam[:3, :3].T @ TABLE_NORMAL_WORLD
+        t0 = time.perf_counter()
         depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)
         edges = frame_edges(frame.rgb, depth, range_m, cam)
+        self.timings_ms["edge_images"].append(1e3 * (time.perf_counter() - t0))
         if not edges.valid:
             return False
         result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,
