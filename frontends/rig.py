@@ -48,6 +48,9 @@ class CameraConfig:
     depth_min_range_m: float = 0.25   # depth is invalid closer than this
     depth_max_range_m: float = 3.0
     depth_noise_m: float = 0.002
+    # the live source of this camera for `vtloc run --cameras usb|realsense`: an OpenCV device index
+    # ("0", quoted), a device path (/dev/video2), a video file, or "realsense" (a D400); None: not wired
+    device: str | None = None
 
     def __post_init__(self):
         if self.width <= 0 or self.height <= 0:
@@ -98,7 +101,9 @@ class GelSightConfig:
     # calibration bias and Poisson drift do not average out over pixels. Measured through the whole
     # chain (image simulator -> reconstruction -> alignment) by `vtloc bench tactile --source gelsight`.
     systematic_rot_deg: float = 1.5
-    systematic_trans_mm: float = 0.3
+    systematic_trans_mm: float = 0.3     # across the gel
+    systematic_depth_mm: float = 0.6     # along the gel's axis: the integrated depth's level drifts most
+    device: str | None = None         # the GelSight Mini's UVC source for `vtloc run` (like CameraConfig.device)
 
     def __post_init__(self):
         if self.width <= 0 or self.height <= 0:
@@ -107,9 +112,9 @@ class GelSightConfig:
             raise ValueError(f"pixmm: must be positive, got {self.pixmm}")
         if not self.gel_distance_mm > 0:
             raise ValueError(f"gel_distance_mm: must be positive, got {self.gel_distance_mm}")
-        if not (self.systematic_rot_deg >= 0 and self.systematic_trans_mm >= 0):
-            raise ValueError(f"systematic_rot_deg/systematic_trans_mm: must be non-negative, got "
-                             f"{self.systematic_rot_deg}, {self.systematic_trans_mm}")
+        for key in ("systematic_rot_deg", "systematic_trans_mm", "systematic_depth_mm"):
+            if not getattr(self, key) >= 0:
+                raise ValueError(f"{key}: must be non-negative, got {getattr(self, key)}")
 
     @property
     def field_mm(self) -> tuple[float, float]:

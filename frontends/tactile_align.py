@@ -295,8 +295,17 @@ def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: 
     rms = float(np.sqrt(np.mean(lin.r_d**2)))
     cands = [TactileCandidate(P, float(c)) for P, c in ranked]
     info = prob.obs.information_with_systematic(np.radians(gel_cfg.systematic_rot_deg),
-                                                gel_cfg.systematic_trans_mm / 1000.0)
+                                                systematic_trans_cov(best.T, gel_cfg))
     return Tactile(stamp_ns, best.T, info, quality, base.area_mm2, rms, METHOD, cands)
+
+
+def systematic_trans_cov(gel_T_obj: np.ndarray, gel_cfg: GelSightConfig) -> np.ndarray:
+    """The reconstruction's systematic translation covariance (m²) in the tangent's axes (obj frame):
+    ``systematic_trans_mm`` across the gel, ``systematic_depth_mm`` along its axis (the integrated depth's
+    absolute level drifts most), rotated by gel_R_obj since a tangent step v moves the object by R·v."""
+    R = gel_T_obj[:3, :3]
+    gel_cov = np.diag([gel_cfg.systematic_trans_mm] * 2 + [gel_cfg.systematic_depth_mm]) ** 2 * 1e-6
+    return R.T @ gel_cov @ R
 
 
 def no_contact(stamp_ns: int, reason: str, method: str = METHOD) -> Tactile:

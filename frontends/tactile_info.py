@@ -74,22 +74,24 @@ class Observability:
         info = S @ H_s @ S
         return 0.5 * (info + info.T)
 
-    def information_with_systematic(self, sigma_rot_rad: float, sigma_trans_m: float) -> np.ndarray:
-        """``information()`` with a systematic pose error ξ_sys ~ N(0, diag(σ_r², σ_r², σ_r², σ_t², σ_t², σ_t²))
-        added to what the patch observes: the reconstruction's own bias (calibration, integration), which
-        no amount of pixels averages away.
+    def information_with_systematic(self, sigma_rot_rad: float, trans_cov_m2: np.ndarray) -> np.ndarray:
+        """``information()`` with a systematic pose error ξ_sys ~ N(0, blockdiag(σ_r²·I, trans_cov_m2))
+        added to what the patch observes: the reconstruction's own bias (calibration, Poisson drift), which
+        no number of pixels averages away. ``trans_cov_m2`` (3×3) is in the tangent's translation axes.
 
         The patch measures z = Aᵀξ with A = S·U (observed eigenvectors, unscaled), noise diag(1/λ); the
         systematic term adds Aᵀ C_sys A to that noise. The result A (diag(1/λ) + Aᵀ C_sys A)⁻¹ Aᵀ is still
-        exactly zero along every unobserved direction, and never stronger than the floor allows.
+        exactly zero along every unobserved direction, and never stronger than C_sys⁻¹ allows.
         """
-        if sigma_rot_rad <= 0 and sigma_trans_m <= 0:
+        C_sys = np.zeros((6, 6))
+        C_sys[:3, :3] = sigma_rot_rad**2 * np.eye(3)
+        C_sys[3:, 3:] = np.asarray(trans_cov_m2, dtype=np.float64).reshape(3, 3)
+        if not C_sys.any():
             return self.information()
         U = self.observed_basis
         if U.shape[1] == 0:
             return np.zeros((6, 6))
         A = self.scale[:, None] * U
-        C_sys = np.diag([sigma_rot_rad**2] * 3 + [sigma_trans_m**2] * 3)
         C_z = np.diag(1.0 / self.eigvals[self.observed]) + A.T @ C_sys @ A
         info = A @ np.linalg.solve(C_z, A.T)
         return 0.5 * (info + info.T)

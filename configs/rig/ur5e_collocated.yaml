@@ -38,8 +38,11 @@ gelsight:
   hand_T_gel: { translation_m: [0.0, 0.0, -0.025], rpy_deg: [0.0, 0.0, 0.0] }
   calibration: default
   rate_hz: 30.0
-  systematic_rot_deg: 1.5    # reconstruction bias per touch, measured by `vtloc bench tactile --source gelsight`
-  systematic_trans_mm: 0.3
+  # How far one touch is trusted at best: the reconstruction's bias (calibration, Poisson drift), measured
+  # through the simulated chain (`vtloc bench tactile --source gelsight`, and the objects' default contacts).
+  systematic_rot_deg: 1.5
+  systematic_trans_mm: 0.3   # across the gel
+  systematic_depth_mm: 0.6   # along the gel's axis
 safety:
   workspace_min_m: [-0.8, -0.8, 0.0]
   workspace_max_m: [0.8, 0.8, 1.4]
