@@ -76,3 +76,14 @@ def test_replay_section_on_a_small_log(tmp_path):
     assert r["breakdown_n"]["align_paper"] == 0 and b["align_paper"] == 0.0
     accounted = sum(b[k] for k in ("poe", "edge_images", "edges", "tactile", "update", "copy_inputs"))
     assert b["other"] == pytest.approx(max(0.0, 1e3 * r["wall_s"] - accounted))
+
+
+def test_replay_modes_option_needs_fused():
+    import argparse
+
+    from vtloc.fusion.cmd_replay import _modes
+
+    assert _modes("vision,fused") == ("vision", "fused")
+    for bad in ("vision", "fused,paper", ""):
+        with pytest.raises(argparse.ArgumentTypeError):
+            _modes(bad)
