@@ -49,6 +49,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
 
+# The final error's two parts (medians): the FK goal's error, which the servo controls, and the wrist
+# play at the last frame, redrawn every camera frame, which nothing steers (σ ≈ lever · play per axis).
+SPLIT_HEADERS = ("goal median mm", "play median mm")
+
+
+def _split(summary: dict) -> list:
+    return [summary.get("goal_error_median_mm", "n/a"), summary.get("play_offset_median_mm", "n/a")]
+
+
 def make_world(world_kind: str, scenario, rig, obj, seed: int):
     if world_kind == "planar":
         from vtloc.fusion.servo_planar_world import PlanarServoWorld
@@ -117,10 +126,11 @@ def run(args: argparse.Namespace) -> int:
                   for i in tqdm(range(args.trials), desc=f"servo {method}", file=sys.stderr)]
         summary = summarize(trials)
         out["methods"][method] = summary
-        rows.append([f"{args.estimator}/{method}", summary["median_mm"], summary["max_mm"], len(trials), "≤ 5 mm"])
+        rows.append([f"{args.estimator}/{method}", summary["median_mm"], summary["max_mm"], len(trials),
+                     *_split(summary), "≤ 5 mm"])
     print(f"Servo final contact error ({args.world} world, scenario {scenario.name}, "
           f"play {scenario.play.play_deg}°, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")
-    print(markdown_table(["estimator", "median mm", "max mm", "trials", "paper"], rows))
+    print(markdown_table(["estimator", "median mm", "max mm", "trials", *SPLIT_HEADERS, "paper"], rows))
     if args.json:
         write_json(args.json, out)
     return 0
@@ -156,8 +166,9 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
            "methods": {"fused": summary}}
     print(f"Servo final contact error (fused, sim world, scenario {scenario.name}, play {scenario.play.play_deg}°, "
           f"hand {hand_speed} m/s, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")
-    print(markdown_table(["estimator", "median mm", "max mm", "trials", "target"],
-                         [["fused", summary["median_mm"], summary["max_mm"], summary["trials"], "≤ 1 mm, max ≤ 3 mm"]]))
+    print(markdown_table(["estimator", "median mm", "max mm", "trials", *SPLIT_HEADERS, "target"],
+                         [["fused", summary["median_mm"], summary["max_mm"], summary["trials"], *_split(summary),
+                           "≤ 1 mm, max ≤ 3 mm"]]))
     if args.json:
         write_json(args.json, out)
     return 0
