@@ -6,6 +6,11 @@ chamfer tensor of Liu et al. and D2CO), truncated at τ pixels and blurred sligh
 gradient is continuous. Lookups are bilinear in (u, v) and linear between the two nearest orientation
 bins; they return the distance and its spatial gradient ∂D/∂(u, v), the first factor of the Jacobian.
 Only a region of interest around the observed edges is built, which keeps a build to a few ms.
+
+Lookups are the solver's innermost call, on a few hundred points at a time, where numpy's per-call
+overhead outweighs the arithmetic; scipy's ``map_coordinates`` (order 1: trilinear in bin, v, u, in
+double precision) does each channel in one C call. The bin axis is stored closed, bin n repeating bin 0,
+so that interpolating between the last bin and the first needs no wrap.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 from .edge_images import EdgeImage
 from .errors import InputError
@@ -21,7 +27,7 @@ from .errors import InputError
 
 @dataclass
 class DistanceTensor:
-    table: np.ndarray          # n_bins × H × W × 3 float32: distance, ∂D/∂u, ∂D/∂v (px)
+    table: np.ndarray          # 3 × (n_bins + 1) × H × W float32: distance, ∂D/∂u, ∂D/∂v (px)
     origin: tuple[int, int]    # (u0, v0) of the ROI's first pixel in the full image
     truncate_px: float
     labels: np.ndarray         # n_bins × H × W int32: the nearest same-bin edge pixel's label (0: none)
@@ -31,7 +37,7 @@ class DistanceTensor:
 
     @property
     def n_bins(self) -> int:
-        return self.table.shape[0]
+        return self.table.shape[1] - 1
 
     @classmethod
     def build(cls, edges: EdgeImage, n_bins: int = 12, truncate_px: float = 20.0,
@@ -74,58 +80,40 @@ class DistanceTensor:
         if blur_sigma_px > 0:
             for k in range(n_bins):
                 dist[k] = cv2.GaussianBlur(dist[k], (0, 0), blur_sigma_px)
-        table = np.zeros((*dist.shape, 3), np.float32)
-        table[..., 0] = dist
-        # Central differences; zero on the border rows and columns (OpenCV's reflect-101 border gives that).
-        table[:, :, 1:-1, 1] = 0.5 * (dist[:, :, 2:] - dist[:, :, :-2])
-        table[:, 1:-1, :, 2] = 0.5 * (dist[:, 2:] - dist[:, :-2])
+        table = np.empty((3, n_bins + 1, *dist.shape[1:]), np.float32)
+        table[0, :n_bins] = dist
+        for k in range(n_bins):   # central differences (zero on the border: OpenCV's reflect-101)
+            cv2.Sobel(dist[k], cv2.CV_32F, 1, 0, dst=table[1, k], ksize=1, scale=0.5)
+            cv2.Sobel(dist[k], cv2.CV_32F, 0, 1, dst=table[2, k], ksize=1, scale=0.5)
+        table[:, n_bins] = table[:, 0]
         points, normals = edges.subpixel_points()
         return cls(table, (int(u0), int(v0)), float(truncate_px), labels, members, points, normals)
 
-    def _corners(self, uv: np.ndarray, line_angle: np.ndarray):
-        """Flat table rows (N×8) of the 2 × 2 × 2 (bin, v, u) neighbours of each lookup, their
-        interpolation weights (N×8), and which lookups fall inside the tensor."""
+    def _coords(self, uv: np.ndarray, line_angle: np.ndarray) -> np.ndarray:
+        """(bin, v, u) table coordinates (3×N) of pixel positions and edge-line angles."""
         uv = np.asarray(uv, dtype=np.float64)
-        nb, h, w, _ = self.table.shape
-        x = uv[:, 0] - self.origin[0]
-        y = uv[:, 1] - self.origin[1]
-        inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)   # False for NaN too
-        x = np.where(inside, x, 0.0)
-        y = np.where(inside, y, 0.0)
-        x0 = np.minimum(x.astype(np.int64), w - 2) if w > 1 else np.zeros(len(x), np.int64)
-        y0 = np.minimum(y.astype(np.int64), h - 2) if h > 1 else np.zeros(len(y), np.int64)
-        fx, fy = x - x0, y - y0
-        a = np.mod(np.asarray(line_angle, dtype=np.float64), np.pi) / (np.pi / nb)
-        b0 = np.floor(a).astype(np.int64)
-        fb = a - b0
-        b0 %= nb
-        b1 = (b0 + 1) % nb
-        dx = 1 if w > 1 else 0
-        dy = w if h > 1 else 0
-        cell = y0 * w + x0
-        base = np.stack([b0 * (h * w) + cell, b1 * (h * w) + cell], axis=1)            # N×2
-        rows = (base[:, :, None] + np.array([0, dx, dy, dy + dx])).reshape(-1, 8)      # N×8
-        wu = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
-        weights = (np.stack([1 - fb, fb], axis=1)[:, :, None] * wu[:, None, :]).reshape(-1, 8)
-        return rows, weights, inside
+        c = np.empty((3, len(uv)))
+        np.multiply(np.mod(line_angle, np.pi), self.n_bins / np.pi, out=c[0])
+        np.subtract(uv[:, 1], self.origin[1], out=c[1])
+        np.subtract(uv[:, 0], self.origin[0], out=c[2])
+        return c
+
+    def _read(self, channel: int, coords: np.ndarray, outside: float) -> np.ndarray:
+        # mode "constant": points outside the table (or NaN) read ``outside``, those inside interpolate.
+        return ndimage.map_coordinates(self.table[channel], coords, output=np.float64, order=1,
+                                       mode="constant", cval=outside, prefilter=False)
 
     def lookup(self, uv: np.ndarray, line_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance (N,) and spatial gradient (N×2) at pixel positions ``uv`` for edge-line angles (rad).
 
-        Points outside the tensor read the truncation distance with a zero gradient. One gather of the
-        eight neighbours' rows, then one weighted sum (this is the solver's innermost call).
+        Points outside the tensor read the truncation distance with a zero gradient.
         """
-        rows, weights, inside = self._corners(uv, line_angle)
-        val = np.einsum("nk,nkc->nc", weights, self.table.reshape(-1, 3)[rows])
-        dist = np.where(inside, val[:, 0], self.truncate_px)
-        grad = np.where(inside[:, None], val[:, 1:], 0.0)
-        return dist, grad
+        c = self._coords(uv, line_angle)
+        return self._read(0, c, self.truncate_px), np.column_stack([self._read(1, c, 0.0), self._read(2, c, 0.0)])
 
     def lookup_distance(self, uv: np.ndarray, line_angle: np.ndarray) -> np.ndarray:
         """The distance alone, as ``lookup`` gives it (for trial steps, which need no gradient)."""
-        rows, weights, inside = self._corners(uv, line_angle)
-        val = np.einsum("nk,nk->n", weights, self.table.reshape(-1)[rows * 3])
-        return np.where(inside, val, self.truncate_px)
+        return self._read(0, self._coords(uv, line_angle), self.truncate_px)
 
     def nearest_edges(self, uv: np.ndarray, line_angle: np.ndarray, max_px: float = 3.0):
         """Nearest observed edge point of a similar orientation (its bin or a neighbour) for each position.
