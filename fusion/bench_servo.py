@@ -46,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fused: override the scenario's hand speed (m/s; fewer frames to render)")
     parser.add_argument("--keyframe-travel", type=float, default=None,
                         help="fused: override the estimator's keyframe spacing (m)")
+    parser.add_argument("--replan-at", default="",
+                        help="fused: extra waypoints after the last window where the fused goal alone replans "
+                             "(comma-separated, e.g. 90; default none: the paper's schedule)")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
 
@@ -153,16 +156,18 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
     if args.hand_speed is not None:
         overrides["hand_speed_mps"] = args.hand_speed
     est_overrides = None if args.keyframe_travel is None else {"keyframe_travel_m": args.keyframe_travel}
+    replans = tuple(int(k) for k in args.replan_at.split(",") if k.strip())
     trials = []
     bar = tqdm(range(args.trials), desc="servo fused", file=sys.stderr)
     for i in bar:
         trials.append(run_fused_trial(args.scenario, args.seed + i, obj=args.object, modes=modes,
-                                      scenario_overrides=overrides or None, estimator_overrides=est_overrides))
+                                      scenario_overrides=overrides or None, estimator_overrides=est_overrides,
+                                      hook_replans=replans))
         bar.set_postfix(last_mm=trials[-1]["final_error_mm"])
     summary = summarize(trials)
     hand_speed = args.hand_speed if args.hand_speed is not None else scenario.hand_speed_mps
     out = {"bench": "servo", "estimator": "fused", "world": "sim", "scenario": scenario.name,
-           "play_deg": scenario.play.play_deg, "hand_speed_mps": hand_speed, "modes": list(modes),
+           "play_deg": scenario.play.play_deg, "hand_speed_mps": hand_speed, "modes": list(modes), "hook_replans": list(replans),
            "methods": {"fused": summary}}
     print(f"Servo final contact error (fused, sim world, scenario {scenario.name}, play {scenario.play.play_deg}°, "
           f"hand {hand_speed} m/s, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")

@@ -56,6 +56,9 @@ class ServoSchedule:
 
     windows: tuple[tuple[int, int], ...] = ((20, 40), (60, 80))
     final_waypoint: int = 100
+    # Waypoints after the last window where only the goal hook replans (no tracking): a fused goal needs no
+    # window, and the object estimate keeps sharpening as the hand closes in. Empty: the paper's schedule.
+    hook_replans: tuple[int, ...] = ()
 
 
 class TargetObserver(Protocol):
@@ -231,7 +234,7 @@ class POECorrector:
         return Correction(window.last, goal, goal + delta, delta, cov, per_camera)
 
 
-GoalHook = Callable[[int, np.ndarray, np.ndarray | None, TrackedWindow], np.ndarray]
+GoalHook = Callable[[int, np.ndarray, np.ndarray | None, TrackedWindow | None], np.ndarray]
 
 
 def run_servo(world, corrector: POECorrector, schedule: ServoSchedule = ServoSchedule(), *,
@@ -253,6 +256,14 @@ def run_servo(world, corrector: POECorrector, schedule: ServoSchedule = ServoSch
         goal = c.goal_after
         corrections.append(c)
         world.replan(goal, from_waypoint=last)
+    if goal_hook is not None:
+        for k in schedule.hook_replans:
+            world.advance(k)
+            new_goal = np.asarray(goal_hook(k, goal, None, None), dtype=np.float64)
+            corrections.append(Correction(k, goal, new_goal, new_goal - goal, None, {"hook_only": True}))
+            log.info("waypoint %d: goal replanned by %s m", k, np.round(new_goal - goal, 4).tolist())
+            goal = new_goal
+            world.replan(goal, from_waypoint=k)
     world.advance(schedule.final_waypoint)
     return ServoResult(final_true_position(world), world_target(world), corrections)
 

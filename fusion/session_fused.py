@@ -178,8 +178,12 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                       progress: bool = False, rig_name: str = "ur5e_collocated",
                       color_encoding: str = "jpeg", touch: bool = True,
                       contact_name: str | None = None, on_record=None,
-                      modes: tuple[str, ...] | None = None) -> FusedSessionResult:
-    """One closed-loop fused approach and touch (``touch=False``: approach only); records to ``out``."""
+                      modes: tuple[str, ...] | None = None,
+                      hook_replans: tuple[int, ...] = ()) -> FusedSessionResult:
+    """One closed-loop fused approach and touch (``touch=False``: approach only); records to ``out``.
+
+    ``hook_replans``: waypoints after the last correction window where the fused goal alone replans.
+    """
     import dataclasses
 
     from vtloc.frontends.rig import load_rig
@@ -222,7 +226,7 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
             if servo:
                 n = scen.waypoints
                 schedule = ServoSchedule(windows=((round(0.2 * n), round(0.4 * n)), (round(0.6 * n), round(0.8 * n))),
-                                         final_waypoint=n)
+                                         final_waypoint=n, hook_replans=tuple(hook_replans))
                 result = run_servo(fed, goal, schedule, goal_hook=goal)
                 servo_info.update(final_xy_error_mm=1e3 * result.final_error_m, goal_choices=goal.choices,
                                   initial_goal=world.initial_goal.tolist(), target=target.tolist(),

@@ -80,8 +80,9 @@ def test_fused_bench_writes_the_poe_bench_json(monkeypatch, tmp_path):
 
     calls = []
 
-    def fake_trial(scenario, seed, *, obj=None, modes=("fused",), scenario_overrides=None, estimator_overrides=None):
-        calls.append((seed, modes, scenario_overrides, estimator_overrides))
+    def fake_trial(scenario, seed, *, obj=None, modes=("fused",), scenario_overrides=None, estimator_overrides=None,
+                   hook_replans=()):
+        calls.append((seed, modes, scenario_overrides, estimator_overrides, hook_replans))
         return trial_summary(_servo([0.5, 0.0, 0.0], [(0.05, 0.0), (0.0, 0.0)], (0.001 * seed, 0.0),
                                     np.zeros(2)), seed, 1.0)
 
@@ -90,10 +91,63 @@ def test_fused_bench_writes_the_poe_bench_json(monkeypatch, tmp_path):
     bench_servo.add_arguments(p)
     out = tmp_path / "servo.json"
     args = p.parse_args(["--estimator", "fused", "--trials", "3", "--seed", "5", "--hand-speed", "0.25",
-                         "--keyframe-travel", "0.01", "--json", str(out)])
+                         "--keyframe-travel", "0.01", "--replan-at", "90", "--json", str(out)])
     assert bench_servo.run(args) == 0
     assert [c[0] for c in calls] == [5, 6, 7]
     assert calls[0][1] == ("fused",) and calls[0][2] == {"hand_speed_mps": 0.25}
-    assert calls[0][3] == {"keyframe_travel_m": 0.01}
+    assert calls[0][3] == {"keyframe_travel_m": 0.01} and calls[0][4] == (90,)
     s = json.loads(out.read_text())["methods"]["fused"]
     assert s["trials"] == 3 and s["median_mm"] == pytest.approx(6.0) and s["max_mm"] == pytest.approx(7.0)
+
+
+class _LineWorld:
+    """A stand-in world: records the waypoints advanced to and the replans."""
+
+    def __init__(self):
+        self.initial_goal = np.zeros(3)
+        self.target_world_xyz = np.array([0.01, 0.0, 0.0])
+        self.tracking, self.waypoint, self.log = False, 0, []
+
+    def advance(self, k):
+        self.log.append(("advance", k))
+        self.waypoint = k
+        return []
+
+    def replan(self, goal, from_waypoint):
+        self.log.append(("replan", from_waypoint, np.round(goal, 6).tolist()))
+
+    def final_position(self):
+        return self.goal_at_end
+
+    @property
+    def goal_at_end(self):
+        return np.array(next(e[2] for e in reversed(self.log) if e[0] == "replan"))
+
+
+class _NoCorrection:
+    def correct(self, window, goal):
+        from vtloc.fusion.servo import Correction
+
+        return Correction(window.last, goal, goal, np.zeros(3), None, {})
+
+
+def test_hook_replans_come_after_the_windows_and_steer_the_end():
+    from vtloc.fusion.servo import ServoSchedule, run_servo
+
+    seen = []
+
+    def hook(k, goal, cov, window):
+        seen.append((k, window is None))
+        return np.array([0.001 * k, 0.0, 0.0]) if window is None else goal
+
+    world = _LineWorld()
+    r = run_servo(world, _NoCorrection(), ServoSchedule(hook_replans=(90, 95)), goal_hook=hook)
+    assert seen == [(40, False), (80, False), (90, True), (95, True)]
+    assert [e for e in world.log if e[0] == "replan"][-2:] == [("replan", 90, [0.09, 0.0, 0.0]),
+                                                               ("replan", 95, [0.095, 0.0, 0.0])]
+    assert world.log[-1] == ("advance", 100)
+    assert r.final_error_m == pytest.approx(0.085)
+    # without a hook the extra replans are not used: the paper's schedule
+    world = _LineWorld()
+    run_servo(world, _NoCorrection(), ServoSchedule(hook_replans=(90,)))
+    assert [e[1] for e in world.log if e[0] == "advance"] == [20, 40, 60, 80, 100]
