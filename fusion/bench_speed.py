@@ -14,6 +14,10 @@ One run measures, each on the same seeded inputs for both methods:
 
 The machine may be shared, so every figure is given as wall clock and as this process's CPU time
 (``time.process_time``) side by side; the ratios are improved over paper (below 1: improved is faster).
+The modules replay imports lazily are imported before its clock starts (``import_s``, a one-time cost of
+the CLI). Simulating the default log (the ``paper`` scenario, 10.8 s) takes minutes on a 2-core machine:
+``vtloc sim --out LOG`` once, then ``--log LOG`` reuses it. ``--modes fused`` times replay without the
+vision and sequential estimators (and without the paper's tactile aligner).
 """
 
 from __future__ import annotations
