@@ -5,7 +5,10 @@ source: procedural:folding_knife
 bbox_m: [0.11, 0.022, 0.012]
 contact_point_m: [-0.019, 0.0, 0.012]   # the grip
 contact_normal: [0.0, 0.0, 1.0]
-symmetry: none
+# The relief-free visual mesh is symmetric under a half turn about z through the origin (its bounding-box
+# centre): rendered Canny edges at yaw θ and θ + π are identical pixel for pixel, so no camera can tell the
+# ends apart. The touch relief (grip texture, pivot screw, scored line) is not symmetric: only a touch can.
+symmetry: c2_z
 description: >-
   A closed folding knife, 110 x 22 x 12 mm: a textured grip scale (textured), a flush slotted pivot screw (textured), a scored line along the front scale (ridge) and a plain rear end (flat).
 contacts:
