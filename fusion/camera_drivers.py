@@ -6,13 +6,20 @@
   The L515 is unsupported since librealsense 2.54.
 Frames are stamped on arrival with the host clock (integer ns) and converted from BGR to RGB here, once.
 A frame of the wrong size is dropped with a warning and counted, never passed on.
+
+``FrameReader`` reads one camera on its own thread, so frames are stamped when they arrive whatever the
+session is doing; the session drains them at each poll. A video file is read at its own frame rate
+(``realtime``), so it stands in for a live camera in tests.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
+from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -30,7 +37,7 @@ class UvcSource:
     """A UVC camera (index or device path) or a video file, yielding RGB frames of one expected size."""
 
     def __init__(self, device: int | str, *, width: int | None = None, height: int | None = None,
-                 clock: Callable[[], int] = time.time_ns):
+                 clock: Callable[[], int] = time.time_ns, realtime: bool = False):
         import cv2
 
         self._cv2 = cv2
@@ -38,6 +45,12 @@ class UvcSource:
         self.cap = cv2.VideoCapture(device)
         if not self.cap.isOpened():
             raise CameraUnavailable(f"cannot open camera or video {device!r}")
+        self.is_file = isinstance(device, str) and Path(device).is_file()
+        self.at_end = False   # a video file was read to its end
+        # a file read in real time: one frame per period of its frame rate, like a live camera
+        fps = self.cap.get(cv2.CAP_PROP_FPS) if realtime and self.is_file else 0.0
+        self._period_s = 1.0 / fps if fps and fps > 0 else 0.0
+        self._next_t = None
         if width and height and isinstance(device, int):
             self.cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
             self.cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
@@ -47,9 +60,15 @@ class UvcSource:
 
     def read_rgb(self) -> tuple[int, np.ndarray] | None:
         """(stamp_ns, RGB image) of the next frame; None at the end of a file or on a dropped frame."""
+        if self._period_s:
+            now = time.monotonic()
+            self._next_t = now if self._next_t is None else self._next_t + self._period_s
+            if self._next_t > now:
+                time.sleep(self._next_t - now)
         ok, bgr = self.cap.read()
         stamp_ns = self.clock()
         if not ok or bgr is None:
+            self.at_end = self.is_file
             return None
         if self.expected is not None and bgr.shape[:2] != self.expected:
             self.dropped += 1
@@ -130,3 +149,72 @@ class RealSenseSource:
 
     def close(self) -> None:
         self.pipeline.stop()
+
+
+class FrameReader:
+    """One camera (``UsbCamera``, ``GelSightMini``, ``RealSenseSource``) read on its own thread.
+
+    ``drain()`` returns the records that arrived since the last call, oldest first. The buffer is bounded:
+    when the session does not drain in time the oldest frames are dropped and counted. A live source that
+    keeps failing (``max_failures`` reads in a row) or a video file at its end stops the thread.
+    """
+
+    def __init__(self, name: str, camera, kind: str = "camera", maxlen: int = 300, max_failures: int = 100):
+        self.name, self.camera, self.kind = name, camera, kind
+        self._frames: deque = deque(maxlen=maxlen)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.received = self.overflow = 0
+        self.ended = ""
+        self.max_failures = max_failures
+        self._thread = threading.Thread(target=self._run, name=f"vtloc-camera-{name}", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        failures = 0
+        source = getattr(self.camera, "source", None)
+        while not self._stop.is_set():
+            try:
+                record = self.camera.read()
+            except Exception as exc:  # a camera error ends this reader, not the session
+                log.exception("camera %s failed", self.name)
+                self.ended = f"error: {exc}"
+                return
+            if record is None:
+                if source is not None and getattr(source, "at_end", False):
+                    self.ended = "end of file"
+                    return
+                failures += 1
+                if failures >= self.max_failures:
+                    log.error("camera %s: %d reads in a row failed; reader stopped", self.name, failures)
+                    self.ended = f"{failures} failed reads"
+                    return
+                continue
+            failures = 0
+            with self._lock:
+                if len(self._frames) == self._frames.maxlen:
+                    self.overflow += 1
+                self._frames.append(record)
+                self.received += 1
+
+    def drain(self) -> list:
+        with self._lock:
+            out = list(self._frames)
+            self._frames.clear()
+        return out
+
+    def stats(self) -> dict:
+        source = getattr(self.camera, "source", None)
+        return {"kind": self.kind, "received": self.received, "overflow": self.overflow,
+                "dropped_wrong_size": getattr(source, "dropped", 0), "ended": self.ended}
+
+    def stop(self) -> None:
+        """No more frames: the thread ends after its current read (what it read stays to be drained)."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def close(self) -> None:
+        self.stop()
+        closer = getattr(self.camera, "close", None) or getattr(getattr(self.camera, "source", None), "close", None)
+        if closer is not None:
+            closer()

@@ -1,9 +1,20 @@
-"""``vtloc run``: the online session on a UR robot (or the controller simulator), recorded to MCAP."""
+"""``vtloc run``: the online session on a UR robot (or the controller simulator), recorded to MCAP.
+
+``--cameras sim`` renders the simulated scene at the simulator's true pose. ``--cameras usb`` and
+``--cameras realsense`` read the rig's cameras live: each rig camera (and the GelSight) names its source
+in its ``device`` field (an OpenCV index, a device path, a video file, or ``realsense``), and
+``usb:NAME=DEVICE,...`` overrides or adds sources by rig camera name (``gelsight`` for the GelSight).
+With ``realsense``, a rig camera with depth and no device is the RealSense.
+The log's metadata records the estimator and pipeline settings, so ``vtloc replay`` reproduces the run.
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -12,8 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", default="ur5e_collocated", help="rig config name or YAML path")
     parser.add_argument("--object", default="box_cutter", metavar="NAME|PATH", help="object name or mesh path")
     parser.add_argument("--cameras", default="sim", metavar="SOURCE",
-                        help="'sim' (render the simulated scene at the simulator's true pose), "
-                             "'usb:RGBD,WIDE[,GEL]' (OpenCV device indices or paths), or 'realsense:WIDE[,GEL]'")
+                        help="'sim' (render the simulated scene at the simulator's true pose), or 'usb' / "
+                             "'realsense' (the rig's camera devices), optionally with overrides "
+                             "'usb:rgbd=0,wide=/dev/video2,gelsight=4' (index, device path or video file; "
+                             "'realsense' for a D400)")
     parser.add_argument("--scenario", default="paper", help="sim scenario (object placement, goal error, noise)")
     parser.add_argument("--goal", metavar="X,Y,Z", help="initial goal in world metres (required for real cameras)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated scene")
@@ -26,12 +39,70 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="PATH", help="write the final estimate as JSON ('-' for stdout)")
 
 
+def _device(text: str) -> int | str:
+    return int(text) if text.isdigit() else text
+
+
+def open_cameras(spec: str, rig) -> list:
+    """``FrameReader``s for ``--cameras usb[:NAME=DEV,...]`` or ``realsense[:...]`` (see the module doc)."""
+    from vtloc.frontends.errors import ConfigError
+
+    from .camera_drivers import FrameReader, GelSightMini, RealSenseSource, UsbCamera, UvcSource
+
+    kind, _, rest = spec.partition(":")
+    if kind not in ("usb", "realsense"):
+        raise ConfigError(f"--cameras {spec!r}: expected sim, usb[:NAME=DEVICE,...] or realsense[:NAME=DEVICE,...]")
+    overrides = {}
+    for item in filter(None, (p.strip() for p in rest.split(","))):
+        name, eq, dev = item.partition("=")
+        if not eq or not dev:
+            raise ConfigError(f"--cameras {spec!r}: {item!r} is not NAME=DEVICE")
+        overrides[name.strip()] = dev.strip()
+    names = [c.name for c in rig.cameras] + ["gelsight"]
+    unknown = sorted(set(overrides) - set(names))
+    if unknown:
+        raise ConfigError(f"--cameras {spec!r}: no {unknown} in rig {rig.name!r} (it has {names})")
+    readers = []
+    try:
+        for cam in rig.cameras:
+            dev = overrides.get(cam.name) or cam.device or ("realsense" if kind == "realsense" and cam.has_depth
+                                                            else None)
+            if dev is None:
+                log.warning("camera %s has no device (rig field device or --cameras %s:%s=...): not read",
+                            cam.name, kind, cam.name)
+                continue
+            if dev == "realsense":
+                source = RealSenseSource(cam.name, cam.width, cam.height, round(cam.rate_hz))
+            else:
+                source = UsbCamera(cam.name, UvcSource(_device(dev), width=cam.width, height=cam.height,
+                                                       realtime=True))
+            readers.append(FrameReader(cam.name, source))
+        gel = overrides.get("gelsight") or rig.gelsight.device
+        if gel:
+            source = UvcSource(_device(gel), width=rig.gelsight.width, height=rig.gelsight.height, realtime=True)
+            readers.append(FrameReader("gelsight", GelSightMini(source), kind="gelsight"))
+        else:
+            log.warning("no GelSight device (rig gelsight.device or --cameras %s:gelsight=...): no touch", kind)
+    except BaseException:
+        for r in readers:
+            r.close()
+        raise
+    if not any(r.kind == "camera" for r in readers):
+        for r in readers:
+            r.close()
+        raise ConfigError(f"--cameras {spec!r}: no camera of rig {rig.name!r} has a device")
+    return readers
+
+
 def _status(line: str) -> None:
     sys.stderr.write("\r" + line[:110].ljust(110))
     sys.stderr.flush()
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
+
     import numpy as np
 
     from vtloc.frontends.errors import ConfigError
@@ -39,10 +110,11 @@ def run(args: argparse.Namespace) -> int:
     from vtloc.sim.object_library import load_object
 
     from .estimator_config import load_estimator_config
-    from .mcap_writer import LogWriter
-    from .pipeline import Pipeline, PipelineSettings
+    from .mcap_writer import LogWriter, object_metadata
+    from .pipeline import Pipeline
     from .report_io import write_json
     from .robot_driver import RobotDriver
+    from .session_fused import DEMO_SETTINGS
     from .session_robot import OnlineSession, OnlineSettings
 
     rig = load_rig(args.rig)
@@ -52,6 +124,11 @@ def run(args: argparse.Namespace) -> int:
                               corrections_at=tuple(k for k in (int(0.4 * args.waypoints), int(0.8 * args.waypoints))
                                                    if 0 < k < args.waypoints))
     world = sensors = None
+    readers: list = []
+    if args.goal:
+        goal = np.array([float(v) for v in args.goal.split(",")], dtype=np.float64)
+        if goal.shape != (3,):
+            raise ConfigError(f"--goal {args.goal!r}: expected X,Y,Z")
     if args.cameras == "sim":
         from vtloc.sim.online_sensors import OnlineSensors
         from vtloc.sim.scenario import load_scenario
@@ -59,33 +136,41 @@ def run(args: argparse.Namespace) -> int:
 
         world = SimWorld(load_scenario(args.scenario), rig, obj, seed=args.seed)
         sensors = OnlineSensors(world)
-        goal = world.initial_goal
+        if not args.goal:
+            goal = world.initial_goal
     else:
         if not args.goal:
             raise ConfigError("--goal X,Y,Z is required with real cameras")
-        raise ConfigError(f"--cameras {args.cameras!r}: real camera sessions are not wired into `vtloc run` yet "
-                          "(the drivers exist in vtloc.fusion.camera_drivers); use --cameras sim")
-    if args.goal:
-        goal = np.array([float(v) for v in args.goal.split(",")], dtype=np.float64)
-        if goal.shape != (3,):
-            raise ConfigError(f"--goal {args.goal!r}: expected X,Y,Z")
-    pipeline = Pipeline(rig, obj, load_estimator_config(), settings=PipelineSettings())
+        readers = open_cameras(args.cameras, rig)
+    # The sequential mode (a comparison) runs the paper's aligner on its two coarsest levels, as the demo
+    # does: the full pyramid takes minutes per touch on a small machine.
+    est_cfg = load_estimator_config()
+    pipeline = Pipeline(rig, obj, est_cfg, settings=DEMO_SETTINGS)
     metadata = {"session": {"kind": "robot", "host": args.robot, "cameras": args.cameras,
-                            "dry_run": str(args.dry_run)}}
-    driver = RobotDriver(args.robot, rig.safety, dry_run=args.dry_run, sim_truth=args.cameras == "sim")
+                            "dry_run": str(args.dry_run)},
+                "object": object_metadata(obj.config.name, getattr(obj, "source_path", None)),
+                "vtloc_session": {"estimator_config": json.dumps(dataclasses.asdict(est_cfg)),
+                                  "pipeline_settings": json.dumps(dataclasses.asdict(pipeline.settings))}}
+    if world is not None:
+        metadata.update(world.metadata())
+    driver = None
     try:
+        driver = RobotDriver(args.robot, rig.safety, dry_run=args.dry_run, sim_truth=args.cameras == "sim")
         writer = LogWriter(args.out, rig=rig, metadata=metadata)
         session = OnlineSession(driver, writer, pipeline, rig, goal, obj.config.contact_point_m, sensors=sensors,
-                                world=world, settings=settings, status=_status)
+                                world=world, cameras=readers, settings=settings, status=_status)
         result = session.run()
     finally:
         sys.stderr.write("\n")
-        driver.close()
+        if driver is not None:
+            driver.close()
+        for reader in readers:
+            reader.close()
         if world is not None:
             world.close()
     fused = result.estimates.get("fused")
     summary = {"log": args.out, "waypoints_done": result.waypoints_done, "touched": result.touched,
-               "goal_history": result.goal_history,
+               "goal_history": result.goal_history, "loop": result.loop, "diagnostics": pipeline.diagnostics(),
                "world_T_obj": fused.world_T_obj.tolist(), "cov": fused.cov.tolist(), "constrained": fused.constrained}
     if result.truth_world_T_obj is not None:
         from vtloc.frontends.poses import pose_error
@@ -94,6 +179,9 @@ def run(args: argparse.Namespace) -> int:
         summary["error"] = {"trans_mm": 1e3 * dt, "rot_deg": float(np.degrees(da))}
     print(f"online session finished: {result.waypoints_done} waypoints, touch {'made' if result.touched else 'not made'}, "
           f"log {args.out}")
+    loop = result.loop
+    print(f"control loop (approach and touch): {loop['polls']} polls in {loop['wall_s']:.1f} s "
+          f"({loop['loop_hz'] or 0.0:.1f} Hz); pipeline backlog at most {loop['max_backlog']} records")
     if "error" in summary:
         print(f"fused error against the simulator's truth: {summary['error']['trans_mm']:.2f} mm, "
               f"{summary['error']['rot_deg']:.2f} deg")

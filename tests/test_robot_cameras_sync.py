@@ -66,3 +66,48 @@ def test_state_buffer_interpolates_and_refuses_gaps():
     assert buf.pose_at(50) is None and buf.pose_at(250) is None
     buf.add(RobotState(1000, A))
     assert buf.pose_at(500) is None  # a gap wider than max_gap_ns
+
+
+def test_stamp_order_releases_up_to_the_newest_state_in_stamp_order():
+    from vtloc.frontends.records import CameraFrame
+    from vtloc.fusion.sync import StampOrder
+
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    order = StampOrder()
+    order.push(CameraFrame(150, "wide", rgb))         # before any state: held
+    assert order.release() == []
+    order.push(RobotState(200, np.eye(4)))
+    order.push(CameraFrame(120, "rgbd", rgb))         # drained after the state, stamped before it
+    order.push(CameraFrame(250, "wide", rgb))         # newer than the newest state: waits
+    assert [r.stamp_ns for r in order.release()] == [120, 150, 200]
+    order.push(RobotState(300, np.eye(4)))
+    assert [r.stamp_ns for r in order.release()] == [250, 300]
+    order.push(CameraFrame(260, "rgbd", rgb))         # older than what was released: out at once, counted
+    order.push(RobotState(310, np.eye(4)))
+    assert [r.stamp_ns for r in order.release()] == [260, 310] and order.late == 1
+    order.push(CameraFrame(400, "wide", rgb))
+    assert [r.stamp_ns for r in order.flush()] == [400]
+
+
+def test_pipeline_worker_consumes_in_order_and_reraises_its_failure():
+    from vtloc.fusion.pipeline_worker import PipelineWorker
+
+    class Recorder:
+        def __init__(self):
+            self.seen = []
+
+        def consume(self, record):
+            if record.stamp_ns == 99:
+                raise ValueError("bad record")
+            self.seen.append(record.stamp_ns)
+
+    rec = Recorder()
+    worker = PipelineWorker(rec)
+    for stamp in range(1, 50):
+        worker.put(RobotState(stamp, np.eye(4)))
+    assert worker.wait(timeout_s=10.0)
+    assert rec.seen == list(range(1, 50))
+    worker.put(RobotState(99, np.eye(4)))
+    with pytest.raises(RuntimeError, match="bad record"):
+        worker.wait(timeout_s=10.0)
+    worker.close(drain=False)

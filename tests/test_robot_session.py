@@ -1,5 +1,6 @@
 """`vtloc run` end to end through the real ur-rtde client against the controller simulator (issue 7)."""
 
+import json
 import os
 import signal
 import subprocess
@@ -9,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from vtloc.frontends.poses import to_rtde
+from vtloc.frontends.poses import pose_error, to_rtde
 from vtloc.frontends.rig import load_rig
 from vtloc.fusion.mcap_reader import LogReader
 from vtloc.sim.motion import hand_pose
@@ -53,6 +54,36 @@ def controller(request):
     sim = ControllerSim(f"127.0.1.{index}", start_pose6=_start_pose(), play_deg=0.1, seed=2).start()
     yield sim
     sim.stop()
+
+
+@pytest.mark.slow
+def test_end_to_end_approach_corrects_touches_and_replays_to_the_same_pose(tmp_path):
+    """The acceptance run: approach with corrections, a touch, the fused error against the simulator's
+    truth, and a batch replay of the log that lands on the live estimate (0.5 mm, 0.3 deg)."""
+    out, run_json, replay_json = tmp_path / "run.mcap", tmp_path / "run.json", tmp_path / "replay.json"
+    # the paper scenario's wrist play (0.3 deg), which is also the estimator's default
+    with ControllerSim("127.0.0.2", start_pose6=_start_pose(), play_deg=0.3, seed=2) as sim:
+        r = subprocess.run(_run_args(sim.address, out, "--json", str(run_json)), capture_output=True, text=True,
+                           timeout=900)
+        assert r.returncode == 0, r.stderr[-3000:]
+        moves = [c for c in sim.command_log() if c["command"] == "moveL"]
+    run = json.loads(run_json.read_text())
+    assert run["touched"] and run["waypoints_done"] == 6
+    assert len(run["goal_history"]) >= 2                      # at least one correction moved the goal
+    assert len(moves) > 1 + 6 + 2                             # start, waypoints, touch steps, press, lift
+    touches = run["diagnostics"]["touches"]
+    assert touches and touches[-1]["decisions"]["fused"]["accepted"]
+    # the fused-servo figures of the fusion issue: median <= 1 mm, max <= 3 mm; one run meets the max
+    assert run["error"]["trans_mm"] <= 3.0, run["error"]
+    print(f"end-to-end fused error {run['error']['trans_mm']:.2f} mm, {run['error']['rot_deg']:.2f} deg; "
+          f"loop {run['loop']['loop_hz']:.1f} Hz")
+    r = subprocess.run([*VTLOC, "replay", str(out), "--batch", "--out", str(tmp_path / "replay.mcap"),
+                        "--json", str(replay_json)], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    replay = json.loads(replay_json.read_text())
+    assert replay["diagnostics"]["counts"] == run["diagnostics"]["counts"]   # the same records, all of them
+    dt, da = pose_error(np.asarray(run["world_T_obj"]), np.asarray(replay["world_T_obj"]))
+    assert 1e3 * dt <= 0.5 and np.degrees(da) <= 0.3, (1e3 * dt, np.degrees(da))
 
 
 def test_dry_run_estimates_and_sends_no_motion(controller, tmp_path):
