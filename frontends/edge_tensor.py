@@ -123,20 +123,21 @@ class DistanceTensor:
         """
         uv = np.asarray(uv, dtype=np.float64)
         nb, h, w = self.labels.shape
-        with np.errstate(invalid="ignore"):
-            x = np.round(uv[:, 0] - self.origin[0])
-            y = np.round(uv[:, 1] - self.origin[1])
-            inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-        x, y = np.where(inside, x, 0).astype(np.int64), np.where(inside, y, 0).astype(np.int64)
-        b = _bin_of(line_angle, nb)
-        bins = (b[:, None] + np.array([-1, 0, 1])) % nb                                   # N×3
-        idx = self.members[bins, self.labels[bins, y[:, None], x[:, None]]]              # N×3
+        xy = np.round(uv - self.origin)
+        inside = (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)   # False for NaN
+        xy[~inside] = 0
+        pixel = xy.astype(np.int64) @ (1, w)
+        # The sample's bin and its two neighbours; flat indices, since np.take beats fancy indexing.
+        bins = (_bin_of(line_angle, nb)[:, None] + (-1, 0, 1)) % nb                      # N×3
+        label = np.take(self.labels, bins * (h * w) + pixel[:, None])
+        idx = np.take(self.members, bins * self.members.shape[1] + label)               # N×3, −1: none
         idx[~inside] = -1
-        d = np.linalg.norm(self.edge_points[np.maximum(idx, 0)] - uv[:, None, :], axis=2)
-        d[idx < 0] = np.inf
-        pick = np.argmin(d, axis=1)
+        diff = np.take(self.edge_points, np.maximum(idx, 0), axis=0) - uv[:, None, :]
+        d2 = np.einsum("nkc,nkc->nk", diff, diff)
+        d2[idx < 0] = np.inf
+        pick = np.argmin(d2, axis=1)
         rows = np.arange(len(uv))
-        found = d[rows, pick] <= max_px
+        found = d2[rows, pick] <= max_px * max_px
         safe = np.where(found, idx[rows, pick], 0)
         return self.edge_points[safe], self.edge_normals[safe], found
 

@@ -153,14 +153,16 @@ class _Fit:
         """Per-sample weights: 1 on the outline, ``crease_weight`` on creases (they may not show)."""
         return np.where(self._outline(T), 1.0, self.s.crease_weight)
 
-    def run(self, T0: np.ndarray, max_iterations: int, occlusion: bool = True):
+    def run(self, T0: np.ndarray, max_iterations: int, occlusion: bool = True, lam: float = 1e-3):
         """LM on the distance tensor from T0: (pose, samples, directions, converged, iterations, reason).
 
         Without ``occlusion`` visibility is by facing only (no depth buffer): cheap enough to screen starts.
+        ``lam`` is the starting damping; the last one is left in ``self.lam``, so that a run continued
+        from a screened start picks up where it stopped instead of rediscovering the damping.
         """
         s = self.s
         T = T0.copy()
-        lam = 1e-3
+        self.lam = lam
         converged = False
         it = 0
         P, D = self._visible(T, occlusion)
@@ -191,6 +193,11 @@ class _Fit:
                 except np.linalg.LinAlgError:
                     lam *= 10
                     continue
+                # Converged when even the quadratic model promises less than the tolerance: raising
+                # λ only shrinks the step, so trying on would cost renders-free but many lookups
+                # for a gain that the accepted-step test below would call converged anyway.
+                if _small_step(delta, s) or _predicted_decrease(H, g, delta) < s.cost_tol * cost:
+                    break
                 T_new = T @ se3_exp(delta)
                 r_new = self.tensor.lookup_distance(project(P, T_new, self.K), angles)
                 rp_new, _ = self.prior_terms(T_new)
@@ -202,10 +209,10 @@ class _Fit:
             if not accepted:
                 converged = True      # no step lowers the cost: a minimum, at this tolerance
                 break
-            small_step = np.linalg.norm(delta[:3]) < s.step_tol_rad and np.linalg.norm(delta[3:]) < s.step_tol_m
-            if small_step or cost - cost_new < s.cost_tol * cost:
+            if _small_step(delta, s) or cost - cost_new < s.cost_tol * cost:
                 converged = True
                 break
+        self.lam = lam
         if not converged:
             return T, P, D, False, it, f"no convergence within {max_iterations} iterations"
         return T, P, D, True, it, ""
@@ -221,9 +228,9 @@ class _Fit:
         s = self.s
         lam = 1e-4
         it = 0
+        r, J, found = self._point_to_line(T, P, D)
         for _ in range(s.finish_iterations):
             it += 1
-            r, J, found = self._point_to_line(T, P, D)
             if found.sum() < s.min_samples:
                 break
             sw = self.sample_weights(T) * found
@@ -232,6 +239,10 @@ class _Fit:
             H = J.T @ (w[:, None] * J) + Jp.T @ Jp
             g = J.T @ (w * r) + Jp.T @ rp
             delta = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
+            # Settled (the same rules as the basin stage): a negligible step or promised gain.
+            cost = _huber_cost(r, s.finish_huber_px, sw) + 0.5 * float(rp @ rp)
+            if _small_step(delta, s) or _predicted_decrease(H, g, delta) < s.cost_tol * cost:
+                break
             T_new = T @ se3_exp(delta)
             r_new, _, found_new = self._point_to_line(T_new, P, D, jacobian=False)
             rp_new, _ = self.prior_terms(T_new, s.finish_prior_px)
@@ -243,14 +254,11 @@ class _Fit:
                 lam *= 10
                 if lam > 1e4:
                     break
-                continue
+                continue          # same pose: its residuals and Jacobian stand
             T, lam = T_new, max(lam / 10, 1e-8)
-            # The finish starts at the basin's minimum and settles in 2–3 steps; past that the gains
-            # are below the tolerance (the same rule as the basin stage).
-            small_step = np.linalg.norm(delta[:3]) < s.step_tol_rad and np.linalg.norm(delta[3:]) < s.step_tol_m
-            if small_step or cost - cost_new < s.cost_tol * cost:
+            r, J, found = self._point_to_line(T, P, D)
+            if cost - cost_new < s.cost_tol * cost:
                 break
-        r, J, found = self._point_to_line(T, P, D)
         return T, r, J, found, it
 
     def _point_to_line(self, T, P, D, jacobian: bool = True):
@@ -266,6 +274,15 @@ class _Fit:
         J = np.matmul(n[:, None, :], J_uv)[:, 0]
         J[~found] = 0.0
         return r, J, found
+
+
+def _small_step(delta: np.ndarray, s: ImprovedSettings) -> bool:
+    return bool(np.linalg.norm(delta[:3]) < s.step_tol_rad and np.linalg.norm(delta[3:]) < s.step_tol_m)
+
+
+def _predicted_decrease(H: np.ndarray, g: np.ndarray, delta: np.ndarray) -> float:
+    """Cost decrease the Gauss-Newton model predicts for a step (positive for a damped LM step)."""
+    return float(-(g @ delta) - 0.5 * delta @ H @ delta)
 
 
 _MINUS_SKEW_EZ = -np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])   # −[e_z]×
@@ -367,15 +384,15 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
             continue
         c = mean_cost(T, P, D)
         costs.append(c)
-        screened.append((c, T, P, D, fit.idx, ok, reason))
+        screened.append((c, T, P, D, fit.idx, ok, reason, fit.lam))
     screened.sort(key=lambda c: c[0])
     # Continue the best start; when the runner-up is close (a near-symmetric outline), continue it too
     # and keep whichever ends lower: a short screen cannot tell θ from θ + π there.
     finalists = screened[:1] + [c for c in screened[1:2] if c[0] < settings.close_ratio * screened[0][0]]
     best = None
-    for c, T, P, D, idx, ok, reason in finalists:
+    for c, T, P, D, idx, ok, reason, lam in finalists:
         if multi:
-            T, P, D, ok, it, reason = fit.run(T, settings.max_iterations)
+            T, P, D, ok, it, reason = fit.run(T, settings.max_iterations, lam=lam)
             iterations += it
             idx = fit.idx
             if len(P) < settings.min_samples:
