@@ -111,3 +111,19 @@ def test_pipeline_worker_consumes_in_order_and_reraises_its_failure():
     with pytest.raises(RuntimeError, match="bad record"):
         worker.wait(timeout_s=10.0)
     worker.close(drain=False)
+
+
+def test_stamp_order_holds_the_newest_records_back():
+    from vtloc.frontends.records import CameraFrame
+    from vtloc.fusion.sync import StampOrder
+
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    order = StampOrder(holdback_ns=100)
+    order.push(RobotState(1000, np.eye(4)))
+    order.push(CameraFrame(950, "wide", rgb))
+    assert order.release() == []                       # both within 100 ns of the newest state
+    order.push(RobotState(1080, np.eye(4)))
+    order.push(CameraFrame(990, "rgbd", rgb))          # queued late, still inside the hold-back: in order
+    assert [r.stamp_ns for r in order.release()] == [950]
+    order.push(RobotState(1200, np.eye(4)))
+    assert [r.stamp_ns for r in order.release()] == [990, 1000, 1080] and order.late == 0
