@@ -43,11 +43,10 @@ def _device(text: str) -> int | str:
     return int(text) if text.isdigit() else text
 
 
-def open_cameras(spec: str, rig) -> list:
-    """``FrameReader``s for ``--cameras usb[:NAME=DEV,...]`` or ``realsense[:...]`` (see the module doc)."""
+def camera_devices(spec: str, rig) -> list[tuple[str, str, str]]:
+    """(name, kind, device) of each live source of ``--cameras usb[:NAME=DEV,...]`` or ``realsense[:...]``
+    (see the module doc), checked against the rig before anything is opened."""
     from vtloc.frontends.errors import ConfigError
-
-    from .camera_drivers import FrameReader, GelSightMini, RealSenseSource, UsbCamera, UvcSource
 
     kind, _, rest = spec.partition(":")
     if kind not in ("usb", "realsense"):
@@ -62,35 +61,45 @@ def open_cameras(spec: str, rig) -> list:
     unknown = sorted(set(overrides) - set(names))
     if unknown:
         raise ConfigError(f"--cameras {spec!r}: no {unknown} in rig {rig.name!r} (it has {names})")
+    out = []
+    for cam in rig.cameras:
+        dev = overrides.get(cam.name) or cam.device or ("realsense" if kind == "realsense" and cam.has_depth else None)
+        if dev is None:
+            log.warning("camera %s has no device (rig field device or --cameras %s:%s=...): not read",
+                        cam.name, kind, cam.name)
+        else:
+            out.append((cam.name, "camera", dev))
+    if not out:
+        raise ConfigError(f"--cameras {spec!r}: no camera of rig {rig.name!r} has a device")
+    gel = overrides.get("gelsight") or rig.gelsight.device
+    if gel:
+        out.append(("gelsight", "gelsight", gel))
+    else:
+        log.warning("no GelSight device (rig gelsight.device or --cameras %s:gelsight=...): no touch", kind)
+    return out
+
+
+def open_cameras(spec: str, rig) -> list:
+    """A started ``FrameReader`` per live source of ``spec``; each file is read at its own frame rate."""
+    from .camera_drivers import FrameReader, GelSightMini, RealSenseSource, UsbCamera, UvcSource
+
     readers = []
     try:
-        for cam in rig.cameras:
-            dev = overrides.get(cam.name) or cam.device or ("realsense" if kind == "realsense" and cam.has_depth
-                                                            else None)
-            if dev is None:
-                log.warning("camera %s has no device (rig field device or --cameras %s:%s=...): not read",
-                            cam.name, kind, cam.name)
-                continue
-            if dev == "realsense":
-                source = RealSenseSource(cam.name, cam.width, cam.height, round(cam.rate_hz))
+        for name, kind, dev in camera_devices(spec, rig):
+            if kind == "gelsight":
+                g = rig.gelsight
+                source = GelSightMini(UvcSource(_device(dev), width=g.width, height=g.height, realtime=True))
+            elif dev == "realsense":
+                cam = rig.camera(name)
+                source = RealSenseSource(name, cam.width, cam.height, round(cam.rate_hz))
             else:
-                source = UsbCamera(cam.name, UvcSource(_device(dev), width=cam.width, height=cam.height,
-                                                       realtime=True))
-            readers.append(FrameReader(cam.name, source))
-        gel = overrides.get("gelsight") or rig.gelsight.device
-        if gel:
-            source = UvcSource(_device(gel), width=rig.gelsight.width, height=rig.gelsight.height, realtime=True)
-            readers.append(FrameReader("gelsight", GelSightMini(source), kind="gelsight"))
-        else:
-            log.warning("no GelSight device (rig gelsight.device or --cameras %s:gelsight=...): no touch", kind)
+                cam = rig.camera(name)
+                source = UsbCamera(name, UvcSource(_device(dev), width=cam.width, height=cam.height, realtime=True))
+            readers.append(FrameReader(name, source, kind=kind))
     except BaseException:
         for r in readers:
             r.close()
         raise
-    if not any(r.kind == "camera" for r in readers):
-        for r in readers:
-            r.close()
-        raise ConfigError(f"--cameras {spec!r}: no camera of rig {rig.name!r} has a device")
     return readers
 
 
@@ -141,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         if not args.goal:
             raise ConfigError("--goal X,Y,Z is required with real cameras")
-        readers = open_cameras(args.cameras, rig)
+        camera_devices(args.cameras, rig)   # a bad spec fails here, before the robot is touched
     # The sequential mode (a comparison) runs the paper's aligner on its two coarsest levels, as the demo
     # does: the full pyramid takes minutes per touch on a small machine.
     est_cfg = load_estimator_config()
@@ -156,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
     driver = None
     try:
         driver = RobotDriver(args.robot, rig.safety, dry_run=args.dry_run, sim_truth=args.cameras == "sim")
+        if args.cameras != "sim":
+            readers = open_cameras(args.cameras, rig)   # opened last: frames start with the session
         writer = LogWriter(args.out, rig=rig, metadata=metadata)
         session = OnlineSession(driver, writer, pipeline, rig, goal, obj.config.contact_point_m, sensors=sensors,
                                 world=world, cameras=readers, settings=settings, status=_status)
