@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from vtloc.frontends.edges_improved import se3_exp
+from vtloc.frontends.edge_projection import se3_exp
 from vtloc.fusion.bench_edges import pose_errors, summarize
 
 

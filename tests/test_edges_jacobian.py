@@ -6,6 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from vtloc.frontends import edge_projection as ep
 from vtloc.frontends import edges_improved as ei
+from vtloc.frontends.edge_fit import EdgeFit
 from vtloc.frontends.edge_images import EdgeImage
 from vtloc.frontends.edge_tensor import DistanceTensor
 
@@ -92,7 +93,7 @@ def test_point_to_line_and_prior_jacobians_match_finite_differences():
     T = _pose(rng)
     up = np.array([0.1, -0.05, -1.0])
     up /= np.linalg.norm(up)
-    fit = ei._Fit(None, None, K, 640, 480, ei.ImprovedSettings(), (up, np.radians(1.0)))
+    fit = EdgeFit(None, None, K, 640, 480, ei.ImprovedSettings(), (up, np.radians(1.0)))
     r, J = fit.prior_terms(T)
     J_num = _numeric(lambda X: fit.prior_terms(X)[0], T)
     np.testing.assert_allclose(J, J_num, rtol=1e-5, atol=1e-6)
