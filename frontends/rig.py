@@ -100,7 +100,7 @@ class GelSightConfig:
     # The reconstruction's systematic pose error, added to every touch's information (tactile_info):
     # calibration bias and Poisson drift do not average out over pixels. Measured through the whole
     # chain (image simulator -> reconstruction -> alignment) by `vtloc bench tactile --source gelsight`.
-    systematic_rot_deg: float = 1.5
+    systematic_rot_deg: float = 2.0
     systematic_trans_mm: float = 0.3     # across the gel
     systematic_depth_mm: float = 0.6     # along the gel's axis: the integrated depth's level drifts most
     device: str | None = None         # the GelSight Mini's UVC source for `vtloc run` (like CameraConfig.device)

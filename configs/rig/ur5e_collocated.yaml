@@ -40,7 +40,7 @@ gelsight:
   rate_hz: 30.0
   # How far one touch is trusted at best: the reconstruction's bias (calibration, Poisson drift), measured
   # through the simulated chain (`vtloc bench tactile --source gelsight`, and the objects' default contacts).
-  systematic_rot_deg: 1.5
+  systematic_rot_deg: 2.0   # through the chain: median rotation error 1.4° (textured) to 2.6° (flat)
   systematic_trans_mm: 0.3   # across the gel
   systematic_depth_mm: 0.6   # along the gel's axis
 safety:
