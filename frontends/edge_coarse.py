@@ -12,6 +12,8 @@ known from kinematics; the default (0, 0, -1) is a camera looking straight down.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -52,11 +54,7 @@ def coarse_poses(edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m: np.
         raise InputError(f"coarse pose: edge image is invalid ({edges.reason})")
     uv, _ = edges.points()
     c_img, phi_img, _ = principal_axis(uv)
-    pts = model.samples.points
-    c_model = pts.mean(axis=0)
-    _, alpha, _ = principal_axis(pts[:, :2])
-    axis_model = np.array([np.cos(alpha), np.sin(alpha), 0.0])
-    spread_model = np.sqrt(np.linalg.eigvalsh(np.cov(pts[:, :2].T))[1])
+    c_model, axis_model, spread_model, top_z = _model_shape(model)
     spread_img = np.sqrt(np.linalg.eigvalsh(np.cov(uv.T))[1])
     f = 0.5 * (K[0, 0] + K[1, 1])
 
@@ -66,9 +64,8 @@ def coarse_poses(edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m: np.
         z = default_depth_m if default_depth_m is not None else f * spread_model / max(spread_img, 1e-6)
     else:
         # Measured depth sees the upward-facing surface, not the edge centroid: anchor at its height.
-        top = model.surface_normals[:, 2] > 0.5
-        if top.any():
-            anchor = np.array([c_model[0], c_model[1], float(np.median(model.surface[top, 2]))])
+        if top_z is not None:
+            anchor = np.array([c_model[0], c_model[1], top_z])
     if not (np.isfinite(z) and z > 0):
         raise InputError(f"coarse pose: depth estimate {z!r} is not positive")
     ray = np.linalg.solve(K, np.array([c_img[0], c_img[1], 1.0]))
@@ -96,6 +93,24 @@ def coarse_poses(edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m: np.
         T[:3, 3] = target - R @ anchor
         poses.append(T)
     return poses
+
+
+_shapes: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _model_shape(model: EdgeModel):
+    """(edge-sample centroid, principal axis in the obj xy plane, its spread in m, median height of the
+    upward-facing surface or None), computed once per model: each solve needs them."""
+    hit = _shapes.get(model)
+    if hit is None:
+        pts = model.samples.points
+        _, alpha, _ = principal_axis(pts[:, :2])
+        spread = float(np.sqrt(np.linalg.eigvalsh(np.cov(pts[:, :2].T))[1]))
+        top = model.surface_normals[:, 2] > 0.5
+        top_z = float(np.median(model.surface[top, 2])) if top.any() else None
+        hit = (pts.mean(axis=0), np.array([np.cos(alpha), np.sin(alpha), 0.0]), spread, top_z)
+        _shapes[model] = hit
+    return hit
 
 
 def _wrap(a: float) -> float:

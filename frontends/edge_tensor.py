@@ -49,7 +49,13 @@ class DistanceTensor:
         if n_bins < 2:
             raise InputError(f"distance tensor: n_bins must be at least 2, got {n_bins}")
         h, w = edges.shape
-        margin = int(np.ceil(2 * truncate_px)) if margin_px is None else int(margin_px)
+        # Beyond the truncation distance (the chamfer transform may overstate it by a few %) plus the
+        # blur's reach, the tensor is flat at τ with zero gradient, which is what a lookup outside reads:
+        # a wider margin would only add pixels to transform.
+        if margin_px is None:
+            margin = int(np.ceil(1.05 * truncate_px + 4 * max(blur_sigma_px, 0.0))) + 2
+        else:
+            margin = int(margin_px)
         uv_px, point_angles = edges.points()
         u0, u1 = max(0, int(uv_px[:, 0].min()) - margin), min(w, int(uv_px[:, 0].max()) + margin + 1)
         v0, v1 = max(0, int(uv_px[:, 1].min()) - margin), min(h, int(uv_px[:, 1].max()) + margin + 1)
