@@ -55,6 +55,7 @@ class ImprovedSettings:
     huber_px: float = 2.0
     inlier_px: float = 3.0
     max_iterations: int = 40
+    initial_lambda: float = 1e-3      # LM damping at a start (relative to diag(H))
     refresh_every: int = 5            # iterations between visibility checks; refreshed only if the pose
     refresh_rad: float = 0.03         # moved by more than these since the last depth buffer
     refresh_m: float = 0.004
@@ -170,7 +171,7 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     multi = len(starts) > 1
     for T0 in starts:
         T, P, D, ok, it, reason = fit.run(T0, settings.screen_iterations if multi else settings.max_iterations,
-                                          occlusion=not multi)
+                                          occlusion=not multi, lam=settings.initial_lambda)
         iterations += it
         if len(P) < settings.min_samples:
             costs.append(float("inf"))
