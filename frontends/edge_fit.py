@@ -128,8 +128,8 @@ class EdgeFit:
                     lam *= 10
                     continue
                 # Converged when even the quadratic model promises less than the tolerance: raising
-                # λ only shrinks the step, so trying on would cost renders-free but many lookups
-                # for a gain that the accepted-step test below would call converged anyway.
+                # λ only shrinks the step further, and each try costs a lookup, for a gain that the
+                # accepted-step test below would call converged anyway.
                 if _small_step(delta, s) or _predicted_decrease(H, g, delta) < s.cost_tol * cost:
                     break
                 T_new = T @ se3_exp(delta)
