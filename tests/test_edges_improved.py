@@ -119,3 +119,17 @@ def test_a_procedural_object_from_the_library():
     assert res.pose.converged, res.pose.reason
     err = pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, obj.config.symmetry)
     assert err["lateral_m"] < 2e-3 and err["depth_m"] < 5e-3 and np.degrees(err["rot_rad"]) < 3.0, err
+
+
+def test_predicted_decrease_is_exact_on_a_quadratic_and_positive_when_damped():
+    from vtloc.frontends.edge_fit import _predicted_decrease
+
+    rng = np.random.default_rng(4)
+    J, b, x0 = rng.normal(size=(40, 6)), rng.normal(size=40), rng.normal(size=6)
+    cost = lambda x: 0.5 * float(np.sum((J @ x - b) ** 2))   # noqa: E731
+    H, g = J.T @ J, J.T @ (J @ x0 - b)
+    for lam in (0.0, 1e-2, 10.0):
+        delta = -np.linalg.solve(H + lam * np.diag(np.diag(H)), g)
+        predicted = _predicted_decrease(H, g, delta)
+        assert predicted > 0
+        assert predicted == pytest.approx(cost(x0) - cost(x0 + delta), rel=1e-9)
