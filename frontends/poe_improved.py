@@ -273,6 +273,9 @@ def pair_motion(image0: np.ndarray, image1: np.ndarray, K: np.ndarray, *,
     dist = None if dist_coeffs is None else np.asarray(dist_coeffs, dtype=np.float64)
     p0, p1 = _undistort(p0, K, dist), _undistort(p1, K, dist)
 
+    # RANSAC draws from OpenCV's per-thread generator: seed it so that a frame pair gives the same
+    # heading online, in a worker thread, and in replay.
+    cv2.setRNGSeed(0)
     H, mask = cv2.findHomography(p0, p1, cv2.RANSAC, config.ransac_reproj_px, maxIters=500, confidence=0.995)
     inlier_fraction = float(mask.mean()) if mask is not None else 0.0
     if cam1_R_cam0 is None:
