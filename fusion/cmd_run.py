@@ -108,6 +108,11 @@ def _status(line: str) -> None:
     sys.stderr.flush()
 
 
+# After an error (a lost connection, Ctrl-C, a protective stop) the process ends at most this long after
+# the stop starts, even if a client call blocks (see safety.StopGuard).
+EXIT_DEADLINE_S = 2.0
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
     import json
@@ -131,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
     settings = OnlineSettings(approach_height_m=args.approach_height, waypoints=args.waypoints,
                               speed_mps=args.speed,
                               corrections_at=tuple(k for k in (int(0.4 * args.waypoints), int(0.8 * args.waypoints))
-                                                   if 0 < k < args.waypoints))
+                                                   if 0 < k < args.waypoints),
+                              exit_deadline_s=EXIT_DEADLINE_S)
     world = sensors = None
     readers: list = []
     if args.goal:

@@ -8,6 +8,7 @@ controller timestamp itself and raises ``ConnectionLostError`` when it stops adv
 from __future__ import annotations
 
 import logging
+import threading
 import time
 
 import numpy as np
@@ -20,6 +21,25 @@ from vtloc.frontends.rig import SafetyConfig
 from . import safety
 
 log = logging.getLogger(__name__)
+
+# How long the way out may wait for one ur-rtde call: on a dead socket stopL and disconnect can block
+# (the client waits for an answer that never comes), and the session must still end within seconds.
+SHUTDOWN_CALL_TIMEOUT_S = 1.0
+
+
+def _bounded(call, what: str, timeout_s: float = SHUTDOWN_CALL_TIMEOUT_S) -> None:
+    """Run ``call()`` on a daemon thread and wait at most ``timeout_s``; log, never raise."""
+    def target():
+        try:
+            call()
+        except Exception:
+            log.exception("%s failed", what)
+
+    worker = threading.Thread(target=target, name=f"vtloc-{what.split()[0]}", daemon=True)
+    worker.start()
+    worker.join(timeout_s)
+    if worker.is_alive():
+        log.error("%s did not return within %.1f s (connection lost?); going on without it", what, timeout_s)
 
 RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_q", "actual_TCP_force", "safety_status_bits",
                      "runtime_state"]
@@ -133,23 +153,22 @@ class RobotDriver:
 
     def stop(self, decel_mps2: float = 1.0) -> None:
         """stopL, best effort: called on every way out, so it never raises."""
-        if self._ctrl is None:
+        ctrl = self._ctrl
+        if ctrl is None:
             return
-        try:
-            if self._ctrl.isConnected():
-                self._ctrl.stopL(decel_mps2)
-        except Exception:
-            log.exception("stopL to %s failed", self.host)
+
+        def stop_l():
+            if ctrl.isConnected():
+                ctrl.stopL(decel_mps2)
+
+        _bounded(stop_l, f"stopL to {self.host}")
 
     def close(self) -> None:
         self.stop()
         for iface in (self._ctrl, self._recv):
             if iface is None:
                 continue
-            try:
-                iface.disconnect()
-            except Exception:
-                log.debug("disconnect failed", exc_info=True)
+            _bounded(iface.disconnect, f"disconnect from {self.host}")
         self._ctrl = None
 
     def __enter__(self) -> RobotDriver:

@@ -7,6 +7,7 @@ SIGTERM, lost connection, protective stop) stop the arm first, then flush the lo
 
 from __future__ import annotations
 
+import faulthandler
 import logging
 import signal
 from collections.abc import Callable
@@ -80,11 +81,19 @@ class StopGuard:
 
     Inside the guard SIGINT and SIGTERM raise ``Interrupted`` in the main thread, so a Ctrl-C or a kill
     takes the same path as an exception. The previous handlers are restored on exit.
+
+    When the way out is an error, the cause is logged first and, with ``exit_deadline_s`` (for a process
+    that is about to end: the CLI), a watchdog is armed: if stopping, flushing and the caller's cleanup
+    have not ended the process ``exit_deadline_s`` later (a client call blocked on
+    a dead socket, possibly holding the GIL), faulthandler dumps every thread's stack and exits with 1.
+    It runs in C, so a blocked interpreter cannot hold it up.
     """
 
-    def __init__(self, stop_motion: Callable[[], None], flush: Callable[[], None]):
+    def __init__(self, stop_motion: Callable[[], None], flush: Callable[[], None],
+                 exit_deadline_s: float | None = None):
         self.stop_motion = stop_motion
         self.flush = flush
+        self.exit_deadline_s = exit_deadline_s
         self._previous: dict[int, object] = {}
 
     def _handler(self, signum, _frame):
@@ -99,6 +108,11 @@ class StopGuard:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc is not None:
+            log.error("online session stopping: %s", exc)
+            if self.exit_deadline_s is not None:
+                # Not cancelled on this path: the process is on its way out, the caller's cleanup included.
+                faulthandler.dump_traceback_later(self.exit_deadline_s, exit=True)
         try:
             try:
                 self.stop_motion()
@@ -111,6 +125,4 @@ class StopGuard:
         finally:
             for sig, prev in self._previous.items():
                 signal.signal(sig, prev)
-        if exc is not None:
-            log.error("online session stopped: %s", exc)
         return False

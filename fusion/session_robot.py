@@ -63,6 +63,7 @@ class OnlineSettings:
     poll_period_s: float = 0.008       # read the robot no faster than its 125 Hz stream
     holdback_s: float = 0.2            # records are released in stamp order this long after a newer state
     threaded: bool = True              # the pipeline on its own thread (False: inline, for debugging)
+    exit_deadline_s: float | None = None  # on an error, end the process this long after the stop (the CLI)
 
 
 @dataclass
@@ -140,7 +141,7 @@ class OnlineSession:
         if self.settings.threaded:
             self.worker = PipelineWorker(self.pipeline)
         try:
-            with StopGuard(self.driver.stop, self._flush):
+            with StopGuard(self.driver.stop, self._flush, exit_deadline_s=self.settings.exit_deadline_s):
                 self._poll()
                 s = self.settings
                 start = self.goal + np.array([0.0, 0.0, s.approach_height_m])

@@ -139,3 +139,23 @@ def test_sigint_sends_stopl_and_flushes(controller):
     assert flushed == [True]
     commands = [c["command"] for c in controller.command_log()]
     assert commands[0] == "moveL" and "stopL" in commands
+
+
+def test_stop_guard_deadline_ends_a_process_whose_stop_blocks():
+    """A stop that never returns (a client call on a dead socket) cannot keep the process alive: the
+    guard's watchdog dumps the stacks and exits 1 at the deadline, after logging the cause."""
+    import subprocess
+    import sys
+
+    script = (
+        "import logging, time\n"
+        "from vtloc.fusion.safety import StopGuard\n"
+        "logging.basicConfig()\n"
+        "with StopGuard(lambda: time.sleep(60), lambda: None, exit_deadline_s=0.5):\n"
+        "    raise RuntimeError('connection to 127.0.0.9 lost')\n"
+    )
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 1
+    assert time.monotonic() - t0 < 20.0     # the 60 s stop did not run out (interpreter start-up included)
+    assert "connection to 127.0.0.9 lost" in r.stderr and "Timeout" in r.stderr
