@@ -52,8 +52,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override the scenario's start height (a shorter log, for a quick check)")
     parser.add_argument("--sim-waypoints", type=int, default=None, help="override the scenario's waypoint count")
     parser.add_argument("--batch", action="store_true", help="replay with the batch solver")
-    parser.add_argument("--modes", default=None, help="replay's --modes (default: all three)")
+    parser.add_argument("--modes", type=_replay_modes, default=None, help="replay's --modes (default: all three)")
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON (- for stdout)")
+
+
+def _replay_modes(text: str) -> tuple[str, ...]:
+    from .cmd_replay import parse_modes  # replay's own check, so the bench takes exactly what replay does
+
+    return parse_modes(text)
 
 
 class Clock:
@@ -208,7 +214,6 @@ def bench_replay(args) -> dict:
             importlib.import_module(name)
     from .cmd_replay import replay_log
 
-    modes = tuple(m for m in args.modes.split(",") if m) if args.modes else None
     with tempfile.TemporaryDirectory(prefix="vtloc_speed_") as tmp:
         log_path, sim = args.log, None
         if log_path is None:
@@ -216,7 +221,7 @@ def bench_replay(args) -> dict:
             sim = write_sim_log(log_path, args.sim_object, args.sim_scenario, args.seed,
                                 args.sim_start_height_m, args.sim_waypoints)
         t0, c0 = time.perf_counter(), time.process_time()
-        summary = replay_log(log_path, Path(tmp) / "replay.mcap", batch=args.batch, progress=True, modes=modes,
+        summary = replay_log(log_path, Path(tmp) / "replay.mcap", batch=args.batch, progress=True, modes=args.modes,
                              object_name=args.object)
         wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     out = replay_figures(summary, wall_s, cpu_s)

@@ -9,7 +9,7 @@ the aligners get come from one of two sources (``--source``):
   normal noise): the aligner's own accuracy, free of the reconstruction's bias;
 - ``gelsight``: the whole chain of a real touch: the raw image from the GelSight simulator (real
   calibration tables), reconstructed with the rig's calibration (``--calib``), then aligned. Its errors
-  are what sets the rig's ``systematic_rot_deg`` / ``systematic_trans_mm``.
+  are what sets the rig's ``systematic_rot_deg``, ``systematic_trans_mm`` and ``systematic_depth_mm``.
 
 Figures per class and method: ``median_trans_mm``, ``median_rot_deg``, ``success_rate`` (< 1 mm and
 < 1°), ``median_ms`` (wall) and ``median_cpu_ms`` (this process's CPU time), the reported ``rank`` (most common), ``median_chi2`` (the error's Mahalanobis
@@ -210,7 +210,8 @@ def run(args: argparse.Namespace) -> int:
               f"max distance error {f.get('max_distance_mm', float('nan')):.3f} mm, "
               f"max tilt error {f.get('max_tilt_deg', float('nan')):.3f} deg")
     report = {"classes": results, "source": args.source, "calib": args.calib if chain else None,
-              "systematic": {"rot_deg": gel_cfg.systematic_rot_deg, "trans_mm": gel_cfg.systematic_trans_mm},
+              "systematic": {"rot_deg": gel_cfg.systematic_rot_deg, "trans_mm": gel_cfg.systematic_trans_mm,
+                             "depth_mm": gel_cfg.systematic_depth_mm},
               "prior": {"max_trans_mm": args.max_trans_mm, "max_rot_deg": args.max_rot_deg},
               "paper_settings": {"levels": list(paper_st.levels), "max_iterations": paper_st.max_iterations},
               "seed": args.seed, "load_average": list(os.getloadavg())}

@@ -27,12 +27,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate and errors as JSON (- = stdout)")
-    parser.add_argument("--modes", type=_modes, default=None,
+    parser.add_argument("--modes", type=parse_modes, default=None,
                         help="comma list of estimator modes to run, fused among them (default: "
                              "vision,sequential,fused); without sequential the paper's tactile aligner is skipped")
 
 
-def _modes(text: str) -> tuple[str, ...]:
+def parse_modes(text: str) -> tuple[str, ...]:
+    """``--modes``: a comma list of estimator modes that includes ``fused``."""
     from .estimator import MODES
 
     modes = tuple(m for m in text.split(",") if m)

@@ -113,8 +113,7 @@ def normals_from_depth(depth_mm: np.ndarray, pixmm: float) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def gelsight_touch(mesh: trimesh.Trimesh, gel_T_obj: np.ndarray, simulator, calib, stamp_ns: int = 1,
-                   method: str = "dst") -> Touch:
+def gelsight_touch(mesh: trimesh.Trimesh, gel_T_obj: np.ndarray, simulator, calib, stamp_ns: int = 1) -> Touch:
     """Press the mesh at ``gel_T_obj`` through ``simulator`` (a ``GelSightSimulator``), then reconstruct
     the raw frame against the simulator's background with ``calib``: the maps a real touch would give.
 
@@ -123,5 +122,5 @@ def gelsight_touch(mesh: trimesh.Trimesh, gel_T_obj: np.ndarray, simulator, cali
 
     frame, _ = simulator.render(mesh, gel_T_obj, stamp_ns)
     background = simulator.background(stamp_ns + 1)
-    rec = reconstruct(frame.image, background.image, calib, simulator.cfg.pixmm, method=method)
+    rec = reconstruct(frame.image, background.image, calib, simulator.cfg.pixmm)
     return Touch(rec.depth_mm, rec.normals, rec.mask if rec.valid else np.zeros_like(rec.mask))

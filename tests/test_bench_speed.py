@@ -81,9 +81,9 @@ def test_replay_section_on_a_small_log(tmp_path):
 def test_replay_modes_option_needs_fused():
     import argparse
 
-    from vtloc.fusion.cmd_replay import _modes
+    from vtloc.fusion.cmd_replay import parse_modes
 
-    assert _modes("vision,fused") == ("vision", "fused")
+    assert parse_modes("vision,fused") == ("vision", "fused")
     for bad in ("vision", "fused,paper", ""):
         with pytest.raises(argparse.ArgumentTypeError):
-            _modes(bad)
+            parse_modes(bad)
