@@ -25,20 +25,34 @@ log = logging.getLogger(__name__)
 # How long the way out may wait for one ur-rtde call: on a dead socket stopL and disconnect can block
 # (the client waits for an answer that never comes), and the session must still end within seconds.
 SHUTDOWN_CALL_TIMEOUT_S = 1.0
+# An asynchronous moveL returns once the controller's script acknowledges it (milliseconds); one that has
+# not returned after this long is waiting on a controller that is gone.
+COMMAND_TIMEOUT_S = 2.0
 
 
-def _bounded(call, what: str, timeout_s: float = SHUTDOWN_CALL_TIMEOUT_S) -> None:
-    """Run ``call()`` on a daemon thread and wait at most ``timeout_s``; log, never raise."""
+def _call_within(call, what: str, timeout_s: float | None):
+    """``call()`` on a daemon thread, waited for at most ``timeout_s`` (None: until it returns):
+    (finished, result, exception)."""
+    out: dict = {}
+
     def target():
         try:
-            call()
-        except Exception:
-            log.exception("%s failed", what)
+            out["result"] = call()
+        except Exception as exc:
+            out["error"] = exc
 
     worker = threading.Thread(target=target, name=f"vtloc-{what.split()[0]}", daemon=True)
     worker.start()
     worker.join(timeout_s)
-    if worker.is_alive():
+    return not worker.is_alive(), out.get("result"), out.get("error")
+
+
+def _bounded(call, what: str, timeout_s: float = SHUTDOWN_CALL_TIMEOUT_S) -> None:
+    """Run ``call()`` on a daemon thread and wait at most ``timeout_s``; log, never raise."""
+    done, _, error = _call_within(call, what, timeout_s)
+    if error is not None:
+        log.error("%s failed: %s", what, error)
+    if not done:
         log.error("%s did not return within %.1f s (connection lost?); going on without it", what, timeout_s)
 
 RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_q", "actual_TCP_force", "safety_status_bits",
@@ -132,7 +146,16 @@ class RobotDriver:
         if self.dry_run:
             log.debug("dry run: moveL to %s not sent", poses.to_rtde(world_T_hand))
             return
-        if not self._control().moveL(poses.to_rtde(world_T_hand), speed_mps, accel_mps2, asynchronous):
+        ctrl, target = self._control(), poses.to_rtde(world_T_hand)
+        # a blocking moveL lasts the whole motion: only the asynchronous one is held to the timeout
+        done, accepted, error = _call_within(lambda: ctrl.moveL(target, speed_mps, accel_mps2, asynchronous),
+                                             f"moveL to {self.host}", COMMAND_TIMEOUT_S if asynchronous else None)
+        if not done:
+            raise ConnectionLostError(f"lost the robot at {self.host}: moveL did not return within "
+                                      f"{COMMAND_TIMEOUT_S:.0f} s")
+        if error is not None:
+            raise error
+        if not accepted:
             raise RobotError(f"the robot at {self.host} refused moveL")
 
     def servo(self, world_T_hand: np.ndarray, speed_mps: float, accel_mps2: float, time_s: float,

@@ -22,6 +22,7 @@ With ``cameras`` (``camera_drivers.FrameReader``s) real frames are drained from 
 
 from __future__ import annotations
 
+import faulthandler
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -64,6 +65,11 @@ class OnlineSettings:
     holdback_s: float = 0.2            # records are released in stamp order this long after a newer state
     threaded: bool = True              # the pipeline on its own thread (False: inline, for debugging)
     exit_deadline_s: float | None = None  # on an error, end the process this long after the stop (the CLI)
+
+
+# The control loop polls every few ms, and a sim camera render takes about a second on a loaded machine:
+# a loop that has not come back in this long is stuck (see OnlineSession._heartbeat).
+STALL_EXIT_S = 10.0
 
 
 @dataclass
@@ -161,7 +167,9 @@ class OnlineSession:
                 self._drain_readers()
                 self._emit(self.order.flush())
                 if self.worker is not None:
-                    self.worker.wait(tick=self.driver.check_connection)
+                    self.worker.wait(tick=lambda: (self._heartbeat(), self.driver.check_connection()))
+                if self.settings.exit_deadline_s is not None:
+                    faulthandler.cancel_dump_traceback_later()   # the final solve may take its time
                 estimates = self.pipeline.finish()
                 fused = estimates.get("fused") or next(iter(estimates.values()))
                 self.writer.write_estimate(self._last_stamp + 1, fused.world_T_obj, fused.cov,
@@ -172,6 +180,13 @@ class OnlineSession:
         truth = None if self.world is None else self.world.world_T_obj
         return OnlineResult(estimates, str(getattr(self.writer, "path", "")), self._waypoint, self.touched,
                             self.goal_history, truth, self.loop_stats())
+
+    def _heartbeat(self) -> None:
+        """With ``exit_deadline_s`` (the CLI): end the process, stacks dumped, if the control loop does not
+        come back here within ``STALL_EXIT_S``. A client call that blocks on a dead controller raises
+        nothing, and may hold the GIL; faulthandler's timer runs in C all the same."""
+        if self.settings.exit_deadline_s is not None:
+            faulthandler.dump_traceback_later(STALL_EXIT_S, exit=True)
 
     def loop_stats(self) -> dict:
         """How fast the control loop ran (from the start to the lift-off) and how far the pipeline fell
@@ -324,6 +339,7 @@ class OnlineSession:
             time.sleep(wait)
         self._last_poll = time.monotonic()
         self.polls += 1
+        self._heartbeat()
         state = self.driver.read_state()
         self._last_stamp = state.stamp_ns
         self.order.push(state)
