@@ -168,28 +168,39 @@ class GelRenderer:
         return self._geometry(gel_T_obj, view, face_id, hit, depth)
 
     def _geometry(self, gel_T_obj, view, face_id, hit, depth) -> GelGeometry:
-        R, t_mm = gel_T_obj[:3, :3], gel_T_obj[:3, 3] * 1000.0
-        # Per-face work first (einsum: BLAS threads thrash on a shared 2-core machine), then gather per pixel.
-        n_f = np.einsum("fj,ij->fi", self.face_normals_m, R)
-        n_f *= -np.sign(n_f[:, 2:3] + 1e-300)  # face the sensor: the gel looks along +z
-        p_f = np.einsum("fj,ij->fi", self.face_point_m, R) * 1000.0 + t_mm
-        nz_f = n_f[:, 2]
-        safe_f = np.abs(nz_f) > GRAZING_NZ
-        nz_safe = np.where(safe_f, nz_f, -1.0)
-        # The face plane z = a·x + b·y + c in the gel frame.
-        a_f, b_f = -n_f[:, 0] / nz_safe, -n_f[:, 1] / nz_safe
-        c_f = p_f[:, 2] - a_f * p_f[:, 0] - b_f * p_f[:, 1]
         ids = face_id[hit]
+        # Plane coefficients for whichever is fewer: the hit pixels (a small view of a big mesh) or the
+        # faces (a big view), then gathered per pixel.
+        if ids.size < len(self.face_normals_m):
+            n, a, b, c, safe = self._face_planes(gel_T_obj, ids)
+        else:
+            n, a, b, c, safe = (v[ids] for v in self._face_planes(gel_T_obj, None))
         x, y = view.xy_mm()
-        z = a_f[ids] * x[hit] + b_f[ids] * y[hit] + c_f[ids]
-        grazing = ~safe_f[ids]
+        z = a * x[hit] + b * y[hit] + c
+        grazing = ~safe
         if grazing.any():
             z[grazing] = _orthographic_depth_mm(depth[hit][grazing])
         z_mm = np.full(hit.shape, np.nan, np.float32)
         z_mm[hit] = z
         normals = np.full((*hit.shape, 3), np.nan, np.float32)
-        normals[hit] = n_f[ids]
+        normals[hit] = n
         return GelGeometry(z_mm, normals, hit, face_id, view)
+
+    def _face_planes(self, gel_T_obj: np.ndarray, faces: np.ndarray | None):
+        """Sensor-facing normals and the planes z = a·x + b·y + c (gel frame, mm) of ``faces`` (None: all)."""
+        R, t_mm = gel_T_obj[:3, :3], gel_T_obj[:3, 3] * 1000.0
+        fn = self.face_normals_m if faces is None else self.face_normals_m[faces]
+        fp = self.face_point_m if faces is None else self.face_point_m[faces]
+        # einsum, not @: BLAS threads thrash on a shared 2-core machine.
+        n_f = np.einsum("fj,ij->fi", fn, R)
+        n_f *= -np.sign(n_f[:, 2:3] + 1e-300)  # face the sensor: the gel looks along +z
+        p_f = np.einsum("fj,ij->fi", fp, R) * 1000.0 + t_mm
+        nz_f = n_f[:, 2]
+        safe_f = np.abs(nz_f) > GRAZING_NZ
+        nz_safe = np.where(safe_f, nz_f, -1.0)
+        a_f, b_f = -n_f[:, 0] / nz_safe, -n_f[:, 1] / nz_safe
+        c_f = p_f[:, 2] - a_f * p_f[:, 0] - b_f * p_f[:, 1]
+        return n_f, a_f, b_f, c_f, safe_f
 
 
 def _orthographic_depth_mm(d_m: np.ndarray) -> np.ndarray:
@@ -236,14 +247,8 @@ def renderer_for(mesh) -> GelRenderer:
         return r
 
 
-def crop_to_view(mesh, gel_T_obj: np.ndarray, view: GelView, margin_mm: float = 3.0):
-    """The faces of ``mesh`` with a vertex inside ``view`` (grown by ``margin_mm``) at ``gel_T_obj``.
-
-    Rasterizing a whole object to look at a few mm² costs most of a render; an aligner that moves the
-    pose by less than the margin can render this smaller mesh instead.
-    """
-    import trimesh
-
+def faces_near_view(mesh, gel_T_obj: np.ndarray, view: GelView, margin_mm: float = 3.0) -> np.ndarray:
+    """Bool per face of ``mesh``: a vertex inside ``view`` (grown by ``margin_mm``) at ``gel_T_obj``."""
     T = np.asarray(gel_T_obj, dtype=np.float64)
     v_mm = (np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3]) * 1000.0
     half_w = view.width * view.pixmm / 2 + margin_mm
@@ -253,8 +258,35 @@ def crop_to_view(mesh, gel_T_obj: np.ndarray, view: GelView, margin_mm: float = 
     keep = inside[mesh.faces].any(axis=1)
     if not keep.any():
         raise MeshError(f"crop_to_view: no face of the mesh lies within {margin_mm} mm of the view")
+    return keep
+
+
+def crop_to_view(mesh, gel_T_obj: np.ndarray, view: GelView, margin_mm: float = 3.0, keep: np.ndarray | None = None):
+    """The faces of ``mesh`` with a vertex inside ``view`` (grown by ``margin_mm``) at ``gel_T_obj``.
+
+    Rasterizing a whole object to look at a few mm² costs most of a render; an aligner that moves the
+    pose by less than the margin can render this smaller mesh instead. ``keep`` is a precomputed
+    ``faces_near_view`` mask.
+    """
+    import trimesh
+
+    if keep is None:
+        keep = faces_near_view(mesh, gel_T_obj, view, margin_mm)
     return trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)[keep],
                            face_normals=np.asarray(mesh.face_normals)[keep], process=False)
+
+
+def renderer_near(mesh, gel_T_obj: np.ndarray, view: GelView, margin_mm: float,
+                  max_kept_fraction: float = 0.5) -> GelRenderer:
+    """A renderer good for ``view`` at poses within ``margin_mm`` of ``gel_T_obj``.
+
+    The crop pays for itself only when it drops most of the mesh: building and uploading a new scene
+    costs about as much as drawing the faces it saves. Otherwise the mesh's cached renderer serves.
+    """
+    keep = faces_near_view(mesh, gel_T_obj, view, margin_mm)
+    if keep.mean() > max_kept_fraction:
+        return renderer_for(mesh)
+    return GelRenderer(crop_to_view(mesh, gel_T_obj, view, margin_mm, keep=keep))
 
 
 def render_gel_geometry(mesh, gel_T_obj: np.ndarray, gel_cfg: GelSightConfig, level: int = 0,

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import MeshError
-from .gel_render import GelRenderer, GelView, crop_to_view
+from .gel_render import GelRenderer, GelView, renderer_near
 from .measurements import Tactile, TactileCandidate
 from .poses import check_matrix4
 from .rig import GelSightConfig
@@ -49,6 +49,7 @@ class AlignSettings:
     correlation_px: float = 20.0              # level-0 px per independent sample (gel low-pass, misfit); see bench chi2
     max_step_mm: float = 1.0                  # trust region of one step, scaled tangent
     max_step_deg: float = 1.0                 # and of its rotation
+    reset_sigmas: float = 1.0                 # how far a weak, unclaimed direction goes back to the prior
     max_turn_deg: float = 8.0                 # farther from the prior than this is a divergence, not a fit
     cost_clip_mm: float = 0.05                # truncated-quadratic cost used to rank candidates
     min_hit_fraction: float = 0.6             # of the mask that the mesh must cover at the estimate
@@ -128,7 +129,7 @@ class Aligner:
         self.renders = 0
 
     def renderer_near(self, T: np.ndarray, margin_mm: float) -> GelRenderer:
-        return GelRenderer(crop_to_view(self.mesh, T, self.contact_view, margin_mm))
+        return renderer_near(self.mesh, T, self.contact_view, margin_mm)
 
     def models(self, renderer: GelRenderer, T: np.ndarray, margin_mm: float) -> list[HeightModel]:
         """Reference maps for ``st.levels`` (coarse first): one render at the finest of them, over the
@@ -217,13 +218,13 @@ class Aligner:
         return self.keep_observed(models[-1], res, prior, st.levels[-1])
 
     def keep_observed(self, model: HeightModel, res: LevelResult, prior: np.ndarray, level: int) -> LevelResult:
-        """Put every unobserved direction back to the prior, then polish (observed directions only).
+        """Put every unclaimed direction back toward the prior, then polish.
 
         The split is taken at the estimate, whose unobserved directions are those of the measured
-        surface (for a plane: the shift along it and the turn about its normal), not the prior's.
+        surface (for a plane: the shift along it and the turn about its normal), not the prior's. Weak
+        but present directions go back at most ``reset_sigmas`` of their std (``unclaimed_reset``).
         """
-        delta = local(res.T, prior)
-        xi = delta - res.problem.obs.project_observed(delta)
+        xi = res.problem.obs.unclaimed_reset(local(res.T, prior), self.st.reset_sigmas)
         if np.linalg.norm(xi * res.problem.obs.scale) < 1e-4:
             return res
         return self.solve(model, retract(res.T, xi), level, 2)

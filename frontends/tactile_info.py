@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-REL_EIG_TOL = 1e-4        # eigenvalues below this share of the largest are numerical noise
+REL_EIG_TOL = 1e-7        # eigenvalues below this share of the largest are numerical noise
 MAX_OBSERVED_STD_MM = 0.5   # a direction whose translation is known worse than this is not claimed
 MAX_OBSERVED_STD_DEG = 1.0  # nor one whose rotation is
 QUALITY_BY_RANK = {6: "textured", 5: "ridge", 4: "ridge", 3: "flat"}
@@ -96,16 +96,25 @@ class Observability:
         info = A @ np.linalg.solve(C_z, A.T)
         return 0.5 * (info + info.T)
 
-    def project_observed(self, xi: np.ndarray) -> np.ndarray:
-        """The part of a tangent step that lies in the observed subspace (unobserved part removed)."""
-        xs = self.scale * xi
-        U = self.observed_basis
-        return (U @ (U.T @ xs)) / self.scale
+    def unclaimed_reset(self, delta: np.ndarray, max_sigmas: float) -> np.ndarray:
+        """The step toward ``delta`` (tangent, estimate → prior) along the directions not claimed.
+
+        A direction the patch does not see at all goes the whole way back to the prior. One it sees, but
+        too weakly to claim, goes back only as far as the patch allows: at most ``max_sigmas`` of its own
+        std. A linear reset along a weak eigenvector that mixes a turn with a shift would otherwise turn
+        a prior's few-mm shift into a turn of many degrees that the data rule out.
+        """
+        c = self.eigvecs.T @ (self.scale * delta)
+        present = self.present if self.present is not None else self.observed
+        std_s = 1.0 / np.sqrt(np.maximum(self.eigvals, 1e-300))
+        bound = np.where(present, max_sigmas * std_s, np.inf)
+        c = np.where(self.observed, 0.0, np.clip(c, -bound, bound))
+        return (self.eigvecs @ c) / self.scale
 
     def solve(self, H_s: np.ndarray, g_s: np.ndarray, damping: float = 0.0) -> np.ndarray:
         """Gauss-Newton/LM step −(H + μ)⁻¹ g in the unscaled tangent, restricted to the directions that are
         numerically present. Far from the optimum the misfit inflates every std, so the caps would freeze
-        the solve; whatever a weak direction gains is put back to the prior at the end (``project_observed``)."""
+        the solve; whatever a weak direction gains is put back toward the prior at the end (``unclaimed_reset``)."""
         use = self.present if self.present is not None else self.observed
         U = self.eigvecs[:, use]
         lam = self.eigvals[use]

@@ -70,13 +70,17 @@ def check_touch(depth_mm, normals, mask, gel_cfg: GelSightConfig) -> tuple[Touch
         return None, f"no contact: mask area {area:.3f} mm² is below {MIN_CONTACT_MM2} mm²"
     if float(depth[m].max()) < MIN_PEAK_DEPTH_MM:
         return None, f"no contact: peak indentation {depth[m].max():.4f} mm is below {MIN_PEAK_DEPTH_MM} mm"
-    lengths = np.linalg.norm(nrm[m], axis=-1)
+    n_in = nrm[m]
+    lengths = np.sqrt(np.einsum("ij,ij->i", n_in, n_in))
     if np.abs(lengths - 1.0).max() > 0.05:
         return None, f"normals: not unit vectors inside the mask (lengths {lengths.min():.3f}..{lengths.max():.3f})"
-    if np.median(nrm[m][:, 2]) > 0:
+    if np.median(n_in[:, 2]) > 0:
         return None, "normals: they point away from the sensor (expected n_z < 0, the reconstruction's convention)"
-    depth = np.where(np.isfinite(depth), depth, 0.0)
-    nrm = np.where(np.isfinite(nrm), nrm, np.array([0.0, 0.0, -1.0]))
+    # Outside the mask only the pyramid's block means see these; copy only when something is non-finite.
+    if not np.isfinite(depth).all():
+        depth = np.where(np.isfinite(depth), depth, 0.0)
+    if not np.isfinite(nrm).all():
+        nrm = np.where(np.isfinite(nrm), nrm, np.array([0.0, 0.0, -1.0]))
     return TouchMaps(depth, nrm, m, GelView.from_config(gel_cfg), 0, gel_cfg.gel_distance_mm), ""
 
 

@@ -57,3 +57,38 @@ def test_systematic_translation_is_anisotropic_in_the_gel_frame():
     # A tangent step v moves the object by R·v in the gel frame: that displacement has the configured spread.
     R = T[:3, :3]
     np.testing.assert_allclose(R @ C_v @ R.T, np.diag([0.3, 0.3, 0.6]) ** 2 * 1e-6, atol=1e-15)
+
+
+def _weak_and_null(lever_mm: float = 2.0):
+    """Scaled H with four strong directions, one weak (std 2 scaled units, too weak to claim) and one null."""
+    Q, _ = np.linalg.qr(np.random.default_rng(7).standard_normal((6, 6)))
+    lam = np.array([0.0, 0.25, 1e6, 1e7, 1e8, 1e9])
+    return observability(Q @ np.diag(lam) @ Q.T, tangent_scale(lever_mm)), Q
+
+
+def test_weak_directions_resolve_as_numerically_present_not_null():
+    obs, _ = _weak_and_null()
+    # 0.25 is 2.5e-10 of the strongest: below the relative tolerance, so not present...
+    assert obs.rank == 4 and obs.present.sum() == 4
+    # ...while a direction at 1e-6 of the strongest, with a std far under the caps, is claimed.
+    Q, _ = np.linalg.qr(np.random.default_rng(8).standard_normal((6, 6)))
+    strong = observability(Q @ np.diag([1e3, 1e6, 1e7, 1e8, 1e9, 1e9]) @ Q.T, tangent_scale(2.0))
+    assert strong.rank == 6
+
+
+def test_unclaimed_reset_bounds_a_weak_direction_by_its_std():
+    Q, _ = np.linalg.qr(np.random.default_rng(9).standard_normal((6, 6)))
+    lam = np.array([0.0, 0.25, 1e6, 1e7, 1e8, 1e9])
+    H = Q @ np.diag(lam) @ Q.T
+    obs = observability(H, tangent_scale(2.0), rel_tol=1e-12)   # the 0.25 direction present, not claimed
+    assert obs.rank == 4 and obs.present.sum() == 5
+    S = obs.scale
+    null, weak = obs.eigvecs[:, 0], obs.eigvecs[:, 1]
+    delta = (7.0 * null + 9.0 * weak + 3.0 * obs.eigvecs[:, 5]) / S
+    xi = obs.unclaimed_reset(delta, max_sigmas=1.0)
+    c = obs.eigvecs.T @ (S * xi)
+    assert abs(c[0] - 7.0) < 1e-9               # a null direction goes all the way back to the prior
+    assert abs(c[1] - 2.0) < 1e-6               # a weak one at most 1 σ (σ = 1/√0.25 = 2)
+    np.testing.assert_allclose(c[2:], 0.0, atol=1e-9)   # claimed directions stay where the data put them
+    small = obs.unclaimed_reset(0.5 * weak / S, max_sigmas=1.0)
+    np.testing.assert_allclose(obs.eigvecs.T @ (S * small), [0, 0.5, 0, 0, 0, 0], atol=1e-9)
