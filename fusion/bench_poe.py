@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to-waypoint", type=int, default=75, help="last waypoint of the descent (default 75)")
     parser.add_argument("--play-deg", type=float, default=None, help="override the scenario's play_deg")
     parser.add_argument("--methods", default="paper,improved", help="comma list of paper,improved")
+    parser.add_argument("--paper-pairs", choices=("consecutive", "span"), default="consecutive",
+                        help="paper: Algorithm 1 on every consecutive pair, averaged over the window, or once on "
+                             "the pair that spans the window (its first and last frames)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
@@ -109,7 +112,8 @@ def run_descent(args, seed, scenario, rig, methods, windows_cm):
     travel = [float(np.linalg.norm(T[:3, 3] - start)) for T in fk_cams]
     table_z = scenario.table.z_m
     paper_pairs = None
-    if "paper" in methods:
+    span = getattr(args, "paper_pairs", "consecutive") == "span"
+    if "paper" in methods and not span:
         cfg = PaperPOEConfig(seed=seed)
         paper_pairs = [estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
                                           camera_id=cam.name, config=cfg)
@@ -118,8 +122,13 @@ def run_descent(args, seed, scenario, rig, methods, windows_cm):
     for w_cm in windows_cm:
         for a, b in split_windows(travel, w_cm / 100.0):
             truth = true_line_poe(cam.K, true_cams[a:b + 1])
-            if paper_pairs is not None:
-                h = average_headings(paper_pairs[a:b], "paper")
+            if "paper" in methods:
+                if span:
+                    (f0, _, _), (f1, _, _) = frames[a], frames[b]
+                    h = estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
+                                           camera_id=cam.name, config=PaperPOEConfig(seed=seed))
+                else:
+                    h = average_headings(paper_pairs[a:b], "paper")
                 results[(w_cm, "paper")].append((h.poe_px if h.valid else None, truth))
             if "improved" in methods:
                 n = b - a

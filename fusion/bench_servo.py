@@ -5,7 +5,8 @@ the hand follows the paper's 100-waypoint schedule with corrections at 40 and 80
 lateral distance between the true TCP at the end (with the wrist play) and the true contact point. The
 paper corrected ±10 cm to within 5 mm.
 
-``--estimator poe`` uses the POE loop (``--method paper|improved``, both by default). The goal's pixel
+``--estimator poe`` uses the POE loop (``--method paper|improved``, both by default; the paper's Algorithm 1
+runs across each ``--paper-span-cm`` of travel in a window, 0 for every consecutive pair). The goal's pixel
 comes from the oracle target observer (a perfect detector in each image; see ``fusion.servo.OracleTarget``).
 ``--estimator fused`` runs the fused session instead (``fusion.bench_servo_fused``): the goal comes from
 the fused object pose and its contact point once vision is trusted, the improved POE before that; it
@@ -33,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimator", choices=ESTIMATORS, default="poe", help="what corrects the goal")
     parser.add_argument("--method", choices=("paper", "improved", "both"), default="both",
                         help="POE form (default: both, measured in the same run)")
+    parser.add_argument("--paper-span-cm", type=float, default=10.0,
+                        help="poe/paper: Algorithm 1 across each this much travel in a window (the paper's 10 cm "
+                             "window); 0: on every consecutive pair, averaged")
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--world", choices=("sim", "planar"), default="sim",
                         help="sim: the full synthetic world; planar: the exact textured-plane stand-in")
@@ -74,13 +78,14 @@ def make_world(world_kind: str, scenario, rig, obj, seed: int):
     return SimWorld(scenario, rig, obj or scenario.object, seed=seed)
 
 
-def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int) -> dict:
+def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int, paper_span_m: float | None = 0.10) -> dict:
     from vtloc.fusion.servo import OracleTarget, POECorrector, run_servo, world_target
 
     world = make_world(world_kind, scenario, rig, obj, seed)
     try:
         initial_error = np.asarray(world.initial_goal) - world_target(world)
-        corrector = POECorrector(rig, method, OracleTarget(world_target(world)), table_z_m=scenario.table.z_m)
+        corrector = POECorrector(rig, method, OracleTarget(world_target(world)), table_z_m=scenario.table.z_m,
+                                 paper_span_m=paper_span_m)
         result = run_servo(world, corrector)
         fk = world.motion.current_fk[:3, 3].copy() if hasattr(world, "motion") else None
     finally:
@@ -122,10 +127,11 @@ def run(args: argparse.Namespace) -> int:
     rig = load_rig()
     methods = ("paper", "improved") if args.method == "both" else (args.method,)
     out = {"bench": "servo", "estimator": args.estimator, "world": args.world, "scenario": scenario.name,
-           "play_deg": scenario.play.play_deg, "methods": {}}
+           "play_deg": scenario.play.play_deg, "paper_span_cm": args.paper_span_cm, "methods": {}}
     rows = []
     for method in methods:
-        trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i)
+        span_m = args.paper_span_cm / 100.0 if args.paper_span_cm > 0 else None
+        trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i, span_m)
                   for i in tqdm(range(args.trials), desc=f"servo {method}", file=sys.stderr)]
         summary = summarize(trials)
         out["methods"][method] = summary

@@ -5,7 +5,8 @@ remaining 60; execute 41–60; track 61–80 and correct at 80; finish at the go
 camera turns its frames into POEs and, with the goal's pixel in the same frames, into a world-frame goal
 correction (``frontends.servo_correction``); the cameras are combined by their covariances.
 
-- ``method="paper"``: Algorithm 1 on every consecutive pair, the corrections averaged over the window;
+- ``method="paper"``: Algorithm 1 across each 10 cm of travel in the window (the paper's window), the
+  corrections averaged over the window (``paper_span_m=None``: on every consecutive pair);
 - ``method="improved"``: one derotated POE per camera over the whole window: the line fitted through
   the chained camera centres (``frontends.poe_windows.improved_line``), seen from the window's middle
   frame, with that frame's own play offset from the line removed from the correction.
@@ -47,6 +48,7 @@ from vtloc.frontends.servo_correction import (
 log = logging.getLogger(__name__)
 
 Method = Literal["paper", "improved"]
+PAPER_SPAN_M = 0.10      # the paper chose 10 cm windows (DESIGN §5.1)
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 
 
@@ -154,7 +156,7 @@ class POECorrector:
 
     def __init__(self, rig: RigConfig, method: Method, observer: TargetObserver, *,
                  paper_config: PaperPOEConfig | None = None, improved_config: ImprovedPOEConfig | None = None,
-                 table_z_m: float = 0.0, improved_stride: int = 3):
+                 table_z_m: float = 0.0, improved_stride: int = 3, paper_span_m: float | None = PAPER_SPAN_M):
         if method not in ("paper", "improved"):
             raise InputError(f"servo method must be 'paper' or 'improved', got {method!r}")
         self.rig, self.method, self.observer = rig, method, observer
@@ -162,6 +164,7 @@ class POECorrector:
         self.improved_config = improved_config or ImprovedPOEConfig()
         self.table_z_m = table_z_m
         self.improved_stride = improved_stride      # register every n-th frame: 3 → a frame per cm
+        self.paper_span_m = paper_span_m            # None: every consecutive pair (see ``_paper_pairs``)
 
     def camera_correction(self, cam: CameraConfig, frames) -> tuple[CameraCorrection | None, dict]:
         return (self._paper if self.method == "paper" else self._improved)(cam, frames)
@@ -174,16 +177,33 @@ class POECorrector:
         world_R_cam = (fk @ cam.hand_T_cam.matrix())[:3, :3]
         return world_correction(camera_correction(goal_px, poe_px, cam.K, depth_m), world_R_cam), depth_m, world_R_cam
 
+    def _paper_pairs(self, frames) -> list[tuple[int, int]]:
+        """The frame pairs Algorithm 1 runs on: the window cut into non-overlapping spans of about
+        ``paper_span_m`` of travel (one span when it is shorter), or every consecutive pair when None.
+
+        The paper's table (std ∝ 1/window, 284 → 19 px from 1 to 10 cm) is that of a POE taken across the
+        window: per-pair POEs at a few mm of travel are pushed off the image by the play, and their mean
+        saturates at ~60 px at any window (``vtloc bench poe --paper-pairs``)."""
+        if self.paper_span_m is None:
+            return list(pairwise(range(len(frames))))
+        start = frames[0][1][:3, 3]
+        travel = np.array([float(np.linalg.norm(fk[:3, 3] - start)) for _, fk, _ in frames])
+        # The window cut into the nearest whole number of equal spans, so no frames are left over.
+        n = max(1, round(travel[-1] / self.paper_span_m))
+        edges = [int(np.argmin(np.abs(travel - k * travel[-1] / n))) for k in range(n + 1)]
+        return [(a, b) for a, b in pairwise(edges) if b > a]
+
     def _paper(self, cam, frames):
         deltas = []
-        for (f0, fk0, t0), (f1, _, _) in pairwise(frames):
+        pairs = self._paper_pairs(frames)
+        for (f0, fk0, t0), (f1, _, _) in ((frames[a], frames[b]) for a, b in pairs):
             h = estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
                                    camera_id=cam.name, config=self.paper_config)
             if h.valid:
                 c = self._correction_at(cam, f0, fk0, t0, undistort_pixel(h.poe_px, cam))
                 if c is not None:
                     deltas.append(c[0][:2])
-        diag = {"pairs": len(frames) - 1, "valid_pairs": len(deltas)}
+        diag = {"pairs": len(pairs), "valid_pairs": len(deltas)}
         if not deltas:
             return None, diag
         d = np.array(deltas)

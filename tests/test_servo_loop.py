@@ -48,3 +48,24 @@ def test_schedule_and_bad_method(setup):
     with pytest.raises(InputError, match="paper"):
         POECorrector(rig, "fused", OracleTarget([0.5, 0.0, 0.0]))
     assert ServoSchedule().windows == ((20, 40), (60, 80))
+
+
+def test_paper_pairs_span_the_window_by_travel(setup):
+    """The paper's Algorithm 1 runs across each ~10 cm of travel in a tracking window (its window), the
+    whole window when shorter, or on every consecutive pair when the span is None."""
+    rig, _ = setup
+
+    def frames(n, step_m):
+        out = []
+        for i in range(n):
+            fk = np.eye(4)
+            fk[2, 3] = 1.0 - i * step_m
+            out.append((None, fk, None))
+        return out
+
+    obs = OracleTarget([0.5, 0.0, 0.0])
+    spans = POECorrector(rig, "paper", obs)._paper_pairs(frames(61, 0.0033))      # 20 cm at 3.3 mm a frame
+    assert spans == [(0, 30), (30, 60)]
+    assert POECorrector(rig, "paper", obs)._paper_pairs(frames(10, 0.0033)) == [(0, 9)]
+    consecutive = POECorrector(rig, "paper", obs, paper_span_m=None)._paper_pairs(frames(5, 0.0033))
+    assert consecutive == [(0, 1), (1, 2), (2, 3), (3, 4)]
