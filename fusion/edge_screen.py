@@ -63,8 +63,11 @@ class EdgeScreen:
         return []
 
     def screen(self, pose: CamPose, world_T_cam: np.ndarray, expected_range_m: float,
-               estimate: np.ndarray | None) -> list[CamPose]:
-        """The solves to add now (this one, or on first trust all that agree), in stamp order."""
+               estimate: np.ndarray | None, estimate_cov: np.ndarray | None = None) -> list[CamPose]:
+        """The solves to add now (this one, or on first trust all that agree), in stamp order.
+
+        ``estimate_cov`` (6×6, right tangent [ω, v] of ``estimate``) widens the gate to the estimate's own
+        3σ where it is unsure (see ``far_from``)."""
         if not pose.converged:
             return self._drop("not converged")
         world_T_obj = world_T_cam @ np.asarray(pose.cam_T_obj, dtype=np.float64)
@@ -80,8 +83,7 @@ class EdgeScreen:
             if ref is None:            # just re-seeded: nothing to compare with yet
                 self.admitted += 1
                 return [pose]
-            dt, dr = pose_gap(world_T_obj, ref)
-            if dt > self.gate_m or dr > self.gate_deg:
+            if self.far_from(world_T_obj, ref, estimate_cov if estimate is not None else None):
                 return self._drop("far from the estimate")
             self.admitted += 1
             return [pose]
@@ -98,6 +100,26 @@ class EdgeScreen:
         self.admitted += len(agreeing)
         log.info("vision trusted after %d agreeing edge solves", len(agreeing))
         return [p for p, _ in agreeing]
+
+    def far_from(self, world_T_obj: np.ndarray, ref: np.ndarray, ref_cov: np.ndarray | None) -> bool:
+        """Outside the gate: farther than ``gate_m``/``gate_deg`` and than 3σ of the estimate.
+
+        A fixed gate alone locks vision out once the estimate has drifted along a direction it barely
+        knows: three small-object solves with a 5 cm depth σ fused 3 cm above the table (their strong
+        rotation–depth correlations), and every later, sharper solve at the true height was then dropped.
+        """
+        dt, dr = pose_gap(world_T_obj, ref)
+        if dt <= self.gate_m and dr <= self.gate_deg:
+            return False
+        if ref_cov is None or not np.all(np.isfinite(ref_cov)):
+            return True
+        cov = 0.5 * (np.asarray(ref_cov, dtype=np.float64) + np.asarray(ref_cov, dtype=np.float64).T)
+        R = ref[:3, :3]
+        # translation gap in the estimate's own axes, measured against (3σ)² ⊕ the fixed gate²
+        d = R.T @ (world_T_obj[:3, 3] - ref[:3, 3])
+        C_t = 9.0 * cov[3:, 3:] + self.gate_m**2 * np.eye(3)
+        rot_sigma_deg = float(np.degrees(np.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]).max(), 0.0))))
+        return bool(d @ np.linalg.solve(C_t, d) > 1.0 or dr > max(self.gate_deg, 3.0 * rot_sigma_deg))
 
     def report(self) -> dict:
         return {"admitted": self.admitted, "trusted": self.trusted, "pending": len(self._candidates),

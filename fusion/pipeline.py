@@ -298,7 +298,9 @@ class Pipeline:
         self.timings_ms["edges"].append(result.solve_ms)
         self.cam_poses.append(result.pose)
         was_trusted = self.screen.trusted
-        admitted = self.screen.screen(result.pose, world_T_cam, range_m, self.object_estimate())
+        latest = self.latest("fused") if world_T_obj is not None else None
+        admitted = self.screen.screen(result.pose, world_T_cam, range_m, self.object_estimate(),
+                                      None if latest is None else latest.cov)
         if admitted and not was_trusted:
             admitted = self._resolve_flip(admitted, edges, cam, depth, up_cam, range_m, frame, world_T_cam)
         elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:

@@ -54,6 +54,24 @@ def test_edge_screen_needs_agreement_then_gates():
     assert screen.dropped["range far from the expected one"] == 1
 
 
+def test_edge_gate_widens_to_the_estimates_own_uncertainty():
+    """Past the fixed 3 cm gate, a solve is still admitted where the estimate itself is unsure (3σ), and
+    only there: a small object's estimate that drifted along its weak depth must not lock vision out."""
+    screen = EdgeScreen(2, 0.015, 8.0, 0.03, 15.0)
+    est = make_pose(_rz(20), [0.5, 0.0, 0.03])                  # the estimate, 3.5 cm above the solve
+    solve_world = make_pose(_rz(20), [0.5, 0.0, -0.005])
+    sure = np.diag([1e-4] * 3 + [1e-6] * 3)                     # 1 mm σ: the gap is real
+    unsure_z = np.diag([1e-4] * 3 + [1e-6, 1e-6, 0.025**2])     # 25 mm σ along z (obj z = world z here)
+    assert screen.far_from(solve_world, est, None)
+    assert screen.far_from(solve_world, est, sure)
+    assert not screen.far_from(solve_world, est, unsure_z)
+    sideways = make_pose(_rz(20), [0.5, 0.035, 0.03])          # the same gap across z is still too far
+    assert screen.far_from(sideways, est, unsure_z)
+    turned = make_pose(_rz(20 + 40), [0.5, 0.0, 0.03])          # 40° turn: beyond 15° and 3σ of 0.6°
+    assert screen.far_from(turned, est, unsure_z)
+    assert not screen.far_from(make_pose(_rz(25), [0.5, 0.01, 0.03]), est, None)   # inside the fixed gate
+
+
 def test_turned_cam_pose_is_the_half_turned_object():
     rng = np.random.default_rng(3)
     F = vertical_flip(np.array([0.01, -0.002, 0.007]))
