@@ -126,14 +126,6 @@ class EdgeScreen:
                 "dropped": dict(self.dropped), "flip_check": self.flip_check}
 
 
-def vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
-    """``obj_T_obj'``: a half turn about the vertical (obj z) axis through the centroid."""
-    c = np.array([centroid_obj[0], centroid_obj[1], 0.0])
-    F = np.diag([-1.0, -1.0, 1.0, 1.0])
-    F[:3, 3] = c - F[:3, :3] @ c
-    return F
-
-
 def turn_cam_pose(pose, obj_T_turned: np.ndarray):
     """A camera pose of the turned object frame: ``cam_T_obj · F``, its covariance moved by Ad(F⁻¹)."""
     Ad = adjoint(inverse(obj_T_turned))

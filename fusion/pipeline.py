@@ -30,7 +30,8 @@ from vtloc.frontends.poses import inverse
 from vtloc.frontends.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.rig import RigConfig
 
-from .edge_screen import EdgeScreen, despeckle_depth, turn_cam_pose, vertical_flip
+from .edge_screen import EdgeScreen, despeckle_depth, turn_cam_pose
+from .edge_turns import TurnCheck
 from .estimator import MODES, Estimate, Estimator
 from .estimator_config import EstimatorConfig
 from .stream_check import StreamCheck
@@ -96,14 +97,12 @@ class Pipeline:
         self._est_config, self._modes = est_config, tuple(modes)
         self.estimators = self._new_estimators()
         self._inputs: list[tuple[str, object]] = []   # what the estimators got, in order (for a re-seed)
-        self._turn_votes = 0
         self.reseeded = False
-        self.flip_checks: list[dict] = []
         self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
         self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
-        self._flip = vertical_flip(obj.mesh.centroid)
+        self.turns = TurnCheck(obj.mesh, FLIP_COST_RATIO, settings.flip_votes)
         self._calibration = calibration
         self._fk: np.ndarray | None = None
         self._heading_anchor: dict[str, CameraFrame] = {}
@@ -167,7 +166,7 @@ class Pipeline:
             "cam_poses": {"solves": len(self.cam_poses), "converged": sum(bool(c.converged) for c in self.cam_poses),
                           **self.screen.report()},
             "reseeded_turned": self.reseeded,
-            "flip_checks": self.flip_checks[-20:],
+            "flip_checks": self.turns.checks[-20:],
             "touches": [{"stamp_ns": t.stamp_ns,
                          "valid": bool(t.improved is not None and t.improved.valid),
                          "reason": getattr(t.improved, "reason", ""),
@@ -315,55 +314,43 @@ class Pipeline:
             self._dirty = True
         return result.pose.converged
 
+    def _solve_from(self, edges, cam, depth, up_cam, range_m, frame):
+        """An edge solve on this frame's edges from a given prior ``cam_T_obj``."""
+        from vtloc.frontends.edges_improved import solve
+
+        def solve_from(prior):
+            result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,
+                           default_depth_m=range_m, up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg),
+                           stamp_ns=frame.stamp_ns, camera_id=cam.name)
+            self.timings_ms["edges"].append(result.solve_ms)
+            return result.pose
+        return solve_from
+
     def _resolve_flip(self, admitted, edges, cam, depth, up_cam, range_m, frame, world_T_cam):
-        """At first trust, also solve from the pose turned by π about the object's vertical axis.
-
-        A long, nearly symmetric outline (the box cutter) fits almost as well turned around; agreeing
-        solves can all pick the wrong one. The lower edge cost on the same image decides.
-        """
-        from vtloc.frontends.edges_improved import solve
-
+        """At first trust, also solve from the agreed pose turned (``edge_turns``); a turn that fits the
+        same image clearly better replaces it."""
         latest = admitted[-1]
-        flipped_prior = latest.cam_T_obj @ self._flip
-        result = solve(edges, cam.K, self.edge_model, prior=flipped_prior, depth_m=depth, up_cam=up_cam,
-                       default_depth_m=range_m, up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg),
-                       stamp_ns=frame.stamp_ns, camera_id=cam.name)
-        self.timings_ms["edges"].append(result.solve_ms)
-        turned = result.pose.converged and result.pose.cost < FLIP_COST_RATIO * latest.cost
-        self.screen.flip_check = {"cost": float(latest.cost), "turned_cost": float(result.pose.cost),
-                                  "turned": bool(turned)}
-        if not turned:
+        best, record = self.turns.best_turned(latest, self._solve_from(edges, cam, depth, up_cam, range_m, frame))
+        self.screen.flip_check = record
+        if best is None:
             return admitted
-        log.info("edge pose turned by pi at first trust: cost %.3f < %.3f", result.pose.cost, latest.cost)
-        self.screen.reference = world_T_cam @ result.pose.cam_T_obj
-        return [result.pose]
-
-    def _turned_solve(self, pose, edges, cam, depth, up_cam, range_m, frame):
-        from vtloc.frontends.edges_improved import solve
-
-        result = solve(edges, cam.K, self.edge_model, prior=pose.cam_T_obj @ self._flip, depth_m=depth,
-                       up_cam=up_cam, default_depth_m=range_m,
-                       up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg), stamp_ns=frame.stamp_ns,
-                       camera_id=cam.name)
-        self.timings_ms["edges"].append(result.solve_ms)
-        return result.pose
+        log.info("edge pose turned by %.0f deg at first trust: cost %.3f < %.3f", best.turn_deg, best.pose.cost,
+                 latest.cost)
+        self.screen.reference = world_T_cam @ best.pose.cam_T_obj
+        return [best.pose]
 
     def _turn_vote(self, pose, edges, cam, depth, up_cam, range_m, frame) -> bool:
-        """Closer in, the outline's details show: if the turned pose keeps fitting clearly better, the
-        estimate started on the wrong half turn. Re-seed every estimator (turning every camera pose they
-        got) and return True; the current solve is then already in, turned."""
-        turned = self._turned_solve(pose, edges, cam, depth, up_cam, range_m, frame)
-        better = turned.converged and turned.cost < FLIP_COST_RATIO * pose.cost
-        self.flip_checks.append({"stamp_ns": int(frame.stamp_ns), "camera": cam.name, "range_m": float(range_m),
-                                 "cost": float(pose.cost), "turned_cost": float(turned.cost), "better": bool(better)})
-        self._turn_votes = self._turn_votes + 1 if better else 0
-        if self._turn_votes < self.settings.flip_votes:
+        """Closer in, the outline's details show: if one turn keeps fitting clearly better, the estimate
+        started on the wrong turn. Re-seed every estimator (turning every camera pose they got) and return
+        True; the current solve is then already in, turned."""
+        best = self.turns.vote(pose, self._solve_from(edges, cam, depth, up_cam, range_m, frame),
+                               stamp_ns=int(frame.stamp_ns), camera=cam.name, range_m=float(range_m))
+        if best is None:
             return False
-        log.warning("edge solves keep fitting better turned by pi: re-seeding the object pose turned")
-        self._reseed(turned)
+        self._reseed(best.pose, best.obj_T_turned)
         return True
 
-    def _reseed(self, current) -> None:
+    def _reseed(self, current, obj_T_turned: np.ndarray) -> None:
         self.reseeded = True
         self.estimators = self._new_estimators()
         inputs, self._inputs = self._inputs, []
@@ -377,7 +364,7 @@ class Pipeline:
                 for e in self.estimators.values():
                     e.add_heading(item)
             elif kind == "cam":
-                turned = turn_cam_pose(item, self._flip)
+                turned = turn_cam_pose(item, obj_T_turned)
                 self._inputs.append((kind, turned))
                 for e in self.estimators.values():
                     e.add_cam_pose(turned)

@@ -8,7 +8,8 @@ from vtloc.frontends.measurements import CamPose
 from vtloc.frontends.poses import inverse, make_pose
 from vtloc.frontends.records import RobotState
 from vtloc.frontends.rig import load_rig
-from vtloc.fusion.edge_screen import EdgeScreen, despeckle_depth, pose_gap, turn_cam_pose, vertical_flip
+from vtloc.fusion.edge_screen import EdgeScreen, despeckle_depth, pose_gap, turn_cam_pose
+from vtloc.fusion.edge_turns import vertical_flip
 from vtloc.fusion.metrics import contact_frame_error, play_floor, pose_error, symmetric_rotation_error_deg
 from vtloc.fusion.stream_check import StreamCheck
 
@@ -97,6 +98,30 @@ def test_turned_cam_pose_is_the_half_turned_object():
     assert np.allclose(lhs, rhs, atol=1e-12)
     Ad = adjoint(inverse(F))
     assert np.allclose(turn_cam_pose(CamPose(1, "rgbd", T, cov, 1.0, 0.8, True, "improved"), F).cov, Ad @ cov @ Ad.T)
+
+
+def test_turn_evidence_adds_up_over_checks_and_is_clipped():
+    import trimesh
+
+    from vtloc.fusion.edge_turns import TurnCheck
+
+    mesh = trimesh.creation.box(extents=[0.038, 0.038, 0.003])
+    T = make_pose(_rz(10), [0.0, 0.0, 0.3])
+
+    def solver(turned_cost):
+        return lambda prior: CamPose(1, "rgbd", prior, np.eye(6) * 1e-6, turned_cost, 0.8, True, "improved")
+
+    check = TurnCheck(mesh, 0.9, 2)
+    # one view where the pose's own solve went bad: clipped, it cannot decide alone
+    assert check.vote(_cam_pose(T, cost=10.0), solver(5.0)) is None
+    assert check.checks[-1]["evidence"]["+180"] == pytest.approx(-0.05)
+    check = TurnCheck(mesh, 0.9, 2)
+    taken = [check.vote(_cam_pose(T, cost=5.0), solver(5.0 * 0.975)) for _ in range(5)]
+    assert taken[:4] == [None] * 4 and taken[4] is not None        # 2.5 % better, five views in a row
+    assert taken[4].turn_deg == 180.0 and np.allclose(taken[4].pose.cam_T_obj, T @ vertical_flip(mesh.centroid))
+    check = TurnCheck(mesh, 0.9, 2)
+    mixed = [check.vote(_cam_pose(T, cost=5.0), solver(5.0 * f)) for f in (0.975, 1.03, 0.975, 1.03, 0.975, 1.03)]
+    assert all(m is None for m in mixed)                            # no consistent preference: no turn
 
 
 def test_pose_error_and_symmetry():
