@@ -21,17 +21,18 @@ from vtloc.sim.world import SimWorld
 pytest.importorskip("rtde_control")
 
 VTLOC = [sys.executable, "-m", "vtloc.fusion.cli"]
-APPROACH_M = 0.25
+APPROACH_M = 0.25          # the safety tests only need the arm moving
+E2E_APPROACH_M, E2E_WAYPOINTS = 0.5, 12   # the acceptance run: enough views for the fused figures
 
 
-def _start_pose():
+def _start_pose(approach_m: float = APPROACH_M):
     world = SimWorld(load_scenario("paper"), load_rig(), "box_cutter", seed=0, render_cameras=False)
-    return to_rtde(hand_pose(world.initial_goal + np.array([0.0, 0.0, APPROACH_M])))
+    return to_rtde(hand_pose(world.initial_goal + np.array([0.0, 0.0, approach_m])))
 
 
-def _run_args(address, out, *extra):
-    return [*VTLOC, "run", "--robot", address, "--cameras", "sim", "--waypoints", "6",
-            "--approach-height", str(APPROACH_M), "--out", str(out), *extra]
+def _run_args(address, out, *extra, approach_m: float = APPROACH_M, waypoints: int = 6):
+    return [*VTLOC, "run", "--robot", address, "--cameras", "sim", "--waypoints", str(waypoints),
+            "--approach-height", str(approach_m), "--out", str(out), *extra]
 
 
 def _start_moving(controller, out):
@@ -62,18 +63,20 @@ def test_end_to_end_approach_corrects_touches_and_replays_to_the_same_pose(tmp_p
     truth, and a batch replay of the log that lands on the live estimate (0.5 mm, 0.3 deg)."""
     out, run_json, replay_json = tmp_path / "run.mcap", tmp_path / "run.json", tmp_path / "replay.json"
     # the paper scenario's wrist play (0.3 deg), which is also the estimator's default
-    with ControllerSim("127.0.0.2", start_pose6=_start_pose(), play_deg=0.3, seed=2) as sim:
-        r = subprocess.run(_run_args(sim.address, out, "--json", str(run_json)), capture_output=True, text=True,
-                           timeout=900)
+    with ControllerSim("127.0.0.2", start_pose6=_start_pose(E2E_APPROACH_M), play_deg=0.3, seed=2) as sim:
+        r = subprocess.run(_run_args(sim.address, out, "--json", str(run_json), approach_m=E2E_APPROACH_M,
+                                     waypoints=E2E_WAYPOINTS), capture_output=True, text=True, timeout=900)
         assert r.returncode == 0, r.stderr[-3000:]
         moves = [c for c in sim.command_log() if c["command"] == "moveL"]
     run = json.loads(run_json.read_text())
-    assert run["touched"] and run["waypoints_done"] == 6
+    assert run["touched"] and run["waypoints_done"] == E2E_WAYPOINTS
     assert len(run["goal_history"]) >= 2                      # at least one correction moved the goal
-    assert len(moves) > 1 + 6 + 2                             # start, waypoints, touch steps, press, lift
+    assert len(moves) > 1 + E2E_WAYPOINTS + 2                 # start, waypoints, touch steps, press, lift
     touches = run["diagnostics"]["touches"]
     assert touches and touches[-1]["decisions"]["fused"]["accepted"]
-    # the fused-servo figures of the fusion issue: median <= 1 mm, max <= 3 mm; one run meets the max
+    # the fused-servo figures of the fusion issue: median <= 1 mm, max <= 3 mm. One run is held to the max
+    # (the online loop's frame rate, and so its result, varies with the machine's load); over controller
+    # seeds 0-4 this approach gave 0.25, 0.80, 0.77, 1.03 and 0.41 mm
     assert run["error"]["trans_mm"] <= 3.0, run["error"]
     print(f"end-to-end fused error {run['error']['trans_mm']:.2f} mm, {run['error']['rot_deg']:.2f} deg; "
           f"loop {run['loop']['loop_hz']:.1f} Hz")
