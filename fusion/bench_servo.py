@@ -37,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--paper-span-cm", type=float, default=10.0,
                         help="poe/paper: Algorithm 1 across each this much travel in a window (the paper's 10 cm "
                              "window); 0: on every consecutive pair, averaged")
+    parser.add_argument("--improved-stride", type=int, default=3,
+                        help="poe/improved: register every n-th frame of a window (3: about one per cm)")
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--world", choices=("sim", "planar"), default="sim",
                         help="sim: the full synthetic world; planar: the exact textured-plane stand-in")
@@ -78,14 +80,15 @@ def make_world(world_kind: str, scenario, rig, obj, seed: int):
     return SimWorld(scenario, rig, obj or scenario.object, seed=seed)
 
 
-def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int, paper_span_m: float | None = 0.10) -> dict:
+def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int, paper_span_m: float | None = 0.10,
+              improved_stride: int = 3) -> dict:
     from vtloc.fusion.servo import OracleTarget, POECorrector, run_servo, world_target
 
     world = make_world(world_kind, scenario, rig, obj, seed)
     try:
         initial_error = np.asarray(world.initial_goal) - world_target(world)
         corrector = POECorrector(rig, method, OracleTarget(world_target(world)), table_z_m=scenario.table.z_m,
-                                 paper_span_m=paper_span_m)
+                                 paper_span_m=paper_span_m, improved_stride=improved_stride)
         result = run_servo(world, corrector)
         fk = world.motion.current_fk[:3, 3].copy() if hasattr(world, "motion") else None
     finally:
@@ -127,11 +130,13 @@ def run(args: argparse.Namespace) -> int:
     rig = load_rig()
     methods = ("paper", "improved") if args.method == "both" else (args.method,)
     out = {"bench": "servo", "estimator": args.estimator, "world": args.world, "scenario": scenario.name,
-           "play_deg": scenario.play.play_deg, "paper_span_cm": args.paper_span_cm, "methods": {}}
+           "play_deg": scenario.play.play_deg, "paper_span_cm": args.paper_span_cm,
+           "improved_stride": args.improved_stride, "methods": {}}
     rows = []
     for method in methods:
         span_m = args.paper_span_cm / 100.0 if args.paper_span_cm > 0 else None
-        trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i, span_m)
+        trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i, span_m,
+                            args.improved_stride)
                   for i in tqdm(range(args.trials), desc=f"servo {method}", file=sys.stderr)]
         summary = summarize(trials)
         out["methods"][method] = summary

@@ -4,8 +4,8 @@ An outline can fit almost as well turned: a long, nearly symmetric one (the box 
 one (the circuit board), turned by π. Agreeing edge solves can all pick the wrong turn,
 and the estimate then stays on it, so the pipeline also solves from the turned poses on the same image:
 - at first trust, a turn that fits clearly better (``cost_ratio``) replaces the agreed pose;
-- closer in, where the outline's details show, evidence summed over the checks re-seeds the estimate
-  turned (``Pipeline._reseed``) once one turn has fit clearly better in all (``TurnCheck.vote``).
+- closer in, where the outline's details show, the evidence is summed over views, and the estimate is
+  re-seeded turned (``Pipeline._reseed``) once it passes the same ratio (``TurnCheck.vote``).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class TurnedSolve:
 
 
 class TurnCheck:
-    """Solves from every candidate turn of a pose and keeps count of clearly better ones."""
+    """Solves from every candidate turn of a pose and sums, view by view, how much better each fits."""
 
     def __init__(self, mesh, cost_ratio: float, votes: int):
         self.turns = candidate_turns(mesh)
@@ -81,7 +81,7 @@ class TurnCheck:
         taken when its sum falls below log(``cost_ratio``) after at least ``votes`` checks and no other
         turn's is lower: a square board's true half turn fits each view only 2–3 % better, but does so
         view after view."""
-        solved = self._solve_turns(pose, solve_from)
+        solved = self._solve_turns(pose, solve_from) if np.isfinite(pose.cost) and pose.cost > 0 else {}
         for deg, t in solved.items():
             step = float(np.clip(np.log(t.pose.cost / pose.cost), -MAX_CHECK_EVIDENCE, MAX_CHECK_EVIDENCE))
             self._evidence[deg] = self._evidence.get(deg, 0.0) + step
