@@ -181,9 +181,10 @@ class POECorrector:
         """The frame pairs Algorithm 1 runs on: the window cut into non-overlapping spans of about
         ``paper_span_m`` of travel (one span when it is shorter), or every consecutive pair when None.
 
-        The paper's table (std ∝ 1/window, 284 → 19 px from 1 to 10 cm) is that of a POE taken across the
-        window: per-pair POEs at a few mm of travel are pushed off the image by the play, and their mean
-        saturates at ~60 px at any window (``vtloc bench poe --paper-pairs``)."""
+        The paper's table falls like 1/window (284 → 19 px from 1 to 10 cm), as a POE taken across the
+        window would. Per-pair POEs at a few mm of travel are pushed off the image by the play, and their
+        correction has no such gain (20 sim trials: median 12.6 mm across 10 cm spans; 33 mm per pair, in
+        3 trials). ``vtloc bench poe --paper-pairs`` measures both readings."""
         if self.paper_span_m is None:
             return list(pairwise(range(len(frames))))
         start = frames[0][1][:3, 3]
