@@ -37,8 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--paper-span-cm", type=float, default=10.0,
                         help="poe/paper: Algorithm 1 across each this much travel in a window (the paper's 10 cm "
                              "window); 0: on every consecutive pair, averaged")
-    parser.add_argument("--improved-stride", type=int, default=3,
-                        help="poe/improved: register every n-th frame of a window (3: about one per cm)")
+    parser.add_argument("--improved-stride", type=int, default=1,
+                        help="poe/improved: register every n-th frame of a window (1: every frame; 3: about one per cm)")
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--world", choices=("sim", "planar"), default="sim",
                         help="sim: the full synthetic world; planar: the exact textured-plane stand-in")
@@ -81,7 +81,7 @@ def make_world(world_kind: str, scenario, rig, obj, seed: int):
 
 
 def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int, paper_span_m: float | None = 0.10,
-              improved_stride: int = 3) -> dict:
+              improved_stride: int = 1) -> dict:
     from vtloc.fusion.servo import OracleTarget, POECorrector, run_servo, world_target
 
     world = make_world(world_kind, scenario, rig, obj, seed)

@@ -156,14 +156,16 @@ class POECorrector:
 
     def __init__(self, rig: RigConfig, method: Method, observer: TargetObserver, *,
                  paper_config: PaperPOEConfig | None = None, improved_config: ImprovedPOEConfig | None = None,
-                 table_z_m: float = 0.0, improved_stride: int = 3, paper_span_m: float | None = PAPER_SPAN_M):
+                 table_z_m: float = 0.0, improved_stride: int = 1, paper_span_m: float | None = PAPER_SPAN_M):
         if method not in ("paper", "improved"):
             raise InputError(f"servo method must be 'paper' or 'improved', got {method!r}")
         self.rig, self.method, self.observer = rig, method, observer
         self.paper_config = paper_config or PaperPOEConfig()
         self.improved_config = improved_config or ImprovedPOEConfig()
         self.table_z_m = table_z_m
-        self.improved_stride = improved_stride      # register every n-th frame: 3 → a frame per cm
+        # register every n-th frame of a window: every frame (1) fits the line through 3× the centres of
+        # one per cm (3): 20 sim trials, median 2.26 → 1.70 mm, max 5.42 → 4.73 mm
+        self.improved_stride = improved_stride
         self.paper_span_m = paper_span_m            # None: every consecutive pair (see ``_paper_pairs``)
 
     def camera_correction(self, cam: CameraConfig, frames) -> tuple[CameraCorrection | None, dict]:

@@ -220,7 +220,10 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
             contact_obj = np.asarray(model.config.contact(contact_name).point_m if contact_name
                                      else model.config.contact_point_m, dtype=np.float64)
             target = (world.world_T_obj @ np.r_[contact_obj, 1.0])[:3]
-            goal = FusedGoal(pipeline, contact_obj, POECorrector(rig, "improved", OracleTarget(target)))
+            # The POE goal is only the fallback until vision is trusted: one registration per cm keeps it
+            # a third of the cost (the benchmarks of the fused session were measured so).
+            goal = FusedGoal(pipeline, contact_obj, POECorrector(rig, "improved", OracleTarget(target),
+                                                                 improved_stride=3))
             bar = _progress(progress, scen.waypoints)
             servo_info: dict = {"enabled": servo}
             if servo:
