@@ -112,9 +112,9 @@ def run_descent(args, seed, scenario, rig, methods, windows_cm):
     travel = [float(np.linalg.norm(T[:3, 3] - start)) for T in fk_cams]
     table_z = scenario.table.z_m
     paper_pairs = None
-    span = getattr(args, "paper_pairs", "consecutive") == "span"
+    span = args.paper_pairs == "span"
+    cfg = PaperPOEConfig(seed=seed)
     if "paper" in methods and not span:
-        cfg = PaperPOEConfig(seed=seed)
         paper_pairs = [estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
                                           camera_id=cam.name, config=cfg)
                        for (f0, _, _), (f1, _, _) in pairwise(frames)]
@@ -126,7 +126,7 @@ def run_descent(args, seed, scenario, rig, methods, windows_cm):
                 if span:
                     (f0, _, _), (f1, _, _) = frames[a], frames[b]
                     h = estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
-                                           camera_id=cam.name, config=PaperPOEConfig(seed=seed))
+                                           camera_id=cam.name, config=cfg)
                 else:
                     h = average_headings(paper_pairs[a:b], "paper")
                 results[(w_cm, "paper")].append((h.poe_px if h.valid else None, truth))

@@ -34,11 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimator", choices=ESTIMATORS, default="poe", help="what corrects the goal")
     parser.add_argument("--method", choices=("paper", "improved", "both"), default="both",
                         help="POE form (default: both, measured in the same run)")
-    parser.add_argument("--paper-span-cm", type=float, default=10.0,
-                        help="poe/paper: Algorithm 1 across each this much travel in a window (the paper's 10 cm "
-                             "window); 0: on every consecutive pair, averaged")
-    parser.add_argument("--improved-stride", type=int, default=1,
-                        help="poe/improved: register every n-th frame of a window (1: every frame; 3: about one per cm)")
+    parser.add_argument("--paper-span-cm", type=float, default=None,
+                        help="poe/paper: Algorithm 1 across each this much travel in a window (default: the paper's "
+                             "10 cm window); 0: on every consecutive pair, averaged")
+    parser.add_argument("--improved-stride", type=int, default=None,
+                        help="poe/improved: register every n-th frame of a window (default 1, every frame; 3: "
+                             "about one per cm)")
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--world", choices=("sim", "planar"), default="sim",
                         help="sim: the full synthetic world; planar: the exact textured-plane stand-in")
@@ -80,15 +81,15 @@ def make_world(world_kind: str, scenario, rig, obj, seed: int):
     return SimWorld(scenario, rig, obj or scenario.object, seed=seed)
 
 
-def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int, paper_span_m: float | None = 0.10,
-              improved_stride: int = 1) -> dict:
+def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int, **corrector_options) -> dict:
+    """One seeded approach; ``corrector_options`` go to ``POECorrector`` (its defaults otherwise)."""
     from vtloc.fusion.servo import OracleTarget, POECorrector, run_servo, world_target
 
     world = make_world(world_kind, scenario, rig, obj, seed)
     try:
         initial_error = np.asarray(world.initial_goal) - world_target(world)
         corrector = POECorrector(rig, method, OracleTarget(world_target(world)), table_z_m=scenario.table.z_m,
-                                 paper_span_m=paper_span_m, improved_stride=improved_stride)
+                                 **corrector_options)
         result = run_servo(world, corrector)
         fk = world.motion.current_fk[:3, 3].copy() if hasattr(world, "motion") else None
     finally:
@@ -127,16 +128,23 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario.with_overrides(play=dataclasses.replace(scenario.play, play_deg=args.play_deg))
     if args.estimator == "fused":
         return run_fused(args, scenario)
+    from vtloc.fusion.servo import IMPROVED_STRIDE, PAPER_SPAN_M
+
     rig = load_rig()
     methods = ("paper", "improved") if args.method == "both" else (args.method,)
+    options = {}
+    if args.paper_span_cm is not None:
+        options["paper_span_m"] = args.paper_span_cm / 100.0 if args.paper_span_cm > 0 else None
+    if args.improved_stride is not None:
+        options["improved_stride"] = args.improved_stride
+    span_m = options.get("paper_span_m", PAPER_SPAN_M)
     out = {"bench": "servo", "estimator": args.estimator, "world": args.world, "scenario": scenario.name,
-           "play_deg": scenario.play.play_deg, "paper_span_cm": args.paper_span_cm,
-           "improved_stride": args.improved_stride, "methods": {}}
+           "play_deg": scenario.play.play_deg,
+           "paper_span_cm": None if span_m is None else span_m * 100.0,
+           "improved_stride": options.get("improved_stride", IMPROVED_STRIDE), "methods": {}}
     rows = []
     for method in methods:
-        span_m = args.paper_span_cm / 100.0 if args.paper_span_cm > 0 else None
-        trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i, span_m,
-                            args.improved_stride)
+        trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i, **options)
                   for i in tqdm(range(args.trials), desc=f"servo {method}", file=sys.stderr)]
         summary = summarize(trials)
         out["methods"][method] = summary

@@ -277,8 +277,6 @@ class Pipeline:
         return float(-world_T_cam[2, 3] / axis[2])
 
     def _edge_pose(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> bool:
-        from vtloc.frontends.edges_improved import solve
-
         range_m = self._expected_range_m(world_T_cam)
         if not cam.color_min_range_m <= range_m <= self.settings.edge_max_range_m:
             return False
@@ -291,31 +289,29 @@ class Pipeline:
         self.timings_ms["edge_images"].append(1e3 * (time.perf_counter() - t0))
         if not edges.valid:
             return False
-        result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,
-                       default_depth_m=range_m, up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg),
-                       stamp_ns=frame.stamp_ns, camera_id=cam.name)
-        self.timings_ms["edges"].append(result.solve_ms)
-        self.cam_poses.append(result.pose)
+        solve_from = self._solve_from(edges, cam, depth, up_cam, range_m, frame)
+        pose = solve_from(prior)
+        self.cam_poses.append(pose)
         was_trusted = self.screen.trusted
         latest = self.latest("fused") if world_T_obj is not None else None
-        admitted = self.screen.screen(result.pose, world_T_cam, range_m, self.object_estimate(),
-                                      None if latest is None else latest.cov)
+        admitted = self.screen.screen(pose, world_T_cam, range_m, world_T_obj, None if latest is None else latest.cov)
         if admitted and not was_trusted:
-            admitted = self._resolve_flip(admitted, edges, cam, depth, up_cam, range_m, frame, world_T_cam)
+            admitted = self._resolve_flip(admitted, solve_from, world_T_cam)
         elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:
-            if self._turn_vote(admitted[-1], edges, cam, depth, up_cam, range_m, frame):
-                return result.pose.converged
+            if self._turn_vote(admitted[-1], solve_from, frame, cam, range_m):
+                return pose.converged
         admitted = [dataclasses.replace(p, cov=self.settings.edge_cov_inflation * p.cov) for p in admitted]
-        for pose in admitted:
-            self._inputs.append(("cam", pose))
+        for p in admitted:
+            self._inputs.append(("cam", p))
             for e in self.estimators.values():
-                e.add_cam_pose(pose)
+                e.add_cam_pose(p)
         if admitted:
             self._dirty = True
-        return result.pose.converged
+        return pose.converged
 
     def _solve_from(self, edges, cam, depth, up_cam, range_m, frame):
-        """An edge solve on this frame's edges from a given prior ``cam_T_obj``."""
+        """The edge solve on this frame's edges, as a function of the prior ``cam_T_obj`` (None: the coarse
+        step): the frame's own solve and its turned retries share it."""
         from vtloc.frontends.edges_improved import solve
 
         def solve_from(prior):
@@ -326,31 +322,30 @@ class Pipeline:
             return result.pose
         return solve_from
 
-    def _resolve_flip(self, admitted, edges, cam, depth, up_cam, range_m, frame, world_T_cam):
-        """At first trust, also solve from the agreed pose turned (``edge_turns``); a turn that fits the
-        same image clearly better replaces it."""
+    def _resolve_flip(self, admitted, solve_from, world_T_cam):
+        """At first trust, also solve from the agreed pose turned by π (``edge_turns``); if that fits the
+        same image clearly better, it replaces the agreed pose."""
         latest = admitted[-1]
-        best, record = self.turns.best_turned(latest, self._solve_from(edges, cam, depth, up_cam, range_m, frame))
+        turned, record = self.turns.best_turned(latest, solve_from)
         self.screen.flip_check = record
-        if best is None:
+        if turned is None:
             return admitted
-        log.info("edge pose turned by %.0f deg at first trust: cost %.3f < %.3f", best.turn_deg, best.pose.cost,
-                 latest.cost)
-        self.screen.reference = world_T_cam @ best.pose.cam_T_obj
-        return [best.pose]
+        log.info("edge pose turned by pi at first trust: cost %.3f < %.3f", turned.cost, latest.cost)
+        self.screen.reference = world_T_cam @ turned.cam_T_obj
+        return [turned]
 
-    def _turn_vote(self, pose, edges, cam, depth, up_cam, range_m, frame) -> bool:
-        """Closer in, the outline's details show: if one turn keeps fitting clearly better, the estimate
-        started on the wrong turn. Re-seed every estimator (turning every camera pose they got) and return
+    def _turn_vote(self, pose, solve_from, frame, cam, range_m) -> bool:
+        """Closer in, the outline's details show: if the turned pose keeps fitting better, the estimate
+        started on the wrong half turn. Re-seed every estimator (turning every camera pose they got) and return
         True; the current solve is then already in, turned."""
-        best = self.turns.vote(pose, self._solve_from(edges, cam, depth, up_cam, range_m, frame),
-                               stamp_ns=int(frame.stamp_ns), camera=cam.name, range_m=float(range_m))
-        if best is None:
+        turned = self.turns.vote(pose, solve_from, stamp_ns=int(frame.stamp_ns), camera=cam.name,
+                                 range_m=float(range_m))
+        if turned is None:
             return False
-        self._reseed(best.pose, best.obj_T_turned)
+        self._reseed(turned)
         return True
 
-    def _reseed(self, current, obj_T_turned: np.ndarray) -> None:
+    def _reseed(self, current) -> None:
         self.reseeded = True
         self.estimators = self._new_estimators()
         inputs, self._inputs = self._inputs, []
@@ -364,7 +359,7 @@ class Pipeline:
                 for e in self.estimators.values():
                     e.add_heading(item)
             elif kind == "cam":
-                turned = turn_cam_pose(item, obj_T_turned)
+                turned = turn_cam_pose(item, self.turns.flip)
                 self._inputs.append((kind, turned))
                 for e in self.estimators.values():
                     e.add_cam_pose(turned)

@@ -49,6 +49,9 @@ log = logging.getLogger(__name__)
 
 Method = Literal["paper", "improved"]
 PAPER_SPAN_M = 0.10      # the paper chose 10 cm windows (DESIGN §5.1)
+# The improved POE registers every frame of a window: its line through the camera centres then has 3×
+# the points of one frame per cm (stride 3). 20 sim trials: median 2.26 → 1.70 mm, max 5.42 → 4.73 mm.
+IMPROVED_STRIDE = 1
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 
 
@@ -156,16 +159,14 @@ class POECorrector:
 
     def __init__(self, rig: RigConfig, method: Method, observer: TargetObserver, *,
                  paper_config: PaperPOEConfig | None = None, improved_config: ImprovedPOEConfig | None = None,
-                 table_z_m: float = 0.0, improved_stride: int = 1, paper_span_m: float | None = PAPER_SPAN_M):
+                 table_z_m: float = 0.0, improved_stride: int = IMPROVED_STRIDE, paper_span_m: float | None = PAPER_SPAN_M):
         if method not in ("paper", "improved"):
             raise InputError(f"servo method must be 'paper' or 'improved', got {method!r}")
         self.rig, self.method, self.observer = rig, method, observer
         self.paper_config = paper_config or PaperPOEConfig()
         self.improved_config = improved_config or ImprovedPOEConfig()
         self.table_z_m = table_z_m
-        # register every n-th frame of a window: every frame (1) fits the line through 3× the centres of
-        # one per cm (3): 20 sim trials, median 2.26 → 1.70 mm, max 5.42 → 4.73 mm
-        self.improved_stride = improved_stride
+        self.improved_stride = improved_stride      # register every n-th frame of a window
         self.paper_span_m = paper_span_m            # None: every consecutive pair (see ``_paper_pairs``)
 
     def camera_correction(self, cam: CameraConfig, frames) -> tuple[CameraCorrection | None, dict]:

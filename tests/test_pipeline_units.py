@@ -114,11 +114,11 @@ def test_turn_evidence_adds_up_over_checks_and_is_clipped():
     check = TurnCheck(mesh, 0.9, 2)
     # one view where the pose's own solve went bad: clipped, it cannot decide alone
     assert check.vote(_cam_pose(T, cost=10.0), solver(5.0)) is None
-    assert check.checks[-1]["evidence"]["+180"] == pytest.approx(-0.05)
+    assert check.checks[-1]["evidence"] == pytest.approx(-0.05)
     check = TurnCheck(mesh, 0.9, 2)
     taken = [check.vote(_cam_pose(T, cost=5.0), solver(5.0 * 0.975)) for _ in range(5)]
     assert taken[:4] == [None] * 4 and taken[4] is not None        # 2.5 % better, five views in a row
-    assert taken[4].turn_deg == 180.0 and np.allclose(taken[4].pose.cam_T_obj, T @ vertical_flip(mesh.centroid))
+    assert np.allclose(taken[4].cam_T_obj, T @ vertical_flip(mesh.centroid))
     check = TurnCheck(mesh, 0.9, 2)
     mixed = [check.vote(_cam_pose(T, cost=5.0), solver(5.0 * f)) for f in (0.975, 1.03, 0.975, 1.03, 0.975, 1.03)]
     assert all(m is None for m in mixed)                            # no consistent preference: no turn

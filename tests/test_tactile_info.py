@@ -59,28 +59,24 @@ def test_systematic_translation_is_anisotropic_in_the_gel_frame():
     np.testing.assert_allclose(R @ C_v @ R.T, np.diag([0.3, 0.3, 0.6]) ** 2 * 1e-6, atol=1e-15)
 
 
-def _weak_and_null(lever_mm: float = 2.0):
-    """Scaled H with four strong directions, one weak (std 2 scaled units, too weak to claim) and one null."""
-    Q, _ = np.linalg.qr(np.random.default_rng(7).standard_normal((6, 6)))
-    lam = np.array([0.0, 0.25, 1e6, 1e7, 1e8, 1e9])
-    return observability(Q @ np.diag(lam) @ Q.T, tangent_scale(lever_mm)), Q
+def _spectrum(lam, seed: int) -> np.ndarray:
+    """A scaled normal matrix with eigenvalues ``lam`` along random orthonormal directions."""
+    Q, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((6, 6)))
+    return Q @ np.diag(lam) @ Q.T
 
 
-def test_weak_directions_resolve_as_numerically_present_not_null():
-    obs, _ = _weak_and_null()
-    # 0.25 is 2.5e-10 of the strongest: below the relative tolerance, so not present...
+def test_relative_tolerance_drops_only_numerical_noise():
+    # 0.25 is 2.5e-10 of the strongest eigenvalue: numerical noise, not present...
+    obs = observability(_spectrum([0.0, 0.25, 1e6, 1e7, 1e8, 1e9], 7), tangent_scale(2.0))
     assert obs.rank == 4 and obs.present.sum() == 4
     # ...while a direction at 1e-6 of the strongest, with a std far under the caps, is claimed.
-    Q, _ = np.linalg.qr(np.random.default_rng(8).standard_normal((6, 6)))
-    strong = observability(Q @ np.diag([1e3, 1e6, 1e7, 1e8, 1e9, 1e9]) @ Q.T, tangent_scale(2.0))
+    strong = observability(_spectrum([1e3, 1e6, 1e7, 1e8, 1e9, 1e9], 8), tangent_scale(2.0))
     assert strong.rank == 6
 
 
 def test_unclaimed_reset_bounds_a_weak_direction_by_its_std():
-    Q, _ = np.linalg.qr(np.random.default_rng(9).standard_normal((6, 6)))
-    lam = np.array([0.0, 0.25, 1e6, 1e7, 1e8, 1e9])
-    H = Q @ np.diag(lam) @ Q.T
-    obs = observability(H, tangent_scale(2.0), rel_tol=1e-12)   # the 0.25 direction present, not claimed
+    # the 0.25 direction present (looser tolerance) but too weak to claim
+    obs = observability(_spectrum([0.0, 0.25, 1e6, 1e7, 1e8, 1e9], 9), tangent_scale(2.0), rel_tol=1e-12)
     assert obs.rank == 4 and obs.present.sum() == 5
     S = obs.scale
     null, weak = obs.eigvecs[:, 0], obs.eigvecs[:, 1]
