@@ -15,8 +15,9 @@ One run measures, each on the same seeded inputs for both methods:
 The machine may be shared, so every figure is given as wall clock and as this process's CPU time
 (``time.process_time``) side by side; the ratios are improved over paper (below 1: improved is faster).
 The modules replay imports lazily are imported before its clock starts (``import_s``, a one-time cost of
-the CLI). Simulating the default log (the ``paper`` scenario, 10.8 s) takes minutes on a 2-core machine:
-``vtloc sim --out LOG`` once, then ``--log LOG`` reuses it. ``--modes fused`` times replay without the
+the CLI). Simulating the default log (the ``paper`` scenario, 10.8 s, replanned toward the truth at waypoint 80
+so that the touch lands on the object) takes minutes on a 2-core machine: ``vtloc sim --oracle-replan-at 80
+--out LOG`` once, then ``--log LOG`` reuses it. ``--modes fused`` times replay without the
 vision and sequential estimators (and without the paper's tactile aligner).
 """
 
@@ -170,11 +171,15 @@ def bench_isam(sizes, seed: int) -> dict:
 
 # ----------------------------------------------------------------------------------------------- replay
 def write_sim_log(path: Path, object_name: str, scenario: str, seed: int, start_height_m=None, waypoints=None):
+    from vtloc.sim.scenario import load_scenario
+
     from .session_sim import record_sim_run
 
     overrides = {k: v for k, v in (("start_height_m", start_height_m), ("waypoints", waypoints)) if v is not None}
+    # replanned toward the truth at the paper's last correction, so that the replay aligns a real touch
+    n = waypoints or load_scenario(scenario).waypoints
     return record_sim_run(path, object_name=object_name, scenario=scenario, seed=seed,
-                          scenario_overrides=overrides or None, progress=True)
+                          scenario_overrides=overrides or None, progress=True, oracle_replan_at=int(0.8 * n))
 
 
 # what replay imports lazily; imported before the clock starts (a one-time cost, reported as import_s)

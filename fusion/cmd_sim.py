@@ -20,6 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", default="ur5e_collocated", help="rig name (configs/rig) or YAML path")
     parser.add_argument("--placement", type=int, default=0,
                         help="index into the scenario's placements (0 = its main placement)")
+    parser.add_argument("--oracle-replan-at", type=int, default=None, metavar="K",
+                        help="replan at waypoint K toward the true contact point (a perfect servo, from ground "
+                             "truth), so that the touch lands on the object; default: open loop, where a goal off "
+                             "by centimetres touches the table")
     parser.add_argument("--raw", action="store_true", help="store colour losslessly (RawImage) instead of JPEG")
     parser.add_argument("--json", metavar="PATH", help="also write the run summary as JSON (- = stdout)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -33,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
 
     summary = record_sim_run(args.out, object_name=args.object, scenario=args.scenario, seed=args.seed,
                              rig=args.rig, placement_index=args.placement,
-                             color_encoding="raw" if args.raw else "jpeg", progress=not args.no_progress)
+                             color_encoding="raw" if args.raw else "jpeg", progress=not args.no_progress,
+                             oracle_replan_at=args.oracle_replan_at)
     counts = ", ".join(f"{n} {k}" for k, n in sorted(summary.counts.items()))
     if args.json != "-":
         print(f"wrote {summary.path}: {summary.object} / {summary.scenario} / seed {summary.seed}, "

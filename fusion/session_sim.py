@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vtloc.frontends.errors import ConfigError
 from vtloc.frontends.records import Record
 
 log = logging.getLogger(__name__)
@@ -57,6 +58,8 @@ def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: s
     scen = load_scenario(scenario)
     if scenario_overrides:
         scen = scen.with_overrides(**scenario_overrides)
+    if oracle_replan_at is not None and not 1 <= oracle_replan_at <= scen.waypoints:
+        raise ConfigError(f"oracle_replan_at: {oracle_replan_at} is not a waypoint of the approach (1..{scen.waypoints})")
     rig_cfg = load_rig(rig)
     with SimWorld(scen, rig_cfg, object_name, seed=seed, placement_index=placement_index) as world:
         model = world.object

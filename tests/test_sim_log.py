@@ -14,6 +14,7 @@ import yaml
 from mcap.records import DataEnd, Metadata
 from mcap.stream_reader import StreamReader
 
+from vtloc.frontends.errors import ConfigError
 from vtloc.frontends.records import CameraFrame, GelSightFrame, GelSightTruth, GroundTruth, RobotState
 from vtloc.frontends.rig import load_rig
 from vtloc.frontends.typed_config import to_dict
@@ -122,3 +123,30 @@ def test_log_is_complete(two_runs):
     # Kinematics reports FK only: the robot's final z is the planned press, the truth's differs by play.
     z_fk = states[-1].world_T_hand[2, 3]
     assert abs(truths[-1].world_T_hand[2, 3] - z_fk) < 2e-3
+
+
+def _touch_xy_error_mm(path: str, summary) -> float:
+    """How far (xy, mm) the GelSight's true pose at the last contact lies from the planned contact point."""
+    reader = LogReader(path)
+    last = [r for r in reader.records() if isinstance(r, GroundTruth) and r.in_contact][-1]
+    gel_xy = (last.world_T_hand @ reader.rig.gelsight.hand_T_gel.matrix())[:2, 3]
+    return 1e3 * float(np.linalg.norm(gel_xy - np.asarray(summary.contact_point_world_m)[:2]))
+
+
+def test_oracle_replan_lands_the_touch_on_the_contact_point(tmp_path, two_runs):
+    (open_path, open_summary), _ = two_runs
+    out = tmp_path / "oracle.mcap"
+    summary = record_sim_run(out, object_name="box_cutter", scenario="paper", seed=4,
+                             rig=small_rig_path(tmp_path), scenario_overrides=SHORT, oracle_replan_at=50)
+    goal_mm = 1e3 * float(np.linalg.norm(open_summary.goal_error_xy_m))
+    assert goal_mm > 10, "seed 4 must plan a goal that misses, or this test proves nothing"
+    # open loop, the touch lands where the planned goal was; replanned, within the play's reach (< 3 mm)
+    assert _touch_xy_error_mm(open_path, open_summary) > 0.5 * goal_mm
+    assert _touch_xy_error_mm(str(out), summary) < 3.0
+
+
+def test_oracle_replan_outside_the_approach_is_rejected_before_writing(tmp_path):
+    out = tmp_path / "never.mcap"
+    with pytest.raises(ConfigError, match="oracle_replan_at: 101"):
+        record_sim_run(out, scenario_overrides=SHORT, oracle_replan_at=101)
+    assert not out.exists()
