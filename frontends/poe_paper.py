@@ -36,7 +36,11 @@ class PaperPOEConfig:
     tile_px: int = 96
     stride_px: int = 48                  # tiles overlap by half
     angle_bins: int = 8
-    min_uniformity: float = 0.9          # normalized entropy a tile's θ histogram needs to be kept
+    # Normalized entropy a tile's θ histogram needs to be kept (the paper gives no number). On the half-tile
+    # grid the POE can sit a quarter tile off every tile's centre, which caps the best tile near 0.85; at 0.9
+    # no tile passed in many pairs, the random tile stood in and its minimum landed anywhere (10 cm spans:
+    # std 31 -> 67 px in y over two descents).
+    min_uniformity: float = 0.8
     k_best: int = 5
     min_flow_px: float = 0.02            # flow below this is not counted as tracked motion
     min_texture_std: float = 2.0

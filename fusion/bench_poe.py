@@ -4,7 +4,10 @@ Seeded open-loop descents of the ``paper`` scenario (1 m approach, wrist play, s
 frames from the start down to ``--to-waypoint`` (75: the hand 25 cm above the goal) are cut into
 non-overlapping windows of 1, 5, 7.5, 10, 15 and 20 cm of travel. Per window:
 
-- paper: Algorithm 1 on every consecutive pair, averaged over the window (the paper's protocol);
+- paper: Algorithm 1 on the pair of frames that spans the window (``--paper-pairs span``, the default), or
+  on every consecutive pair, averaged over the window (``consecutive``). Consecutive pairs are 3 mm apart,
+  where the play's rotation pushes most POEs off the image and their mean stops shrinking with the window;
+  across the window, the rotation's pull on the POE falls as 1/baseline, which is the paper's trend;
 - improved: the line through the chained, derotated camera centres (``poe_windows.improved_window``).
 
 Figures per window length and method:
@@ -43,9 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to-waypoint", type=int, default=75, help="last waypoint of the descent (default 75)")
     parser.add_argument("--play-deg", type=float, default=None, help="override the scenario's play_deg")
     parser.add_argument("--methods", default="paper,improved", help="comma list of paper,improved")
-    parser.add_argument("--paper-pairs", choices=("consecutive", "span"), default="consecutive",
-                        help="paper: Algorithm 1 on every consecutive pair, averaged over the window, or once on "
-                             "the pair that spans the window (its first and last frames)")
+    parser.add_argument("--paper-pairs", choices=("consecutive", "span"), default="span",
+                        help="paper: Algorithm 1 once on the pair that spans the window (its first and last "
+                             "frames; the default, as the paper's servo reads its window), or on every "
+                             "consecutive pair, averaged over the window")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 

@@ -62,7 +62,8 @@ def test_end_to_end_approach_corrects_touches_and_replays_to_the_same_pose(tmp_p
     """The acceptance run: approach with corrections, a touch, the fused error against the simulator's
     truth, and a batch replay of the log that lands on the live estimate (0.5 mm, 0.3 deg)."""
     out, run_json, replay_json = tmp_path / "run.mcap", tmp_path / "run.json", tmp_path / "replay.json"
-    # the paper scenario's wrist play (0.3 deg), which is also the estimator's default
+    # the design study's wrist play (0.3 deg, a little above the paper scenario's calibrated 0.25), which is
+    # also the estimator's default for a real robot
     with ControllerSim("127.0.0.2", start_pose6=_start_pose(E2E_APPROACH_M), play_deg=0.3, seed=2) as sim:
         r = subprocess.run(_run_args(sim.address, out, "--json", str(run_json), approach_m=E2E_APPROACH_M,
                                      waypoints=E2E_WAYPOINTS), capture_output=True, text=True, timeout=900)

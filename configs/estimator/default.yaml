@@ -5,7 +5,7 @@ stamp_tolerance_ns: 500000        # 0.5 ms: a measurement this close to a keyfra
 robot_state_buffer: 512
 max_state_gap_ns: 50000000        # FK is not interpolated across a wider gap (dropped robot states)
 max_extrapolation_ns: 20000000    # FK extrapolated at most 20 ms past the newest robot state
-play_deg: 0.3                     # wrist play per axis; match the scenario's play.play_deg
+play_deg: 0.3                     # wrist play per axis (sim sessions take their scenario's play.play_deg)
 play_pivot_hand_m: [0.0, 0.0, -0.17]  # the wrist centre, 17 cm behind the TCP (scenario play.lever_m)
 fk_translation_sigma_m: 0.0001
 odometry: true                    # FK-delta between factors; with per-frame play they overlap the priors,

@@ -15,16 +15,17 @@ hand_speed_mps: 0.1        # 30 Hz cameras: a frame every 3.3 mm of travel
 robot_rate_hz: 125.0
 goal_error: { fixed_m: [0.0, 0.0], random_max_m: 0.10 }
 play:
-  # Calibrated against the paper's POE table (DESIGN §4, §5.1) with `vtloc bench poe --trials 2 --methods
-  # paper` (sim world, box_cutter, rgbd camera, waypoints 0-75). Paper's-method spread std [x, y] px:
+  # Calibrated against the paper's POE table (DESIGN §4, §5.1) with `vtloc bench poe --full --methods paper`
+  # (sim world, box_cutter, rgbd camera, waypoints 0-75, 8 descents; Algorithm 1 on the pair of frames that
+  # spans each window). Paper's-method spread std [x, y] px:
   #   window       1 cm        5 cm       7.5 cm     10 cm      15 cm      20 cm
   #   paper     (284, 98)  (146, 60)  (62, 55)   (19, 27)   (21, 20)   (17, 15)
-  #   0.30 deg  (188, 145) (94, 76)   (70, 54)   (77, 56)   (55, 41)   (65, 42)
-  #   0.15 deg  (137, 128) (77, 54)   (54, 40)   (61, 41)   (48, 31)   (59, 23)  (before the random-tile fix)
-  # The 1 cm row is within 2x; the 10 cm row is NOT within 1.5x at either value and barely moves with
-  # play: beyond ~5 cm the paper's estimator is limited by its tile/paraboloid step here, not by play.
-  # 0.3 deg (the design study's value) is kept, as it keeps the 1 cm row in range.
-  play_deg: 0.3
+  #   0.30 deg  (188, 159) (58, 59)   (41, 41)   (31, 28)   (26, 21)   (72, 51)
+  #   0.25 deg  (168, 149) (47, 48)   (34, 34)   (26, 23)   (21, 18)   (55, 17)
+  # 0.25 deg puts the 10 cm row within 1.5x of the paper's (x 1.35x, y 0.86x) and the 1 cm row within 2x
+  # (0.59x, 1.52x); at 0.30 deg the 10 cm x std is 1.62x. The 20 cm row suffers from flow across a 1.3-1.8x
+  # scale change late in the descent (DESIGN §5.1: flow breaks beyond about 1.2x).
+  play_deg: 0.25
   lever_m: 0.17            # wrist centre to TCP
   drift_deg: 0.0
   drift_length_m: 0.2
