@@ -45,7 +45,10 @@ def _plan(args) -> list[tuple[str, int, int]]:
     objects = args.objects or (list_objects() if args.full else ["box_cutter"])
     placements = args.placements or (3 if args.full else 1)
     repeats = args.repeats or (3 if args.full else 1)
-    return [(o, p, args.seed + r) for o in objects for p in range(placements) for r in range(repeats)]
+    # every trial its own seed, so that each draws its own play, noise and goal error: with one seed per
+    # repeat, all objects shared the same plays and the play floor was a handful of draws
+    plan = [(o, p) for o in objects for p in range(placements) for _ in range(repeats)]
+    return [(o, p, args.seed + i) for i, (o, p) in enumerate(plan)]
 
 
 def _mode_figures(trials: list[dict], mode: str) -> dict:
