@@ -23,6 +23,8 @@ from vtloc.frontends.records import RobotState
 
 from .sync import StateBuffer
 
+OBJ_KEY = gtsam.symbol("o", 0)     # the static object pose, world_T_obj
+
 
 def hand_key(index: int) -> int:
     return gtsam.symbol("x", index)
