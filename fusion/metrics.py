@@ -121,14 +121,20 @@ class TruthTracker:
 
     def fk_near(self, stamp_ns: int, max_gap_ns: int = 20_000_000) -> np.ndarray | None:
         """FK at ``stamp_ns``, between the robot states around it (truth comes at camera and GelSight ticks,
-        FK at robot ones): translation interpolated, rotation of the nearer state (it barely turns in 8 ms)."""
+        FK at robot ones): translation interpolated, rotation of the nearer state (it barely turns in 8 ms);
+        within ``max_gap_ns`` before the first or after the last state, that state."""
         if not self.fk:
             return None
         stamps = np.array(sorted(self.fk))
         j = int(np.searchsorted(stamps, stamp_ns))
         if j < len(stamps) and stamps[j] == stamp_ns:
             return self.fk[int(stamps[j])]
-        if j == 0 or j == len(stamps) or stamps[j] - stamps[j - 1] > max_gap_ns:
+        if j == 0 or j == len(stamps):
+            # past either end (the settled press's truth comes 4 ms after the last robot state in the
+            # fused session): the nearest state, when it is close enough that the hand cannot have moved much
+            end = int(stamps[0] if j == 0 else stamps[-1])
+            return self.fk[end].copy() if abs(stamp_ns - end) <= max_gap_ns else None
+        if stamps[j] - stamps[j - 1] > max_gap_ns:
             return None
         a, b = self.fk[int(stamps[j - 1])], self.fk[int(stamps[j])]
         w = (stamp_ns - stamps[j - 1]) / (stamps[j] - stamps[j - 1])

@@ -10,7 +10,13 @@ from vtloc.frontends.records import RobotState
 from vtloc.frontends.rig import load_rig
 from vtloc.fusion.edge_screen import EdgeScreen, despeckle_depth, pose_gap, turn_cam_pose
 from vtloc.fusion.edge_turns import vertical_flip
-from vtloc.fusion.metrics import contact_frame_error, play_floor, pose_error, symmetric_rotation_error_deg
+from vtloc.fusion.metrics import (
+    TruthTracker,
+    contact_frame_error,
+    play_floor,
+    pose_error,
+    symmetric_rotation_error_deg,
+)
 from vtloc.fusion.stream_check import StreamCheck
 
 
@@ -152,6 +158,17 @@ def test_contact_frame_and_play_floor():
     assert pose_error(D @ obj, obj).trans_mm > 1.0
     floor = play_floor(hand_true, hand_true, hand_T_gel)
     assert floor.trans_mm == 0.0 and floor.rot_deg == 0.0
+
+
+def test_fk_near_interpolates_and_holds_the_end_states_within_the_gap():
+    truth = TruthTracker()
+    for ms, x in ((0, 0.0), (8, 0.008), (16, 0.016)):
+        truth(RobotState(10**9 + ms * 10**6, make_pose(t=(x, 0.0, 0.5))))
+    assert truth.fk_near(10**9 + 4 * 10**6)[0, 3] == pytest.approx(0.004)
+    # the settled press's truth comes a few ms after the last state: that state, not "no FK"
+    assert truth.fk_near(10**9 + 20 * 10**6)[0, 3] == pytest.approx(0.016)
+    assert truth.fk_near(10**9 - 5 * 10**6)[0, 3] == pytest.approx(0.0)
+    assert truth.fk_near(10**9 + 40 * 10**6) is None      # beyond the 20 ms gap
 
 
 def test_despeckle_removes_isolated_returns_and_keeps_holes():
