@@ -53,15 +53,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fused: override the scenario's hand speed (m/s; fewer frames to render)")
     parser.add_argument("--keyframe-travel", type=float, default=None,
                         help="fused: override the estimator's keyframe spacing (m)")
-    parser.add_argument("--replan-at", default="",
-                        help="fused: extra waypoints after the last window where the fused goal alone replans "
-                             "(comma-separated, e.g. 90; default none: the paper's schedule)")
+    parser.add_argument("--replan-at", type=parse_replans, default=None,
+                        help="fused: waypoints after the last window where the fused goal alone replans "
+                             "(comma-separated; default: vtloc's, 90 of 100; 'none': the paper's schedule)")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
 
 # The final error's two parts (medians): the FK goal's error, which the servo controls, and the wrist
 # play at the last frame, redrawn every camera frame, which nothing steers (σ ≈ lever · play per axis).
 SPLIT_HEADERS = ("goal median mm", "play median mm")
+
+
+def parse_replans(text: str | None) -> tuple[int, ...] | None:
+    """``--replan-at``: None (vtloc's schedule), () for 'none' (the paper's), else the listed waypoints."""
+    if text is None:
+        return None
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        return tuple(int(k) for k in text.split(",") if k.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"comma-separated waypoints or 'none', got {text!r}") from None
 
 
 def _split(summary: dict) -> list:
@@ -164,6 +176,7 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
 
     from vtloc.fusion.bench_servo_fused import run_fused_trial, summarize
     from vtloc.fusion.report_io import markdown_table, write_json
+    from vtloc.fusion.session_fused import FINAL_REPLAN_FRACTION
 
     if args.world != "sim":
         print("vtloc bench servo: --estimator fused needs --world sim", file=sys.stderr)
@@ -175,7 +188,7 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
     if args.hand_speed is not None:
         overrides["hand_speed_mps"] = args.hand_speed
     est_overrides = None if args.keyframe_travel is None else {"keyframe_travel_m": args.keyframe_travel}
-    replans = tuple(int(k) for k in args.replan_at.split(",") if k.strip())
+    replans = args.replan_at
     trials = []
     bar = tqdm(range(args.trials), desc="servo fused", file=sys.stderr)
     for i in bar:
@@ -186,7 +199,8 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
     summary = summarize(trials)
     hand_speed = args.hand_speed if args.hand_speed is not None else scenario.hand_speed_mps
     out = {"bench": "servo", "estimator": "fused", "world": "sim", "scenario": scenario.name,
-           "play_deg": scenario.play.play_deg, "hand_speed_mps": hand_speed, "modes": list(modes), "hook_replans": list(replans),
+           "play_deg": scenario.play.play_deg, "hand_speed_mps": hand_speed, "modes": list(modes),
+           "hook_replans": [round(FINAL_REPLAN_FRACTION * scenario.waypoints)] if replans is None else list(replans),
            "methods": {"fused": summary}}
     print(f"Servo final contact error (fused, sim world, scenario {scenario.name}, play {scenario.play.play_deg}°, "
           f"hand {hand_speed} m/s, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")

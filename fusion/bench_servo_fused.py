@@ -19,7 +19,7 @@ import numpy as np
 
 def run_fused_trial(scenario: str, seed: int, *, obj: str | None = None, modes=("fused",),
                     scenario_overrides: dict | None = None, estimator_overrides: dict | None = None,
-                    hook_replans: tuple[int, ...] = ()) -> dict:
+                    hook_replans: tuple[int, ...] | None = None) -> dict:
     """One seeded closed-loop fused approach; returns the trial's figures (mm) and the goal choices."""
     from vtloc.sim.scenario import load_scenario
 
@@ -27,7 +27,8 @@ def run_fused_trial(scenario: str, seed: int, *, obj: str | None = None, modes=(
 
     result = run_fused_session(obj or load_scenario(scenario).object, scenario, seed,
                                scenario_overrides=scenario_overrides, estimator_overrides=estimator_overrides,
-                               servo=True, touch=False, modes=tuple(modes), hook_replans=tuple(hook_replans))
+                               servo=True, touch=False, modes=tuple(modes),
+                               hook_replans=None if hook_replans is None else tuple(hook_replans))
     contact_obj = result.pipeline.obj.config.contact_point_m
     return trial_summary(result.servo, seed, result.wall_s, result.final.get("fused"), result.truth_world_T_obj,
                          contact_obj)

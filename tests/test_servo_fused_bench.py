@@ -65,7 +65,9 @@ def test_one_cheap_fused_trial():
     overrides = {**SHORT, "goal_error__fixed_m": GOAL_OFF_M}
     t = run_fused_trial("ideal", seed=0, scenario_overrides=overrides)
     assert t["initial_error_mm"] == pytest.approx([20.0, -15.0], abs=1e-6)
-    assert len(t["windows"]) == 2 and all(w["source"] in ("fused", "poe") for w in t["windows"])
+    # the two windows, then vtloc's final fused replan at 90 % of the approach
+    assert [w["waypoint"] for w in t["windows"]] == [4, 8, 9]
+    assert all(w["source"] in ("fused", "poe") for w in t["windows"])
     assert t["play_offset_mm"] == 0.0
     assert np.isfinite(t["final_error_mm"]) and t["final_error_mm"] < 12.5
     s = summarize([t])
@@ -98,6 +100,30 @@ def test_fused_bench_writes_the_poe_bench_json(monkeypatch, tmp_path):
     assert calls[0][3] == {"keyframe_travel_m": 0.01} and calls[0][4] == (90,)
     s = json.loads(out.read_text())["methods"]["fused"]
     assert s["trials"] == 3 and s["median_mm"] == pytest.approx(6.0) and s["max_mm"] == pytest.approx(7.0)
+
+
+def test_replan_at_defaults_to_vtlocs_final_replan_and_none_is_the_papers_schedule(monkeypatch, tmp_path):
+    import json
+
+    from vtloc.fusion import bench_servo_fused
+
+    assert bench_servo.parse_replans(None) is None
+    assert bench_servo.parse_replans("none") == () and bench_servo.parse_replans("85, 95") == (85, 95)
+    with pytest.raises(argparse.ArgumentTypeError, match="'x'"):
+        bench_servo.parse_replans("x")
+    seen = []
+
+    def fake_trial(scenario, seed, *, hook_replans=None, **_):
+        seen.append(hook_replans)
+        return trial_summary(_servo([0.5, 0.0, 0.0], [(0.05, 0.0), (0.0, 0.0)], (0.0, 0.0), np.zeros(2)), seed, 1.0)
+
+    monkeypatch.setattr(bench_servo_fused, "run_fused_trial", fake_trial)
+    p = argparse.ArgumentParser()
+    bench_servo.add_arguments(p)
+    for extra, passed, recorded in (([], None, [90]), (["--replan-at", "none"], (), [])):
+        out = tmp_path / "servo.json"
+        assert bench_servo.run(p.parse_args(["--estimator", "fused", "--trials", "1", "--json", str(out), *extra])) == 0
+        assert seen[-1] == passed and json.loads(out.read_text())["hook_replans"] == recorded
 
 
 class _LineWorld:
