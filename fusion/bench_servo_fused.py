@@ -45,6 +45,8 @@ def trial_summary(servo: dict, seed: int, wall_s: float, fused=None, truth_world
                  "goal_error_mm": _xy_mm(np.asarray(c["goal"]) - target)}
         if "poe_goal" in c:
             entry["poe_goal_error_mm"] = _xy_mm(np.asarray(c["poe_goal"]) - target)
+        if "refused_move_mm" in c:
+            entry["refused_move_mm"] = round(float(c["refused_move_mm"]), 3)
         if "sigma_xy_mm" in c:
             entry["sigma_xy_mm"] = [round(float(v), 3) for v in c["sigma_xy_mm"]]
         windows.append(entry)

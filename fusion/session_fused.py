@@ -159,6 +159,14 @@ class FusedGoal:
     def __call__(self, waypoint: int, poe_goal, cov_xy, window):
         poe_goal = np.asarray(poe_goal, dtype=np.float64)
         fused = self._fused()
+        if fused is not None and window is None:
+            # a late replan (no window: ``poe_goal`` is the current goal) refines; a jump is the estimate
+            # turning (a folding knife's goal moved 38 mm at 90 % and the touch missed), so the goal stays
+            move = float(np.linalg.norm(fused[0][:2] - poe_goal[:2]))
+            if move > LATE_REPLAN_MAX_MOVE_M:
+                self.choices.append({"waypoint": waypoint, "source": "kept", "goal": poe_goal.tolist(),
+                                     "refused_move_mm": 1e3 * move})
+                return poe_goal
         if fused is not None:
             point, cov = fused
             if cov_xy is None or np.trace(cov[:2, :2]) <= np.trace(cov_xy):
@@ -282,6 +290,7 @@ def _progress(enabled: bool, total: int):
 # contact: the object estimate keeps sharpening as the hand closes in. bench servo --estimator fused, 20
 # trials: median 1.105 -> 0.976 mm, max 2.88 -> 2.36 mm (goal median 0.86 -> 0.56 mm).
 FINAL_REPLAN_FRACTION = 0.9
+LATE_REPLAN_MAX_MOVE_M = 0.005   # such a replan moved the goal by at most 1.6 mm in those 20 trials
 DEMO_SCENARIO_OVERRIDES = {"hand_speed_mps": 0.25}
 DEMO_ESTIMATOR_OVERRIDES = {"keyframe_travel_m": DEMO_KEYFRAME_TRAVEL_M}
 DEMO_SETTINGS = PipelineSettings(paper_levels=(3, 4), paper_iterations=10)

@@ -126,6 +126,24 @@ def test_replan_at_defaults_to_vtlocs_final_replan_and_none_is_the_papers_schedu
         assert seen[-1] == passed and json.loads(out.read_text())["hook_replans"] == recorded
 
 
+def test_a_late_fused_replan_refines_but_never_follows_a_jump():
+    from types import SimpleNamespace
+
+    from vtloc.frontends.poses import make_pose
+    from vtloc.fusion.session_fused import LATE_REPLAN_MAX_MOVE_M, FusedGoal
+
+    est = SimpleNamespace(world_T_obj=make_pose(t=(0.5, 0.0, 0.0)), cov=np.eye(6) * 1e-8, constrained=True)
+    pipeline = SimpleNamespace(latest=lambda mode: est, screen=SimpleNamespace(trusted=True))
+    goal = FusedGoal(pipeline, contact_obj=(0.01, 0.0, 0.01), poe_corrector=None)
+    near = np.array([0.511, 0.0005, 0.02])          # 1.1 mm from the fused contact point (0.51, 0, ·)
+    np.testing.assert_allclose(goal(90, near, None, None)[:2], [0.51, 0.0], atol=1e-12)
+    far = np.array([0.51 + 2 * LATE_REPLAN_MAX_MOVE_M, 0.0, 0.02])
+    np.testing.assert_array_equal(goal(90, far, None, None), far)
+    assert goal.choices[-1]["source"] == "kept" and goal.choices[-1]["refused_move_mm"] == pytest.approx(10.0)
+    # a window's replan is not capped: the first fused goal may be far from the POE one
+    np.testing.assert_allclose(goal(80, far, np.eye(2), object())[:2], [0.51, 0.0], atol=1e-12)
+
+
 class _LineWorld:
     """A stand-in world: records the waypoints advanced to and the replans."""
 
