@@ -179,7 +179,7 @@ def write_sim_log(path: Path, object_name: str, scenario: str, seed: int, start_
     # replanned toward the truth at the paper's last correction, so that the replay aligns a real touch
     n = waypoints or load_scenario(scenario).waypoints
     return record_sim_run(path, object_name=object_name, scenario=scenario, seed=seed,
-                          scenario_overrides=overrides or None, progress=True, oracle_replan_at=int(0.8 * n))
+                          scenario_overrides=overrides or None, progress=True, oracle_replan_at=max(1, int(0.8 * n)))
 
 
 # what replay imports lazily; imported before the clock starts (a one-time cost, reported as import_s)
