@@ -50,7 +50,8 @@ log = logging.getLogger(__name__)
 Method = Literal["paper", "improved"]
 PAPER_SPAN_M = 0.10      # the paper chose 10 cm windows (DESIGN §5.1)
 # The improved POE registers every frame of a window: its line through the camera centres then has 3×
-# the points of one frame per cm (stride 3). 20 sim trials: median 2.26 → 1.70 mm, max 5.42 → 4.73 mm.
+# the points of one frame per cm (stride 3). 20 sim trials at 0.3° play: median 2.26 → 1.70 mm, max 5.42 →
+# 4.73 mm; at the calibrated 0.25°, 1.65 mm and 4.09 mm.
 IMPROVED_STRIDE = 1
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 
@@ -186,8 +187,9 @@ class POECorrector:
 
         The paper's table falls like 1/window (284 → 19 px from 1 to 10 cm), as a POE taken across the
         window would. Per-pair POEs at a few mm of travel are pushed off the image by the play, and their
-        correction has no such gain (20 sim trials: median 12.6 mm across 10 cm spans; 33 mm per pair, in
-        3 trials). ``vtloc bench poe --paper-pairs`` measures both readings."""
+        correction has no such gain (33 mm median per pair, in 3 trials at 0.3° play; across 10 cm spans,
+        20 trials at the calibrated 0.25°: 5.48 mm). ``vtloc bench poe --paper-pairs`` measures both
+        readings."""
         if self.paper_span_m is None:
             return list(pairwise(range(len(frames))))
         start = frames[0][1][:3, 3]
