@@ -176,7 +176,7 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
 
     from vtloc.fusion.bench_servo_fused import run_fused_trial, summarize
     from vtloc.fusion.report_io import markdown_table, write_json
-    from vtloc.fusion.session_fused import FINAL_REPLAN_FRACTION
+    from vtloc.fusion.session_fused import final_replans
 
     if args.world != "sim":
         print("vtloc bench servo: --estimator fused needs --world sim", file=sys.stderr)
@@ -200,7 +200,7 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
     hand_speed = args.hand_speed if args.hand_speed is not None else scenario.hand_speed_mps
     out = {"bench": "servo", "estimator": "fused", "world": "sim", "scenario": scenario.name,
            "play_deg": scenario.play.play_deg, "hand_speed_mps": hand_speed, "modes": list(modes),
-           "hook_replans": [round(FINAL_REPLAN_FRACTION * scenario.waypoints)] if replans is None else list(replans),
+           "hook_replans": list(final_replans(scenario.waypoints) if replans is None else replans),
            "methods": {"fused": summary}}
     print(f"Servo final contact error (fused, sim world, scenario {scenario.name}, play {scenario.play.play_deg}°, "
           f"hand {hand_speed} m/s, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")

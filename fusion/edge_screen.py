@@ -113,7 +113,8 @@ class EdgeScreen:
             return False
         if ref_cov is None or not np.all(np.isfinite(ref_cov)):
             return True
-        cov = 0.5 * (np.asarray(ref_cov, dtype=np.float64) + np.asarray(ref_cov, dtype=np.float64).T)
+        cov = np.asarray(ref_cov, dtype=np.float64)
+        cov = 0.5 * (cov + cov.T)
         R = ref[:3, :3]
         # translation gap in the estimate's own axes, measured against (3σ)² ⊕ the fixed gate²
         d = R.T @ (world_T_obj[:3, 3] - ref[:3, 3])

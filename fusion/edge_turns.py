@@ -48,7 +48,6 @@ class TurnCheck:
         self.cost_ratio, self.votes_needed = cost_ratio, max(1, int(votes))
         self.checks: list[dict] = []
         self.evidence = 0.0          # Σ log(turned cost / cost) over the closer-in checks
-        self._checks = 0
 
     def best_turned(self, pose: CamPose, solve_from: SolveFrom) -> tuple[CamPose | None, dict]:
         """The turned solve if it fits clearly better than ``pose`` (else None), and the costs."""
@@ -67,12 +66,11 @@ class TurnCheck:
         ok = turned is not None and _usable(turned)
         if ok:
             self.evidence += float(np.clip(np.log(turned.cost / pose.cost), -MAX_CHECK_EVIDENCE, MAX_CHECK_EVIDENCE))
-        self._checks += 1
         self.checks.append({**context, "cost": float(pose.cost),
                             "turned_cost": float(turned.cost) if turned is not None else float("nan"),
                             "evidence": round(self.evidence, 4)})
-        if not ok or self._checks < self.votes_needed or self.evidence >= np.log(self.cost_ratio):
+        if not ok or len(self.checks) < self.votes_needed or self.evidence >= np.log(self.cost_ratio):
             return None
         log.warning("edge solves keep fitting better turned by pi (evidence %.3f over %d checks): "
-                    "re-seeding the object pose turned", self.evidence, self._checks)
+                    "re-seeding the object pose turned", self.evidence, len(self.checks))
         return turned

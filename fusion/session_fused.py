@@ -134,6 +134,18 @@ def contact_world_and_cov(world_T_obj: np.ndarray, cov: np.ndarray, contact_obj:
     return (world_T_obj @ np.r_[contact_obj, 1.0])[:3], J @ cov @ J.T
 
 
+# After the paper's last window (80 of 100), the fused goal replans once more at 90, 10 cm above the
+# contact: the object estimate keeps sharpening as the hand closes in. bench servo --estimator fused, 20
+# trials: median 1.105 -> 0.976 mm, max 2.88 -> 2.36 mm (goal median 0.86 -> 0.56 mm).
+FINAL_REPLAN_FRACTION = 0.9
+LATE_REPLAN_MAX_MOVE_M = 0.005   # such a replan moved the goal by at most 1.6 mm in those 20 trials
+
+
+def final_replans(waypoints: int) -> tuple[int, ...]:
+    """vtloc's replans after the paper's windows, for an approach of ``waypoints``."""
+    return (round(FINAL_REPLAN_FRACTION * waypoints),)
+
+
 class FusedGoal:
     """The goal hook and a corrector that skips the POE correction once the fused pose is trusted."""
 
@@ -191,7 +203,7 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
     """One closed-loop fused approach and touch (``touch=False``: approach only); records to ``out``.
 
     ``hook_replans``: waypoints after the last correction window where the fused goal alone replans;
-    None: vtloc's schedule, one more replan at ``FINAL_REPLAN_FRACTION`` of the approach; (): the paper's.
+    None: vtloc's schedule (``final_replans``); (): the paper's.
     """
     import dataclasses
 
@@ -238,7 +250,7 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
             if servo:
                 n = scen.waypoints
                 if hook_replans is None:
-                    hook_replans = (round(FINAL_REPLAN_FRACTION * n),)
+                    hook_replans = final_replans(n)
                 schedule = ServoSchedule(windows=((round(0.2 * n), round(0.4 * n)), (round(0.6 * n), round(0.8 * n))),
                                          final_waypoint=n, hook_replans=tuple(hook_replans))
                 result = run_servo(fed, goal, schedule, goal_hook=goal)
@@ -286,11 +298,6 @@ def _progress(enabled: bool, total: int):
 
 # The demo's budget on a loaded 2-core machine: the paper scenario with the hand at 0.25 m/s (fewer
 # frames to render), keyframes every 1 cm, and the paper's tactile aligner on its two coarsest levels.
-# After the paper's last window (80 of 100), the fused goal replans once more at 90, 10 cm above the
-# contact: the object estimate keeps sharpening as the hand closes in. bench servo --estimator fused, 20
-# trials: median 1.105 -> 0.976 mm, max 2.88 -> 2.36 mm (goal median 0.86 -> 0.56 mm).
-FINAL_REPLAN_FRACTION = 0.9
-LATE_REPLAN_MAX_MOVE_M = 0.005   # such a replan moved the goal by at most 1.6 mm in those 20 trials
 DEMO_SCENARIO_OVERRIDES = {"hand_speed_mps": 0.25}
 DEMO_ESTIMATOR_OVERRIDES = {"keyframe_travel_m": DEMO_KEYFRAME_TRAVEL_M}
 DEMO_SETTINGS = PipelineSettings(paper_levels=(3, 4), paper_iterations=10)
