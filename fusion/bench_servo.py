@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--paper-span-cm", type=float, default=None,
                         help="poe/paper: Algorithm 1 across each this much travel in a window (default: the paper's "
                              "10 cm window); 0: on every consecutive pair, averaged")
+    parser.add_argument("--paper-max-scale", type=float, default=None,
+                        help="the paper's POE: shorten spans so each changes the range by at most this ratio "
+                             "(default 1.2; 0: spans by travel alone)")
     parser.add_argument("--improved-stride", type=int, default=None,
                         help="poe/improved: register every n-th frame of a window (default 1, every frame; 3: "
                              "about one per cm)")
@@ -133,6 +136,10 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1:
         print("vtloc bench servo: --trials must be at least 1", file=sys.stderr)
         return 2
+    if args.paper_max_scale is not None and 0 < args.paper_max_scale <= 1:
+        print(f"vtloc bench servo: --paper-max-scale must be above 1 (or 0: off), got {args.paper_max_scale}",
+              file=sys.stderr)
+        return 2
     scenario = load_scenario(args.scenario)
     if args.play_deg is not None:
         import dataclasses
@@ -140,19 +147,22 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario.with_overrides(play=dataclasses.replace(scenario.play, play_deg=args.play_deg))
     if args.estimator == "fused":
         return run_fused(args, scenario)
-    from vtloc.fusion.servo import IMPROVED_STRIDE, PAPER_SPAN_M
+    from vtloc.fusion.servo import IMPROVED_STRIDE, PAPER_MAX_SCALE, PAPER_SPAN_M
 
     rig = load_rig()
     methods = ("paper", "improved") if args.method == "both" else (args.method,)
     options = {}
     if args.paper_span_cm is not None:
         options["paper_span_m"] = args.paper_span_cm / 100.0 if args.paper_span_cm > 0 else None
+    if args.paper_max_scale is not None:
+        options["paper_max_scale"] = args.paper_max_scale if args.paper_max_scale > 0 else None
     if args.improved_stride is not None:
         options["improved_stride"] = args.improved_stride
     span_m = options.get("paper_span_m", PAPER_SPAN_M)
     out = {"bench": "servo", "estimator": args.estimator, "world": args.world, "scenario": scenario.name,
            "play_deg": scenario.play.play_deg,
            "paper_span_cm": None if span_m is None else span_m * 100.0,
+           "paper_max_scale": options.get("paper_max_scale", PAPER_MAX_SCALE),
            "improved_stride": options.get("improved_stride", IMPROVED_STRIDE), "methods": {}}
     rows = []
     for method in methods:

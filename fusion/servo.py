@@ -5,8 +5,9 @@ remaining 60; execute 41–60; track 61–80 and correct at 80; finish at the go
 camera turns its frames into POEs and, with the goal's pixel in the same frames, into a world-frame goal
 correction (``frontends.servo_correction``); the cameras are combined by their covariances.
 
-- ``method="paper"``: Algorithm 1 across each 10 cm of travel in the window (the paper's window), the
-  corrections averaged over the window (``paper_span_m=None``: on every consecutive pair);
+- ``method="paper"``: Algorithm 1 across each 10 cm of travel in the window (the paper's window; shorter
+  spans close in, where 10 cm would be more scale change than flow survives), the corrections averaged
+  over the window (``paper_span_m=None``: on every consecutive pair);
 - ``method="improved"``: one derotated POE per camera over the whole window: the line fitted through
   the chained camera centres (``frontends.poe_windows.improved_line``), seen from the window's middle
   frame, with that frame's own play offset from the line removed from the correction.
@@ -49,6 +50,11 @@ log = logging.getLogger(__name__)
 
 Method = Literal["paper", "improved"]
 PAPER_SPAN_M = 0.10      # the paper chose 10 cm windows (DESIGN §5.1)
+# Flow breaks beyond a scale change of about 1.2× between its two frames (DESIGN §5.1). Far out a 10 cm span
+# stays under it; in the second window (40 → 20 cm) a 10 cm span is a 1.3–1.5× change, so spans there are
+# shortened to keep each within this ratio of camera-to-table range. 20 sim trials at 0.25° play: median
+# 5.48 → 5.03 mm, max 50.1 → 12.3 mm (the worst trial's second correction no longer jumps 50 mm).
+PAPER_MAX_SCALE = 1.2
 # The improved POE registers every frame of a window: its line through the camera centres then has 3×
 # the points of one frame per cm (stride 3). 20 sim trials at 0.3° play: median 2.26 → 1.70 mm, max 5.42 →
 # 4.73 mm; at the calibrated 0.25°, 1.65 mm and 4.09 mm.
@@ -160,7 +166,8 @@ class POECorrector:
 
     def __init__(self, rig: RigConfig, method: Method, observer: TargetObserver, *,
                  paper_config: PaperPOEConfig | None = None, improved_config: ImprovedPOEConfig | None = None,
-                 table_z_m: float = 0.0, improved_stride: int = IMPROVED_STRIDE, paper_span_m: float | None = PAPER_SPAN_M):
+                 table_z_m: float = 0.0, improved_stride: int = IMPROVED_STRIDE,
+                 paper_span_m: float | None = PAPER_SPAN_M, paper_max_scale: float | None = PAPER_MAX_SCALE):
         if method not in ("paper", "improved"):
             raise InputError(f"servo method must be 'paper' or 'improved', got {method!r}")
         self.rig, self.method, self.observer = rig, method, observer
@@ -169,6 +176,9 @@ class POECorrector:
         self.table_z_m = table_z_m
         self.improved_stride = improved_stride      # register every n-th frame of a window
         self.paper_span_m = paper_span_m            # None: every consecutive pair (see ``_paper_pairs``)
+        if paper_max_scale is not None and not paper_max_scale > 1.0:
+            raise InputError(f"paper_max_scale must be above 1 (or None: no bound), got {paper_max_scale!r}")
+        self.paper_max_scale = paper_max_scale      # None: spans by travel alone
 
     def camera_correction(self, cam: CameraConfig, frames) -> tuple[CameraCorrection | None, dict]:
         return (self._paper if self.method == "paper" else self._improved)(cam, frames)
@@ -181,15 +191,18 @@ class POECorrector:
         world_R_cam = (fk @ cam.hand_T_cam.matrix())[:3, :3]
         return world_correction(camera_correction(goal_px, poe_px, cam.K, depth_m), world_R_cam), depth_m, world_R_cam
 
-    def _paper_pairs(self, frames) -> list[tuple[int, int]]:
+    def _paper_pairs(self, frames, cam: CameraConfig | None = None) -> list[tuple[int, int]]:
         """The frame pairs Algorithm 1 runs on: the window cut into non-overlapping spans of about
         ``paper_span_m`` of travel (one span when it is shorter), or every consecutive pair when None.
+        With ``cam`` and ``paper_max_scale``, more and shorter spans where a span of that travel would
+        change the camera-to-table range by more than that ratio: the spans then share the window's range
+        change equally, geometrically.
 
         The paper's table falls like 1/window (284 → 19 px from 1 to 10 cm), as a POE taken across the
         window would. Per-pair POEs at a few mm of travel are pushed off the image by the play, and their
         correction has no such gain (33 mm median per pair, in 3 trials at 0.3° play; across 10 cm spans,
-        20 trials at the calibrated 0.25°: 5.48 mm). ``vtloc bench poe --paper-pairs`` measures both
-        readings."""
+        20 trials at the calibrated 0.25°: 5.48 mm, and 5.03 mm with the scale bound). ``vtloc bench poe
+        --paper-pairs`` measures both readings."""
         if self.paper_span_m is None:
             return list(pairwise(range(len(frames))))
         start = frames[0][1][:3, 3]
@@ -197,11 +210,19 @@ class POECorrector:
         # The window cut into the nearest whole number of equal spans, so no frames are left over.
         n = max(1, round(travel[-1] / self.paper_span_m))
         edges = [int(np.argmin(np.abs(travel - k * travel[-1] / n))) for k in range(n + 1)]
+        if cam is not None and self.paper_max_scale is not None:
+            ranges = np.array([(fk @ cam.hand_T_cam.matrix())[2, 3] - self.table_z_m for _, fk, _ in frames])
+            if ranges.min() > 0:
+                log_change = float(np.log(ranges[0] / ranges[-1]))
+                n_scale = int(np.ceil(log_change / np.log(self.paper_max_scale) - 1e-9))
+                if n_scale > n:
+                    targets = ranges[0] * np.exp(-log_change * np.arange(n_scale + 1) / n_scale)
+                    edges = [int(np.argmin(np.abs(ranges - r))) for r in targets]
         return [(a, b) for a, b in pairwise(edges) if b > a]
 
     def _paper(self, cam, frames):
         deltas = []
-        pairs = self._paper_pairs(frames)
+        pairs = self._paper_pairs(frames, cam)
         for (f0, fk0, t0), (f1, _, _) in ((frames[a], frames[b]) for a, b in pairs):
             h = estimate_poe_paper(f0.rgb, f1.rgb, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
                                    camera_id=cam.name, config=self.paper_config)

@@ -1,6 +1,7 @@
 """The paper's 100-waypoint POE servo schedule, closed-loop on a small exact planar world (DESIGN §5.2)."""
 
 import dataclasses
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -69,3 +70,36 @@ def test_paper_pairs_span_the_window_by_travel(setup):
     assert POECorrector(rig, "paper", obs)._paper_pairs(frames(10, 0.0033)) == [(0, 9)]
     consecutive = POECorrector(rig, "paper", obs, paper_span_m=None)._paper_pairs(frames(5, 0.0033))
     assert consecutive == [(0, 1), (1, 2), (2, 3), (3, 4)]
+
+
+def test_paper_spans_shorten_where_a_10cm_span_would_break_the_flow(setup):
+    """Flow breaks beyond a 1.2× scale change (DESIGN §5.1): closer in, the window is cut into more
+    spans, each within that ratio of camera-to-table range; far out the 10 cm spans stay."""
+    rig, _ = setup
+    cam = rig.cameras[0]
+
+    def frames(z0, z1, n=61):
+        out = []
+        for z in np.linspace(z0, z1, n):
+            fk = np.eye(4)
+            fk[2, 3] = z
+            out.append((None, fk, None))
+        return out
+
+    def ranges(fr):
+        return [(fk @ cam.hand_T_cam.matrix())[2, 3] for _, fk, _ in fr]
+
+    obs = OracleTarget([0.5, 0.0, 0.0])
+    bounded = POECorrector(rig, "paper", obs)
+    far = frames(1.0, 0.8)
+    assert bounded._paper_pairs(far, cam) == [(0, 30), (30, 60)]          # 1.13-1.15× per span: unchanged
+    near = frames(0.45, 0.25)
+    r = ranges(near)
+    spans = bounded._paper_pairs(near, cam)
+    assert len(spans) >= 4 and spans[0][0] == 0 and spans[-1][1] == 60
+    assert all(b == c for (_, b), (c, _) in pairwise(spans))            # contiguous, non-overlapping
+    assert max(r[a] / r[b] for a, b in spans) < 1.2 * 1.02               # within the bound (frame rounding)
+    unbounded = POECorrector(rig, "paper", obs, paper_max_scale=None)
+    assert unbounded._paper_pairs(near, cam) == [(0, 30), (30, 60)]
+    with pytest.raises(InputError, match="paper_max_scale"):
+        POECorrector(rig, "paper", obs, paper_max_scale=1.0)
