@@ -194,15 +194,20 @@ DISJOINT_STAGES = ("poe", "edge_images", "edges", "tactile", "update")   # "tact
 def replay_figures(summary: dict, wall_s: float, cpu_s: float) -> dict:
     """The real-time factor and the breakdown from a ``replay_log`` summary and the measured times.
 
-    ``breakdown_ms`` holds the pipeline's stage totals (wall clock), the copy of the inputs into the output
-    log, and ``other``: the rest of the replay wall time (reading and decoding the log, estimator
-    bookkeeping per robot state, writing estimates, the final solve and scoring).
+    ``breakdown_ms`` holds the pipeline's stage totals (wall clock); ``wait_inputs``, the time the
+    pipeline waited for the reader thread; ``other``, the rest of the replay wall time (estimator
+    bookkeeping per robot state, writing estimates, the final solve and scoring). ``copy_inputs`` (the
+    copy of the inputs into the output log, on the reader thread) and ``poe_worker`` (the headings
+    computed ahead) run beside the pipeline, so they are not part of the sum; ``poe`` is the pipeline's
+    own time on headings, waiting for the worker included.
     """
     duration = summary.get("log_duration_s")
     timings = summary["diagnostics"]["timings_ms"]
     breakdown = {k: float(v.get("total") or 0.0) for k, v in timings.items()}
     breakdown["copy_inputs"] = 1e3 * float(summary.get("copy_inputs_s") or 0.0)
-    accounted = sum(breakdown.get(k, 0.0) for k in (*DISJOINT_STAGES, "copy_inputs"))
+    breakdown["wait_inputs"] = 1e3 * float(summary.get("wait_inputs_s") or 0.0)
+    breakdown["poe_worker"] = float((summary.get("headings_ahead") or {}).get("worker_ms_total") or 0.0)
+    accounted = sum(breakdown.get(k, 0.0) for k in (*DISJOINT_STAGES, "wait_inputs"))
     breakdown["other"] = max(0.0, 1e3 * wall_s - accounted)
     return {"log_duration_s": duration, "wall_s": wall_s, "cpu_s": cpu_s,
             "real_time_factor": _ratio(duration, wall_s) if duration else float("nan"),
@@ -266,8 +271,11 @@ def _tables(result: dict) -> str:
         parts.append(markdown_table(["log s", "replay wall s", "replay CPU s", "real-time factor", "RTF (CPU)"],
                                     [[r["log_duration_s"], r["wall_s"], r["cpu_s"], r["real_time_factor"],
                                       r["real_time_factor_cpu"]]]))
+        beside = ("copy_inputs", "poe_worker")
         parts.append(markdown_table(["replay stage", "total ms", "calls"],
-                                    [[k, v, r["breakdown_n"].get(k, "")] for k, v in r["breakdown_ms"].items()]))
+                                    [[f"{k} (beside)" if k in beside else k, v, r["breakdown_n"].get(k, "")]
+                                     for k, v in r["breakdown_ms"].items()])
+                     + "\n\n(beside: on the reader and POE threads, overlapping the pipeline; not in the wall time's sum)")
     return "\n\n".join(parts)
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
+PREFETCH_RECORDS = 256    # records read ahead of the pipeline: 13.4 s on the 10.9 s bench log, 14.4 s at 64 (RSS 585 vs 510 MB)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", type=Path, help="the recorded MCAP log")
@@ -86,10 +88,12 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
     from vtloc.sim.object_library import load_object
 
     from .estimator import MODES
+    from .headings_ahead import HeadingsAhead
     from .mcap_reader import LogReader
     from .mcap_writer import LogWriter
     from .metrics import score_estimates
     from .pipeline import Pipeline
+    from .prefetch import Prefetch
     from .session_fused import RecordingSink, estimate_json
 
     t0 = time.perf_counter()
@@ -99,18 +103,29 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         model = load_object(_object_name(metadata, object_name))
         est_cfg, logged = _settings_from(metadata)
         settings = settings or logged
-        pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch)
+        ahead = HeadingsAhead(rig, settings.heading_every_m) if settings.poe else None
+        pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
+                            headings_ahead=ahead)
         first = last = None
         with LogWriter(out, rig=rig) as writer:
-            t_copy = time.perf_counter()
-            writer.copy_from(reader)
-            copy_s = time.perf_counter() - t_copy
+            # One pass over the input, on a background thread: each message is copied into the output as
+            # it is read, and decoded into a record for the pipeline (see ``prefetch``).
+            copy = writer.copier(reader)
             sink = RecordingSink(pipeline, None)
             sink.writer = _EstimateOnly(writer)
-            for record in _progress(reader.records(), progress):
-                first = record.stamp_ns if first is None else first
-                last = record.stamp_ns
-                sink(record)
+            # The headings are scheduled on that thread too and computed on a worker (``headings_ahead``).
+            source = reader.records(tee=copy)
+            waited = _Waited(Prefetch(ahead.watch(source) if ahead else source, PREFETCH_RECORDS,
+                                      name="vtloc-replay-read"))
+            try:
+                with waited.source:
+                    for record in _progress(waited, progress):
+                        first = record.stamp_ns if first is None else first
+                        last = record.stamp_ns
+                        sink(record)
+            finally:
+                if ahead is not None:
+                    ahead.close()
             final = pipeline.finish()
             if pipeline.steps:
                 sink.on_step(pipeline.steps[-1])
@@ -128,7 +143,10 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
     fused = final.get("fused")
     summary = {"log": str(log_path), "out": str(out), "object": model.config.name, "batch": batch,
                **estimate_json(fused), "modes": {m: estimate_json(e) for m, e in final.items()},
-               "diagnostics": diagnostics, "wall_s": wall, "copy_inputs_s": copy_s,
+               "diagnostics": diagnostics, "wall_s": wall, "copy_inputs_s": copy.seconds,
+               "wait_inputs_s": waited.seconds,
+               "headings_ahead": None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
+                                                              "worker_ms_total": float(sum(ahead.worker_ms))},
                "log_duration_s": None if first is None else (last - first) / 1e9}
     if scores:
         fw = scores["modes"]["fused"]["world"]
@@ -160,6 +178,25 @@ class _EstimateOnly:
 
     def __getattr__(self, name):
         return getattr(self._w, name)
+
+
+class _Waited:
+    """Iterates ``source`` and sums the seconds spent waiting for its items (the reader behind)."""
+
+    def __init__(self, source):
+        self.source, self.seconds = source, 0.0
+
+    def __iter__(self):
+        it = iter(self.source)
+        while True:
+            t0 = time.perf_counter()
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            finally:
+                self.seconds += time.perf_counter() - t0
+            yield item
 
 
 def _progress(it, enabled: bool):

@@ -20,7 +20,7 @@ import itertools
 import json
 import logging
 from array import array
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -263,16 +263,19 @@ class LogReader:
         level = logging.WARNING if n <= _WARN_PER_TOPIC else logging.DEBUG
         log.log(level, "%s: skipped a bad message on %s: %s", self.path, topic, reason)
 
-    def records(self, require: Iterable[str] = (), estimates: bool = False) -> Iterator:
+    def records(self, require: Iterable[str] = (), estimates: bool = False,
+                tee: Callable[[RawMessage], None] | None = None) -> Iterator:
         """Records (``CameraFrame``, ``GelSightFrame``, ``RobotState``, ``GroundTruth``,
         ``GelSightTruth``; plus ``LoggedEstimate`` when ``estimates``) in log-time order.
 
+        ``tee`` gets every message of the log undecoded, in the same pass and order, before its record is
+        decoded (a replay copies its inputs this way, reading the file once).
         A missing required topic raises ``MissingTopicError`` here, before iteration starts.
         """
         self.require(require)
-        return self._records(estimates)
+        return self._records(estimates, tee)
 
-    def _records(self, estimates: bool) -> Iterator:
+    def _records(self, estimates: bool, tee: Callable[[RawMessage], None] | None = None) -> Iterator:
         self.skipped = {}                # counts describe the latest pass
         roles = set(_RECORD_ROLES)
         if topics.ROBOT_STATE not in self._info:
@@ -286,7 +289,11 @@ class LogReader:
                 routes[topic] = parsed
         sizes = self._image_sizes()
         pending: dict[tuple, dict] = {}   # (group, sensor, stamp) -> {"log_time", "parts"}
-        for raw in self.raw_messages(routes):
+        for raw in self.raw_messages(None if tee is not None else routes):
+            if tee is not None:
+                tee(raw)
+                if raw.topic not in routes:
+                    continue
             yield from self._finish_groups(pending, before_ns=raw.log_time)
             role, sensor = routes[raw.topic]
             expected = "json" if role in _JSON_ROLES else "protobuf"

@@ -252,31 +252,38 @@ class LogWriter:
 
         Calibration and static transforms are not copied when this writer writes its own from a rig.
         """
+        copy = self.copier(reader, skip_prefixes)
+        for raw in reader.raw_messages(copy.topics):
+            copy(raw)
+        return copy.copied
+
+    def copier(self, reader, skip_prefixes: tuple[str, ...] = (topics.ESTIMATE_PREFIX,)) -> _Copier:
+        """What ``copy_from`` does, one message at a time: copies ``reader``'s metadata now and returns a
+        callable that copies each raw message it is given (others' topics are ignored), e.g. as the
+        ``tee`` of ``reader.records``, so that a replay reads its input once."""
         skip = set()
         if self.rig is not None:
             skip = {t for t in reader.topics()
                     if (topics.parse(t) or ("",))[0] in ("camera_calibration", "tf_static")}
-        keep = [t for t in reader.topics() if t not in skip and not t.startswith(tuple(skip_prefixes))]
+        keep = {t for t in reader.topics() if t not in skip and not t.startswith(tuple(skip_prefixes))}
         with self._lock:
             for name, entries in reader.metadata.items():
                 if name not in self._metadata_names:
                     self._add_metadata(name, entries)
-        copied = 0
-        last_time = None
-        for raw in reader.raw_messages(keep):
-            with self._lock:
-                if not self._finalizer.alive:
-                    raise LogError(f"{self.path}: the log is closed")
-                if not self._static_written:
-                    self._write_static(raw.log_time)
-                if raw.log_time != last_time:      # a record's messages share one log time
-                    self._maybe_flush_locked()
-                    self._since_flush += 1
-                    last_time = raw.log_time
-                self._write_encoded(Encoded(raw.topic, raw.schema, raw.data), raw.log_time,
-                                    raw.publish_time, raw.sequence)
-            copied += 1
-        return copied
+        return _Copier(self, keep)
+
+    def _copy_message(self, raw, state: _Copier) -> None:
+        with self._lock:
+            if not self._finalizer.alive:
+                raise LogError(f"{self.path}: the log is closed")
+            if not self._static_written:
+                self._write_static(raw.log_time)
+            if raw.log_time != state.last_time:      # a record's messages share one log time
+                self._maybe_flush_locked()
+                self._since_flush += 1
+                state.last_time = raw.log_time
+            self._write_encoded(Encoded(raw.topic, raw.schema, raw.data), raw.log_time, raw.publish_time,
+                                raw.sequence)
 
     def flush(self) -> None:
         with self._lock:
@@ -305,3 +312,23 @@ class LogWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class _Copier:
+    """Copies raw messages of the chosen topics into a ``LogWriter`` (see ``LogWriter.copier``); counts
+    them, and the seconds spent."""
+
+    def __init__(self, writer: LogWriter, keep_topics: set[str]):
+        self.topics = keep_topics
+        self.copied = 0
+        self.seconds = 0.0
+        self.last_time: int | None = None
+        self._writer = writer
+
+    def __call__(self, raw) -> None:
+        if raw.topic not in self.topics:
+            return
+        t0 = time.perf_counter()
+        self._writer._copy_message(raw, self)
+        self.copied += 1
+        self.seconds += time.perf_counter() - t0

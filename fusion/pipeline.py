@@ -34,11 +34,11 @@ from .edge_screen import EdgeScreen, despeckle_depth, turn_cam_pose
 from .edge_turns import TurnCheck
 from .estimator import MODES, Estimate, Estimator
 from .estimator_config import EstimatorConfig
+from .headings_ahead import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
 from .stream_check import StreamCheck
 
 log = logging.getLogger(__name__)
 
-TABLE_NORMAL_WORLD = np.array([0.0, 0.0, 1.0])
 FLIP_COST_RATIO = 0.9     # the turned solve must fit clearly better to replace the agreed pose
 
 
@@ -89,7 +89,8 @@ class TouchResult:
 
 class Pipeline:
     def __init__(self, rig: RigConfig, obj, est_config: EstimatorConfig, *, modes=MODES,
-                 settings: PipelineSettings = PipelineSettings(), calibration=None, batch: bool = False):
+                 settings: PipelineSettings = PipelineSettings(), calibration=None, batch: bool = False,
+                 headings_ahead: HeadingsAhead | None = None):
         self.rig = rig
         self.obj = obj
         self.settings = settings
@@ -105,8 +106,8 @@ class Pipeline:
         self.turns = TurnCheck(obj.mesh, FLIP_COST_RATIO, settings.flip_votes)
         self._calibration = calibration
         self._fk: np.ndarray | None = None
-        self._heading_anchor: dict[str, CameraFrame] = {}
-        self._anchor_at: dict[str, np.ndarray] = {}
+        self._headings = HeadingSchedule(settings.heading_every_m)
+        self.headings_ahead = headings_ahead
         self._edge_at: dict[str, np.ndarray] = {}
         self._gel_background: GelSightFrame | None = None
         self._touch_frame: GelSightFrame | None = None
@@ -238,28 +239,17 @@ class Pipeline:
 
     def _maybe_heading(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> None:
         """A heading between the anchor frame and this one once the camera moved far enough (decimated)."""
-        anchor = self._heading_anchor.get(cam.name)
-        if anchor is not None and anchor.rgb.shape != frame.rgb.shape:
-            anchor = None
-        if anchor is None:
-            self._heading_anchor[cam.name], self._anchor_at[cam.name] = frame, world_T_cam
+        pair = self._headings.offer(frame, world_T_cam)
+        if pair is None:
             return
-        anchor_T = self._anchor_at[cam.name]
-        if np.linalg.norm(world_T_cam[:3, 3] - anchor_T[:3, 3]) < self.settings.heading_every_m:
-            return
-        self._heading(anchor, frame, cam, anchor_T)
-        self._heading_anchor[cam.name], self._anchor_at[cam.name] = frame, world_T_cam
-
-    def _heading(self, prev: CameraFrame, frame: CameraFrame, cam, world_T_cam0: np.ndarray) -> None:
-        from vtloc.frontends.poe_improved import estimate_poe_improved
-
-        normal_cam0 = world_T_cam0[:3, :3].T @ TABLE_NORMAL_WORLD
+        prev, world_T_cam0 = pair
         t0 = time.perf_counter()
-        heading = estimate_poe_improved(
-            prev.rgb, frame.rgb, cam.K, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns,
-            camera_id=cam.name, table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs,
-            depth0_m=prev.depth_m)
-        self.timings_ms["poe"].append(1e3 * (time.perf_counter() - t0))
+        heading = None
+        if self.headings_ahead is not None:
+            heading = self.headings_ahead.take(cam.name, prev.stamp_ns, frame.stamp_ns)
+        if heading is None:
+            heading = compute_heading(prev, frame, cam, world_T_cam0)
+        self.timings_ms["poe"].append(1e3 * (time.perf_counter() - t0))   # computing, or waiting for the worker
         self.headings.append(heading)
         self._inputs.append(("heading", heading))
         for est in self.estimators.values():

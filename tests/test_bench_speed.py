@@ -10,7 +10,7 @@ from vtloc.fusion.cli import main
 
 
 def test_real_time_factor_and_breakdown_arithmetic():
-    summary = {"log_duration_s": 10.0, "copy_inputs_s": 0.5,
+    summary = {"log_duration_s": 10.0, "copy_inputs_s": 0.5, "wait_inputs_s": 0.25,
                "diagnostics": {"timings_ms": {
                    "poe": {"n": 4, "median": 100.0, "total": 400.0},
                    "edge_images": {"n": 2, "median": 50.0, "total": 100.0},
@@ -24,7 +24,9 @@ def test_real_time_factor_and_breakdown_arithmetic():
     assert r["real_time_factor_cpu"] == pytest.approx(4.0)
     b = r["breakdown_ms"]
     assert b["copy_inputs"] == pytest.approx(500.0)
-    assert b["other"] == pytest.approx(4000.0 - (400 + 100 + 1000 + 300 + 300 + 500))
+    assert b["wait_inputs"] == pytest.approx(250.0)
+    # the copy runs beside the pipeline (reader thread): waiting for input counts, the copy does not
+    assert b["other"] == pytest.approx(4000.0 - (400 + 100 + 1000 + 300 + 300 + 250))
     assert r["breakdown_n"]["poe"] == 4 and r["breakdown_n"]["align_paper"] == 0
 
 
@@ -72,9 +74,9 @@ def test_replay_section_on_a_small_log(tmp_path):
     assert r["real_time_factor"] == pytest.approx(r["log_duration_s"] / r["wall_s"])
     assert r["real_time_factor_cpu"] == pytest.approx(r["log_duration_s"] / r["cpu_s"])
     b = r["breakdown_ms"]
-    assert {"poe", "edge_images", "edges", "tactile", "update", "copy_inputs", "other"} <= set(b)
+    assert {"poe", "edge_images", "edges", "tactile", "update", "copy_inputs", "wait_inputs", "other"} <= set(b)
     assert r["breakdown_n"]["align_paper"] == 0 and b["align_paper"] == 0.0
-    accounted = sum(b[k] for k in ("poe", "edge_images", "edges", "tactile", "update", "copy_inputs"))
+    accounted = sum(b[k] for k in ("poe", "edge_images", "edges", "tactile", "update", "wait_inputs"))
     assert b["other"] == pytest.approx(max(0.0, 1e3 * r["wall_s"] - accounted))
 
 

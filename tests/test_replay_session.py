@@ -97,3 +97,26 @@ def test_replay_of_a_log_with_dropped_frames_reports_the_gap(live, tmp_path):
     assert gaps["camera/wide"]["count"] == 1 and gaps["camera/wide"]["missing_records"] == 6, gaps
     assert any("camera/wide" in line and "gap" in line for line in summary["diagnostics"]["missing"])
     assert summary["constrained"] and summary["trans_mm"] < 3.0
+
+
+def test_headings_computed_ahead_give_the_inline_estimate(live, tmp_path):
+    """The replay schedules and computes POE headings on other threads; the estimate is the same as the
+    pipeline's own, inline, on the same log."""
+    from vtloc.fusion.cmd_replay import _settings_from
+    from vtloc.fusion.mcap_reader import LogReader
+    from vtloc.fusion.pipeline import Pipeline
+    from vtloc.sim.object_library import load_object
+
+    _, path = live
+    summary = replay_log(path, tmp_path / "out.mcap")
+    ahead = summary["headings_ahead"]
+    assert ahead["computed"] > 0 and ahead["missed"] == 0, ahead
+    with LogReader(path) as reader:
+        est_cfg, settings = _settings_from(reader.metadata)
+        inline = Pipeline(reader.rig, load_object("box_cutter"), est_cfg, settings=settings)
+        for record in reader.records():
+            inline.consume(record)
+    final = inline.finish()
+    assert summary["diagnostics"]["headings"]["total"] == len(inline.headings) == ahead["computed"]
+    np.testing.assert_allclose(np.asarray(summary["world_T_obj"]), final["fused"].world_T_obj, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(summary["cov"]), final["fused"].cov, rtol=1e-6, atol=1e-12)
