@@ -28,16 +28,14 @@ from .mcap_codec import (
     WORLD_FRAME,
     BadMessageError,
     Encoded,
-    json_matrix,
     json_message,
     json_schema,
-    json_stamp,
-    load_json_object,
     pose_in_frame,
     pose_msg,
     proto_schema,
     stamp_msg,
 )
+from .mcap_decode import json_matrix, json_stamp, load_json_object
 
 ESTIMATE_SCHEMA = json_schema("vtloc.Estimate", {
     "stamp_ns": {"type": "integer"}, "world_T_obj": POSE_ARRAY_SCHEMA, "covariance": POSE_ARRAY_SCHEMA,

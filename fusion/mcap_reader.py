@@ -31,9 +31,9 @@ from vtloc.frontends import typed_config
 from vtloc.frontends.errors import MissingTopicError
 from vtloc.frontends.rig import RigConfig
 
-from . import mcap_codec as codec
-from . import topics
-from .mcap_codec import BadMessageError, ImagePart, SchemaDef
+from . import mcap_decode, topics
+from .mcap_codec import BadMessageError, SchemaDef
+from .mcap_decode import ImagePart
 from .mcap_estimates import decode_estimate
 from .mcap_stream import iter_events
 from .mcap_summary import read_summary
@@ -304,7 +304,7 @@ class LogReader:
                 if role == "estimate_diagnostics":
                     out = decode_estimate(raw.data)
                 else:
-                    out = codec.decode(role, sensor, raw.schema.name, raw.data, raw.log_time)
+                    out = mcap_decode.decode(role, sensor, raw.schema.name, raw.data, raw.log_time)
             except BadMessageError as exc:
                 self._skip(raw.topic, str(exc))
                 continue
@@ -353,9 +353,9 @@ class LogReader:
                 if group == "camera":
                     color = parts.get("camera_color", (None, None))[1]
                     depth = parts.get("camera_depth", (None, None))[1]
-                    yield codec.assemble_camera(color, depth)
+                    yield mcap_decode.assemble_camera(color, depth)
                 else:
-                    yield codec.assemble_gelsight_truth({r: p for r, (_t, p) in parts.items()}, stamp)
+                    yield mcap_decode.assemble_gelsight_truth({r: p for r, (_t, p) in parts.items()}, stamp)
             except BadMessageError as exc:
                 for topic, _part in parts.values():
                     self._skip(topic, str(exc))
