@@ -97,7 +97,7 @@ def improved_window(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str
 
 def improved_line(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str, *, dist_coeffs=None,
                   max_scale: float = 1.1, stride: int = 1, config: ImprovedPOEConfig | None = None,
-                  reference: str = "first") -> HeadingLine:
+                  reference: str = "first", pivot_cam_m=None) -> HeadingLine:
     """The improved POE over frames[0] → frames[-1]: a line fitted through the chained camera centres.
 
     Every ``stride``-th frame is registered to the current keyframe by flow (a new keyframe starts when
@@ -107,6 +107,14 @@ def improved_line(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str, 
     a millimetre, averages out instead of tilting a two-point chord. Its covariance comes from the
     scatter about the line. ``reference="middle"`` expresses the result in the registered frame nearest
     the middle of the window, where the fitted line is best determined (a servo extrapolates from there).
+
+    ``pivot_cam_m`` (the wrist's play pivot in the camera frame, metres) fits the line through the pivot's
+    positions instead: the play turns the hand about that point, so each frame's measured rotation
+    says how far the play moved its camera (rotation × lever), and the pivot's path is the hand's
+    commanded one. Its POE then predicts where the hand is going, which over 1 cm the camera's own
+    jittered path does not (8 sim descents at 0.25° play, 1 cm windows: 4.4 px spread against 34 px
+    for the camera line; 10 cm: 4.2/3.6 against 5.5/4.4 px). ``offset_m`` is then the
+    reference frame's pivot to that line.
     """
     if reference not in ("first", "middle"):
         raise ValueError(f"reference: must be 'first' or 'middle', got {reference!r}")
@@ -143,6 +151,12 @@ def improved_line(frames: Sequence[WindowFrame], K: np.ndarray, camera_id: str, 
         indices.append(j)
         last_cov = m.cov_px2
     C = np.array(centres)
+    if pivot_cam_m is not None:
+        # centres are in units of frame 0's plane distance; the pivot sits at a fixed point of every camera
+        # (camera j's point q is c_j + R_jᵀ q in frame 0); shifted so that frame 0's pivot is the origin
+        pivot = np.asarray(pivot_cam_m, dtype=np.float64).reshape(3)
+        C = C * frames[0].range_m + np.array([R.T @ pivot for R in rotations])
+        C = (C - C[0]) / frames[0].range_m
     if len(C) == 2:                                 # a single pair: its own derotated POE and covariance
         p = K @ C[1]
         if abs(p[2]) < 1e-12:

@@ -8,15 +8,19 @@ non-overlapping windows of 1, 5, 7.5, 10, 15 and 20 cm of travel. Per window:
   on every consecutive pair, averaged over the window (``consecutive``). Consecutive pairs are 3 mm apart,
   where the play's rotation pushes most POEs off the image and their mean stops shrinking with the window;
   across the window, the rotation's pull on the POE falls as 1/baseline, which is the paper's trend;
-- improved: the line through the chained, derotated camera centres (``poe_windows.improved_window``).
+- improved: the line through the chained, derotated frames' play pivots (``poe_windows.improved_line``
+  with the estimator config's ``play_pivot_hand_m``): the hand's path, so the POE predicts the contact
+  point, which the paper's table measures. Each frame's measured rotation says how far the play moved
+  its camera about the wrist; without that (``improved_camera``, opt-in: the line through the camera
+  centres) the 1 cm windows spread by the cameras' true jitter, ~34 px at 0.25° play.
 
 Figures per window length and method:
 - ``std_px`` [x, y]: the spread of the window POEs about each descent's mean, pooled over descents, which
   is what the paper's table reports (it had no ground truth);
 - ``error_std_px`` [x, y]: the std of the error against the true heading of the window (the line
-  through the true camera centres, in the true first frame). The wrist play moves the cameras by a
-  fraction of a millimetre per frame, so at short windows the true heading itself spreads and only this
-  figure measures the estimator;
+  through the true camera centres, or the true pivots for ``improved``, in the true first frame). The
+  wrist play moves the cameras by a fraction of a millimetre per frame, so at short windows the camera's
+  true heading itself spreads;
 - ``valid_fraction``: windows with a valid estimate.
 """
 
@@ -45,7 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--full", action="store_true", help="the full protocol: 8 descents")
     parser.add_argument("--to-waypoint", type=int, default=75, help="last waypoint of the descent (default 75)")
     parser.add_argument("--play-deg", type=float, default=None, help="override the scenario's play_deg")
-    parser.add_argument("--methods", default="paper,improved", help="comma list of paper,improved")
+    parser.add_argument("--methods", default="paper,improved",
+                        help="comma list of paper,improved,improved_camera (the improved line through the "
+                             "camera centres instead of the hand's pivots)")
     parser.add_argument("--paper-pairs", choices=("consecutive", "span"), default="span",
                         help="paper: Algorithm 1 once on the pair that spans the window (its first and last "
                              "frames; the default, as the paper's servo reads its window), or on every "
@@ -88,10 +94,12 @@ def descent_frames(world, camera: str, to_waypoint: int):
     return out
 
 
-def true_line_poe(K, true_cams: list[np.ndarray]) -> np.ndarray:
-    """The heading of a window: the line through the true camera centres, seen in the true first frame."""
+def true_line_poe(K, true_cams: list[np.ndarray], point_cam=None) -> np.ndarray:
+    """The heading of a window: the line through the true camera centres (or through ``point_cam``, a
+    point fixed in the camera frame, metres), seen in the true first frame."""
     R0, c0 = true_cams[0][:3, :3], true_cams[0][:3, 3]
-    C = np.array([R0.T @ (T[:3, 3] - c0) for T in true_cams])
+    q = np.zeros(3) if point_cam is None else np.asarray(point_cam, dtype=np.float64)
+    C = np.array([R0.T @ (T[:3, :3] @ q + T[:3, 3] - c0) for T in true_cams])
     direction = np.linalg.svd(C - C.mean(axis=0), full_matrices=False)[2][0]
     p = K @ direction
     return p[:2] / p[2]
@@ -100,7 +108,9 @@ def true_line_poe(K, true_cams: list[np.ndarray]) -> np.ndarray:
 def run_descent(args, seed, scenario, rig, methods, windows_cm):
     """Per window length and method: lists of (estimate px or None, truth px), for one descent."""
     from vtloc.frontends.poe_paper import PaperPOEConfig, estimate_poe_paper
-    from vtloc.frontends.poe_windows import WindowFrame, average_headings, improved_window, split_windows
+    from vtloc.frontends.poe_windows import WindowFrame, average_headings, improved_line, split_windows
+    from vtloc.frontends.poses import inverse
+    from vtloc.fusion.estimator_config import load_estimator_config
 
     cam = rig.camera(args.camera)
     world = make_world(args, seed, scenario, rig)
@@ -110,6 +120,9 @@ def run_descent(args, seed, scenario, rig, methods, windows_cm):
         if hasattr(world, "close"):
             world.close()
     hand_T_cam = cam.hand_T_cam.matrix()
+    # vtloc's pivot is its configured one; the truth's is the scenario's (the sim's wrist centre)
+    pivot_cam = (inverse(hand_T_cam) @ np.r_[load_estimator_config().play_pivot_hand_m, 1.0])[:3]
+    true_pivot_cam = (inverse(hand_T_cam) @ np.r_[0.0, 0.0, -scenario.play.lever_m, 1.0])[:3]
     fk_cams = [fk @ hand_T_cam for _, fk, _ in frames]
     true_cams = [t @ hand_T_cam for _, _, t in frames]
     start = fk_cams[0][:3, 3]
@@ -134,14 +147,19 @@ def run_descent(args, seed, scenario, rig, methods, windows_cm):
                 else:
                     h = average_headings(paper_pairs[a:b], "paper")
                 results[(w_cm, "paper")].append((h.poe_px if h.valid else None, truth))
-            if "improved" in methods:
+            improved = [m for m in methods if m in ("improved", "improved_camera")]
+            if improved:
                 n = b - a
                 stride = max(1, round(n / 10))          # about ten registrations per window
                 wf = [WindowFrame(f.rgb, f.stamp_ns, travel[i], float(fk_cams[i][2, 3] - table_z),
                                   fk_cams[i][:3, :3].T @ np.array([0.0, 0.0, 1.0]))
                       for i, (f, _, _) in enumerate(frames[a:b + 1], start=a)]
-                h = improved_window(wf, cam.K, cam.name, dist_coeffs=cam.dist_coeffs, stride=stride)
-                results[(w_cm, "improved")].append((h.poe_px if h.valid else None, truth))
+            for m in improved:
+                hand = m == "improved"
+                h = improved_line(wf, cam.K, cam.name, dist_coeffs=cam.dist_coeffs, stride=stride,
+                                  pivot_cam_m=pivot_cam if hand else None).heading
+                true_heading = true_line_poe(cam.K, true_cams[a:b + 1], true_pivot_cam) if hand else truth
+                results[(w_cm, m)].append((h.poe_px if h.valid else None, true_heading))
     return results
 
 
@@ -186,8 +204,9 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario.with_overrides(play=dataclasses.replace(scenario.play, play_deg=args.play_deg))
     rig = load_rig()
     methods = [m for m in args.methods.split(",") if m]
-    if not set(methods) <= {"paper", "improved"}:
-        print(f"vtloc bench poe: --methods must be from paper,improved, got {args.methods}", file=sys.stderr)
+    if not methods or not set(methods) <= {"paper", "improved", "improved_camera"}:
+        print(f"vtloc bench poe: --methods must be from paper,improved,improved_camera, got {args.methods}",
+              file=sys.stderr)
         return 2
     trials = 8 if args.full else args.trials
     per_descent = [run_descent(args, args.seed + i, scenario, rig, methods, WINDOWS_CM)

@@ -56,3 +56,37 @@ def test_improved_window_recovers_the_heading(length_m, stride):
     truth = (K @ d)[:2] / (K @ d)[2]
     assert np.linalg.norm(line.heading.poe_px - truth) < 1.5, (line.heading.poe_px, truth)
     assert np.linalg.norm(line.offset_m) < 2e-4              # no translation jitter: the path is the line
+
+
+def test_pivot_line_recovers_the_hand_heading_under_play_about_the_wrist():
+    """Play turns the hand about a wrist pivot 17 cm behind the camera: each frame's camera moves by
+    rotation × lever (~0.9 mm at 0.3°, against 3.3 mm of travel). Over a 1.3 cm window the camera
+    centres' line is then far off the hand's heading; the line through the pivots, placed with each
+    frame's measured rotation, is not. Five seeded windows."""
+    scene = PlanarScene.seeded(3, size_px=2048, extent_m=1.5)
+    base = look_at([0.0, 0.0, 0.5], [0.0, 0.0, 0.0], up=(0, 1, 0))
+    heading_world = np.array([0.04, -0.03, -1.0]) / np.linalg.norm([0.04, -0.03, -1.0])
+    pivot_cam = np.array([0.06, 0.0, -0.17])                  # camera 6 cm beside, wrist 17 cm behind
+    pivot0 = base[:3, 3] + base[:3, :3] @ pivot_cam
+    hand_err, camera_err = [], []
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        frames, poses = [], []
+        for i in range(5):
+            T = base.copy()
+            T[:3, :3] = base[:3, :3] @ Rotation.from_rotvec(rng.normal(0, np.radians(0.3), 3)).as_matrix()
+            T[:3, 3] = pivot0 + heading_world * 0.0033 * i - T[:3, :3] @ pivot_cam
+            poses.append(T)
+            frames.append(WindowFrame(scene.render(K, T, 640, 480), i, 0.0033 * i, float(T[2, 3]),
+                                      base[:3, :3].T @ np.array([0.0, 0.0, 1.0])))
+        d = poses[0][:3, :3].T @ heading_world              # the hand's heading in the true first frame
+        truth = (K @ d)[:2] / (K @ d)[2]
+        hand = improved_line(frames, K, "rgbd", pivot_cam_m=pivot_cam)
+        camera = improved_line(frames, K, "rgbd")
+        assert hand.heading.valid and camera.heading.valid
+        hand_err.append(np.linalg.norm(hand.heading.poe_px - truth))
+        camera_err.append(np.linalg.norm(camera.heading.poe_px - truth))
+    # measured: hand 1.3-10.3 px (median 2.5), camera 13-94 px (median 41)
+    assert np.median(hand_err) < 4.0 and max(hand_err) < 15.0, hand_err
+    assert np.median(camera_err) > 15.0, camera_err
+    assert all(h < c for h, c in zip(hand_err, camera_err)), (hand_err, camera_err)
