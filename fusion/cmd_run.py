@@ -128,15 +128,17 @@ def run(args: argparse.Namespace) -> int:
     from .pipeline import Pipeline
     from .report_io import write_json
     from .robot_driver import RobotDriver
-    from .session_fused import DEMO_SETTINGS
+    from .session_fused import DEMO_SETTINGS, final_replans
     from .session_robot import OnlineSession, OnlineSettings
 
     rig = load_rig(args.rig)
     obj = load_object(args.object)
     settings = OnlineSettings(approach_height_m=args.approach_height, waypoints=args.waypoints,
                               speed_mps=args.speed,
-                              corrections_at=tuple(k for k in (int(0.4 * args.waypoints), int(0.8 * args.waypoints))
+                              corrections_at=tuple(k for k in (int(0.4 * args.waypoints), int(0.8 * args.waypoints),
+                                                                *final_replans(args.waypoints))
                                                    if 0 < k < args.waypoints),
+                              late_after=int(0.8 * args.waypoints),
                               exit_deadline_s=EXIT_DEADLINE_S)
     world = sensors = None
     readers: list = []

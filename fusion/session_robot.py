@@ -36,6 +36,7 @@ from vtloc.frontends.rig import RigConfig
 from .pipeline_worker import PipelineWorker
 from .robot_driver import RobotDriver
 from .safety import ContactMonitor, StopGuard
+from .session_fused import LATE_REPLAN_MAX_MOVE_M
 from .sync import StampOrder
 
 log = logging.getLogger(__name__)
@@ -45,7 +46,9 @@ log = logging.getLogger(__name__)
 class OnlineSettings:
     approach_height_m: float = 0.6     # start this far above the goal
     waypoints: int = 100
-    corrections_at: tuple[int, ...] = (40, 80)
+    corrections_at: tuple[int, ...] = (40, 80, 90)   # the paper's two, and vtloc's late one (session_fused)
+    late_after: int = 80               # corrections after this only refine the goal: a bigger move than
+                                       # session_fused.LATE_REPLAN_MAX_MOVE_M is the estimate turning, refused
     speed_mps: float = 0.1
     accel_mps2: float = 0.5
     standoff_mm: float = 4.0           # the last waypoint stops this far above the expected contact
@@ -240,6 +243,11 @@ class OnlineSession:
             log.info("waypoint %d: fused estimate not confident (%.1f mm); goal kept", self._waypoint, std_mm)
             return False
         new_goal = (est.world_T_obj @ np.r_[self.contact_point_obj, 1.0])[:3]
+        move_m = float(np.linalg.norm((new_goal - self.goal)[:2]))
+        if self._waypoint > self.settings.late_after and move_m > LATE_REPLAN_MAX_MOVE_M:
+            log.warning("waypoint %d: late correction of %.1f mm refused (over %.0f mm: the estimate turning); "
+                        "goal kept", self._waypoint, 1e3 * move_m, 1e3 * LATE_REPLAN_MAX_MOVE_M)
+            return False
         log.info("waypoint %d: goal corrected by %s mm", self._waypoint, np.round(1e3 * (new_goal - self.goal), 2))
         self.goal = new_goal
         self.goal_history.append(self.goal.tolist())
