@@ -3,7 +3,8 @@
 The schedule over 100 waypoints: execute 1–20; track 21–40 and correct the goal at 40, replanning the
 remaining 60; execute 41–60; track 61–80 and correct at 80; finish at the goal. In a tracking window each
 camera turns its frames into POEs and, with the goal's pixel in the same frames, into a world-frame goal
-correction (``frontends.servo_correction``); the cameras are combined by their covariances.
+correction (``frontends.servo_correction``); the cameras are combined by their covariances (the paper's
+method: a plain mean).
 
 - ``method="paper"``: Algorithm 1 across each 10 cm of travel in the window (the paper's window; shorter
   spans close in, where 10 cm would be more scale change than flow survives), the corrections averaged
@@ -53,7 +54,8 @@ PAPER_SPAN_M = 0.10      # the paper chose 10 cm windows (DESIGN §5.1)
 # Flow breaks beyond a scale change of about 1.2× between its two frames (DESIGN §5.1). Far out a 10 cm span
 # stays under it; in the second window (40 → 20 cm) a 10 cm span is a 1.3–1.5× change, so spans there are
 # shortened to keep each within this ratio of camera-to-table range. 20 sim trials at 0.25° play: median
-# 5.48 → 5.03 mm, max 50.1 → 12.3 mm (the worst trial's second correction no longer jumps 50 mm).
+# 5.48 → 5.03 mm, max 50.1 → 12.3 mm (the worst trial's second correction no longer jumps 50 mm); over
+# 40 trials (seeds 0-39) the median is 5.45 mm, so the paper's 5 mm is not reached.
 PAPER_MAX_SCALE = 1.2
 # The improved POE registers every frame of a window: its line through the camera centres then has 3×
 # the points of one frame per cm (stride 3). 20 sim trials at 0.3° play: median 2.26 → 1.70 mm, max 5.42 →
@@ -276,8 +278,15 @@ class POECorrector:
         if not corrections:
             log.warning("waypoint %d: no camera gave a correction; keeping the goal", window.last)
             return Correction(window.last, goal, goal, np.zeros(3), None, per_camera)
-        delta = combine(corrections)
-        cov = np.linalg.inv(sum(np.linalg.inv(c.cov_xy_m2) for c in corrections))
+        if self.method == "paper":
+            # The paper combines its cameras' corrections without saying how: a plain mean. Weights from the
+            # scatter of 2-4 spans per camera would be noise (a 2×2 sample covariance of 4 points). Over 40
+            # trials the two give the same median (5.41 against 5.45 mm).
+            delta = np.mean([c.delta_world for c in corrections], axis=0)
+            cov = sum(c.cov_xy_m2 for c in corrections) / len(corrections) ** 2
+        else:
+            delta = combine(corrections)
+            cov = np.linalg.inv(sum(np.linalg.inv(c.cov_xy_m2) for c in corrections))
         return Correction(window.last, goal, goal + delta, delta, cov, per_camera)
 
 

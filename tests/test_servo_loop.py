@@ -103,3 +103,25 @@ def test_paper_spans_shorten_where_a_10cm_span_would_break_the_flow(setup):
     assert unbounded._paper_pairs(near, cam) == [(0, 30), (30, 60)]
     with pytest.raises(InputError, match="paper_max_scale"):
         POECorrector(rig, "paper", obs, paper_max_scale=1.0)
+
+
+def test_paper_corrections_of_the_two_cameras_are_a_plain_mean(setup):
+    """The paper's method averages its cameras' corrections; the improved one weights them by covariance."""
+    from vtloc.frontends.servo_correction import CameraCorrection
+    from vtloc.fusion.servo import TrackedWindow
+
+    rig, _ = setup
+    given = {rig.cameras[0].name: CameraCorrection(rig.cameras[0].name, np.array([0.004, 0.0, 0.0]), np.eye(2) * 1e-6),
+             rig.cameras[1].name: CameraCorrection(rig.cameras[1].name, np.array([0.0, 0.002, 0.0]), np.eye(2) * 1e-4)}
+    window = TrackedWindow(20, 40)
+    for cam in rig.cameras:
+        window.frames[cam.name] = [None, None]
+    goal = np.array([0.5, 0.0, 0.02])
+    for method, expected in (("paper", [0.002, 0.001]), ("improved", None)):
+        corrector = POECorrector(rig, method, OracleTarget(goal))
+        corrector.camera_correction = lambda cam, frames: (given[cam.name], {})
+        c = corrector.correct(window, goal)
+        if expected is not None:
+            np.testing.assert_allclose(c.delta_world[:2], expected)
+        else:   # the first camera's 100x information dominates
+            np.testing.assert_allclose(c.delta_world[:2], [0.004 * 100 / 101, 0.002 / 101], rtol=1e-6)
