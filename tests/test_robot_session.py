@@ -74,7 +74,8 @@ def test_end_to_end_approach_corrects_touches_and_replays_to_the_same_pose(tmp_p
     assert len(run["goal_history"]) >= 2                      # at least one correction moved the goal
     assert len(moves) > 1 + E2E_WAYPOINTS + 2                 # start, waypoints, touch steps, press, lift
     touches = run["diagnostics"]["touches"]
-    assert touches and touches[-1]["decisions"]["fused"]["accepted"]
+    assert touches and touches[-1]["decisions"]["fused"]["accepted"], (touches and touches[-1]["decisions"]["fused"],
+                                                                       run["goal_history"], run["error"])
     # the fused-servo figures of the fusion issue: median <= 1 mm, max <= 3 mm. One run is held to the max
     # (the online loop's frame rate, and so its result, varies with the machine's load); over controller
     # seeds 0-4 this approach gave 0.25, 0.80, 0.77, 1.03 and 0.41 mm
