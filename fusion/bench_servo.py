@@ -186,7 +186,7 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
 
     from vtloc.fusion.bench_servo_fused import run_fused_trial, summarize
     from vtloc.fusion.report_io import markdown_table, write_json
-    from vtloc.fusion.session_fused import final_replans
+    from vtloc.fusion.servo import final_replans
 
     if args.world != "sim":
         print("vtloc bench servo: --estimator fused needs --world sim", file=sys.stderr)

@@ -128,7 +128,8 @@ def run(args: argparse.Namespace) -> int:
     from .pipeline import Pipeline
     from .report_io import write_json
     from .robot_driver import RobotDriver
-    from .session_fused import DEMO_SETTINGS, final_replans
+    from .servo import final_replans
+    from .session_fused import DEMO_SETTINGS
     from .session_robot import OnlineSession, OnlineSettings
 
     rig = load_rig(args.rig)

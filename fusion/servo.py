@@ -64,6 +64,18 @@ IMPROVED_STRIDE = 1
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 
 
+# After the paper's last window (80 of 100), the fused goal replans once more at 90, 10 cm above the
+# contact: the object estimate keeps sharpening as the hand closes in. bench servo --estimator fused, 20
+# trials: median 1.105 -> 0.976 mm, max 2.88 -> 2.36 mm (goal median 0.86 -> 0.56 mm).
+FINAL_REPLAN_FRACTION = 0.9
+LATE_REPLAN_MAX_MOVE_M = 0.005   # such a replan moved the goal by at most 1.6 mm in those 20 trials
+
+
+def final_replans(waypoints: int) -> tuple[int, ...]:
+    """vtloc's replans after the paper's windows, for an approach of ``waypoints``."""
+    return (round(FINAL_REPLAN_FRACTION * waypoints),)
+
+
 @dataclass(frozen=True)
 class ServoSchedule:
     """Tracking windows (first, last) waypoint: frames after ``first`` are tracked, the goal fixed at ``last``."""

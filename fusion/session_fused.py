@@ -22,6 +22,7 @@ from vtloc.frontends.poses import skew
 
 from .metrics import TruthTracker, score_estimates
 from .pipeline import Pipeline, PipelineSettings
+from .servo import LATE_REPLAN_MAX_MOVE_M, final_replans
 
 log = logging.getLogger(__name__)
 
@@ -132,18 +133,6 @@ def contact_world_and_cov(world_T_obj: np.ndarray, cov: np.ndarray, contact_obj:
     R = world_T_obj[:3, :3]
     J = R @ np.hstack([-skew(contact_obj), np.eye(3)])
     return (world_T_obj @ np.r_[contact_obj, 1.0])[:3], J @ cov @ J.T
-
-
-# After the paper's last window (80 of 100), the fused goal replans once more at 90, 10 cm above the
-# contact: the object estimate keeps sharpening as the hand closes in. bench servo --estimator fused, 20
-# trials: median 1.105 -> 0.976 mm, max 2.88 -> 2.36 mm (goal median 0.86 -> 0.56 mm).
-FINAL_REPLAN_FRACTION = 0.9
-LATE_REPLAN_MAX_MOVE_M = 0.005   # such a replan moved the goal by at most 1.6 mm in those 20 trials
-
-
-def final_replans(waypoints: int) -> tuple[int, ...]:
-    """vtloc's replans after the paper's windows, for an approach of ``waypoints``."""
-    return (round(FINAL_REPLAN_FRACTION * waypoints),)
 
 
 class FusedGoal:

@@ -36,7 +36,7 @@ from vtloc.frontends.rig import RigConfig
 from .pipeline_worker import PipelineWorker
 from .robot_driver import RobotDriver
 from .safety import ContactMonitor, StopGuard
-from .session_fused import LATE_REPLAN_MAX_MOVE_M
+from .servo import LATE_REPLAN_MAX_MOVE_M
 from .sync import StampOrder
 
 log = logging.getLogger(__name__)
@@ -46,9 +46,9 @@ log = logging.getLogger(__name__)
 class OnlineSettings:
     approach_height_m: float = 0.6     # start this far above the goal
     waypoints: int = 100
-    corrections_at: tuple[int, ...] = (40, 80, 90)   # the paper's two, and vtloc's late one (session_fused)
+    corrections_at: tuple[int, ...] = (40, 80, 90)   # the paper's two, and vtloc's late one (servo)
     late_after: int = 80               # corrections after this only refine the goal: a bigger move than
-                                       # session_fused.LATE_REPLAN_MAX_MOVE_M is the estimate turning, refused
+                                       # servo.LATE_REPLAN_MAX_MOVE_M is the estimate turning, refused
     speed_mps: float = 0.1
     accel_mps2: float = 0.5
     standoff_mm: float = 4.0           # the last waypoint stops this far above the expected contact

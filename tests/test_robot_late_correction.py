@@ -7,7 +7,7 @@ import numpy as np
 
 from vtloc.frontends.poses import make_pose
 from vtloc.frontends.rig import load_rig
-from vtloc.fusion.session_fused import LATE_REPLAN_MAX_MOVE_M
+from vtloc.fusion.servo import LATE_REPLAN_MAX_MOVE_M
 from vtloc.fusion.session_robot import OnlineSession, OnlineSettings
 
 

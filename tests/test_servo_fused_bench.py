@@ -130,7 +130,8 @@ def test_a_late_fused_replan_refines_but_never_follows_a_jump():
     from types import SimpleNamespace
 
     from vtloc.frontends.poses import make_pose
-    from vtloc.fusion.session_fused import LATE_REPLAN_MAX_MOVE_M, FusedGoal
+    from vtloc.fusion.servo import LATE_REPLAN_MAX_MOVE_M
+    from vtloc.fusion.session_fused import FusedGoal
 
     est = SimpleNamespace(world_T_obj=make_pose(t=(0.5, 0.0, 0.0)), cov=np.eye(6) * 1e-8, constrained=True)
     pipeline = SimpleNamespace(latest=lambda mode: est, screen=SimpleNamespace(trusted=True))
