@@ -143,9 +143,12 @@ def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.concatenate(blocks).reshape(-1)[:n].astype(np.float64).reshape(shape)
 
 
-def _line_angle(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-    """Edge-line orientation in [0, π) from the image gradient (the line is perpendicular to it)."""
-    return np.mod(np.arctan2(gy, gx) + np.pi / 2, np.pi).astype(np.float32)
+def _line_angle(gx: np.ndarray, gy: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Edge-line orientation in [0, π) from the image gradient (the line is perpendicular to it), at the
+    edge pixels only (0 elsewhere): the arctangent of a whole frame cost 5 ms per image."""
+    out = np.zeros(mask.shape, np.float32)
+    out[mask] = np.mod(np.arctan2(gy[mask], gx[mask]) + np.pi / 2, np.pi)
+    return out
 
 
 def color_edges(rgb: np.ndarray, low: float = 40.0, high: float = 100.0,
@@ -165,7 +168,7 @@ def color_edges(rgb: np.ndarray, low: float = 40.0, high: float = 100.0,
     mask = cv2.Canny(blurred, low, high, L2gradient=True) > 0
     gx = cv2.Sobel(blurred, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(blurred, cv2.CV_32F, 0, 1, ksize=3)
-    return _checked(EdgeImage(mask, _line_angle(gx, gy), "color", gx=gx, gy=gy,
+    return _checked(EdgeImage(mask, _line_angle(gx, gy, mask), "color", gx=gx, gy=gy,
                               grey=grey.astype(np.float32)))
 
 
@@ -192,11 +195,12 @@ def depth_edges(depth_m: np.ndarray, min_jump_m: float = 0.005, rel_jump: float 
     far = np.where(valid, d, np.inf)
     mask = np.zeros(d.shape, bool)
     threshold = np.maximum(min_jump_m, rel_jump * np.where(valid, d, 0.0))
+    # Each pixel against its 4 neighbours, by slices (the border rows and columns are cleared below).
     with np.errstate(invalid="ignore"):   # inf − inf between two empty pixels is no edge
-        for axis in (0, 1):
-            for shift in (1, -1):
-                jump = np.roll(far, shift, axis=axis) - far
-                mask |= valid & (jump > threshold)
+        for here, there in (((slice(1, None),), (slice(None, -1),)), ((slice(None, -1),), (slice(1, None),)),
+                            ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+                            ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))):
+            mask[here] |= valid[here] & (far[there] - far[here] > threshold[here])
     # Orientation from the gradient of the depth with the empty background filled in far behind.
     filled = np.where(valid, d, np.nanmax(np.where(valid, d, np.nan)) + 0.5).astype(np.float32)
     filled = cv2.GaussianBlur(filled, (5, 5), 1.0)
@@ -204,7 +208,7 @@ def depth_edges(depth_m: np.ndarray, min_jump_m: float = 0.005, rel_jump: float 
     gy = cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3)
     mask[[0, -1], :] = False
     mask[:, [0, -1]] = False
-    return _checked(EdgeImage(mask, _line_angle(gx, gy), "depth", gx=gx, gy=gy))
+    return _checked(EdgeImage(mask, _line_angle(gx, gy, mask), "depth", gx=gx, gy=gy))
 
 
 def _checked(edges: EdgeImage) -> EdgeImage:
