@@ -88,6 +88,11 @@ class GelCalibration:
         feats = np.column_stack([delta, cols / self.width, rows / self.height]).astype(np.float32)
         return self.mlp.predict(feats) - self._mlp_background[rows, cols]
 
+    def warm(self) -> None:
+        """Compute the per-pixel background term now rather than at the first reconstruction."""
+        if self.method == "mlp":
+            self._mlp_background  # noqa: B018 (a cached property, computed on first access)
+
     @functools.cached_property
     def _mlp_background(self) -> np.ndarray:
         """The MLP's slope angles for the no-contact frame (ΔRGB = 0) at every pixel, computed once."""

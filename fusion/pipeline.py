@@ -113,6 +113,8 @@ class Pipeline(TouchFrontend):
         self.timings_ms: dict[str, list[float]] = {"poe": [], "edge_images": [], "edges": [], "tactile": [],
                                                    "align": [], "align_paper": [], "update": []}
         self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0}
+        if settings.touch:
+            self.prepare_touch()
 
     def _new_estimators(self) -> dict[str, Estimator]:
         return {m: Estimator(self.rig, self._est_config, mode=m, mesh=self.obj.mesh) for m in self._modes}

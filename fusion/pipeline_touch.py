@@ -52,6 +52,14 @@ class TouchFrontend:
             self._process_touch(self._touch_frame)
             self._touch_frame = None
 
+    def prepare_touch(self) -> None:
+        """Import the touch's modules and load the GelSight calibration now, with its per-pixel background
+        term: at the first contact they cost about 0.9 s here (scipy.signal's import alone 0.7 s), which
+        an online session would otherwise spend at the moment it touches."""
+        from vtloc.frontends import tactile_align, tactile_align_paper  # noqa: F401
+
+        self._calib().warm()
+
     def _calib(self):
         if self._calibration is None:
             from vtloc.frontends.gel_calibration import calibration_for
