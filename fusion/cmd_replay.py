@@ -32,6 +32,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modes", type=parse_modes, default=None,
                         help="comma list of estimator modes to run, fused among them (default: "
                              "vision,sequential,fused); without sequential the paper's tactile aligner is skipped")
+    parser.add_argument("--heading-workers", type=_positive_int, default=None, metavar="N",
+                        help="threads computing the POE headings ahead (default: CPU cores - 1, at most 4); "
+                             "the estimate does not depend on it")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def parse_modes(text: str) -> tuple[str, ...]:
@@ -78,11 +91,13 @@ def _object_name(metadata: dict, override: str | None) -> str:
 
 
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
-               progress: bool = False, settings=None, modes: tuple[str, ...] | None = None) -> dict:
+               progress: bool = False, settings=None, modes: tuple[str, ...] | None = None,
+               heading_workers: int | None = None) -> dict:
     """Replay a log through the pipeline into ``out``; returns the summary (the ``--json`` content).
 
     ``settings`` (PipelineSettings) overrides the ones the log's metadata names; ``modes`` (default: all,
-    and it must hold ``fused``) picks the estimators to run.
+    and it must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
+    (``headings_ahead.default_workers`` when None).
     """
     from vtloc.frontends.rig import load_rig
     from vtloc.sim.object_library import load_object
@@ -103,7 +118,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         model = load_object(_object_name(metadata, object_name))
         est_cfg, logged = _settings_from(metadata)
         settings = settings or logged
-        ahead = HeadingsAhead(rig, settings.heading_every_m) if settings.poe else None
+        ahead = HeadingsAhead(rig, settings.heading_every_m, heading_workers) if settings.poe else None
         pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
                             headings_ahead=ahead)
         first = last = None
@@ -146,6 +161,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                "diagnostics": diagnostics, "wall_s": wall, "copy_inputs_s": copy.seconds,
                "wait_inputs_s": waited.seconds,
                "headings_ahead": None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
+                                                              "workers": ahead.workers,
                                                               "worker_ms_total": float(sum(ahead.worker_ms))},
                "log_duration_s": None if first is None else (last - first) / 1e9}
     if scores:
@@ -211,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
     from .report_io import write_json
 
     summary = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
-                         modes=args.modes)
+                         modes=args.modes, heading_workers=args.heading_workers)
     if args.json != "-":
         T = np.asarray(summary["world_T_obj"])
         sigma = np.sqrt(np.diag(np.asarray(summary["cov"])))

@@ -1,17 +1,19 @@
-"""Which frame pairs get a POE heading, and, in replay, those headings computed ahead on a worker thread.
+"""Which frame pairs get a POE heading, and, in replay, those headings computed ahead on worker threads.
 
 The pipeline takes an improved-POE heading per camera between an anchor frame and the first frame
 ``heading_every_m`` of camera travel (by forward kinematics) away from it; that frame becomes the next
 anchor (``HeadingSchedule``). The choice depends on the records alone, never on an estimate, so a replay
 can make it before the pipeline sees the records: ``HeadingsAhead`` watches the records on the reader's
-thread, runs the same schedule and computes each heading on its own worker thread (flow and RANSAC release
-the GIL). The pipeline then takes the finished heading instead of computing it. The heading is the same
-either way (the RANSAC generator is seeded per pair), so the estimate does not change, only the wall time.
+thread, runs the same schedule and computes the headings on worker threads (flow and RANSAC release the
+GIL; one worker on a 2-core machine, up to 4 on larger ones, as the headings are independent). The
+pipeline then takes the finished heading instead of computing it. The heading is the same either way
+(the RANSAC generator is seeded per pair), so the estimate does not change, only the wall time.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -60,16 +62,25 @@ def compute_heading(prev: CameraFrame, frame: CameraFrame, cam: CameraConfig, wo
         table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs, depth0_m=prev.depth_m)
 
 
+def default_workers() -> int:
+    """Heading workers for this machine: one core is left to the pipeline and one shared with the
+    reader; each pair's flow already uses OpenCV's threads, so more than 4 workers gain little."""
+    return max(1, min(4, (os.cpu_count() or 2) - 1))
+
+
 class HeadingsAhead:
     """Replays the pipeline's heading schedule on records before the pipeline gets them (``watch``) and
     computes the headings on a worker; ``take`` hands one over (waiting for it if needed)."""
 
-    def __init__(self, rig: RigConfig, every_m: float):
+    def __init__(self, rig: RigConfig, every_m: float, workers: int | None = None):
         self.rig = rig
         self._streams = StreamCheck(rig)      # the same order filter as the pipeline's
         self._schedule = HeadingSchedule(every_m)
         self._fk: np.ndarray | None = None
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="vtloc-poe")
+        self.workers = default_workers() if workers is None else int(workers)
+        if self.workers < 1:
+            raise ValueError(f"HeadingsAhead: workers must be at least 1, got {workers}")
+        self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="vtloc-poe")
         self._futures: dict[tuple[str, int, int], Future] = {}
         self._lock = threading.Lock()
         self.worker_ms: list[float] = []

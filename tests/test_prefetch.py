@@ -70,3 +70,27 @@ def test_schedule_pairs_each_frame_with_the_anchor_once_far_enough():
     assert s.offer(_frame(5, camera_id="wide"), _at(0.40)) is None  # cameras have their own anchors
     assert s.offer(_frame(6, shape=(24, 32, 3)), _at(0.40)) is None  # a size change restarts the anchor
     assert s.offer(_frame(7, shape=(24, 32, 3)), _at(0.37))[0].stamp_ns == 6
+
+
+def test_heading_workers_bad_count_is_refused(tmp_path, capsys):
+    """``vtloc replay --heading-workers 0`` stops at the argument, naming the bad value."""
+    from vtloc.fusion.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["replay", str(tmp_path / "log.mcap"), "--out", str(tmp_path / "out.mcap"), "--heading-workers", "0"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--heading-workers" in err and "got 0" in err
+
+
+def test_default_heading_workers_leave_a_core():
+    import os
+    from unittest import mock
+
+    from vtloc.fusion.headings_ahead import default_workers
+
+    with_cores = {}
+    for cores in (1, 2, 3, 8, 64):
+        with mock.patch.object(os, "cpu_count", return_value=cores):
+            with_cores[cores] = default_workers()
+    assert with_cores == {1: 1, 2: 1, 3: 2, 8: 4, 64: 4}

@@ -100,17 +100,17 @@ def test_replay_of_a_log_with_dropped_frames_reports_the_gap(live, tmp_path):
 
 
 def test_headings_computed_ahead_give_the_inline_estimate(live, tmp_path):
-    """The replay schedules and computes POE headings on other threads; the estimate is the same as the
-    pipeline's own, inline, on the same log."""
+    """The replay schedules and computes POE headings on other threads (three here, finishing out of
+    order); the estimate is the same as the pipeline's own, inline, on the same log."""
     from vtloc.fusion.cmd_replay import _settings_from
     from vtloc.fusion.mcap_reader import LogReader
     from vtloc.fusion.pipeline import Pipeline
     from vtloc.sim.object_library import load_object
 
     _, path = live
-    summary = replay_log(path, tmp_path / "out.mcap")
+    summary = replay_log(path, tmp_path / "out.mcap", heading_workers=3)
     ahead = summary["headings_ahead"]
-    assert ahead["computed"] > 0 and ahead["missed"] == 0, ahead
+    assert ahead["computed"] > 0 and ahead["missed"] == 0 and ahead["workers"] == 3, ahead
     with LogReader(path) as reader:
         est_cfg, settings = _settings_from(reader.metadata)
         inline = Pipeline(reader.rig, load_object("box_cutter"), est_cfg, settings=settings)
