@@ -206,3 +206,21 @@ def test_touch_uses_the_deepest_press_not_the_lift_off():
     for f in frames:
         pipe.consume(f)
     assert [f.stamp_ns for f in processed] == [3]  # the deepest press; on a tie the later, settled frame
+
+
+def test_a_calibration_that_does_not_fit_the_gelsight_fails_at_start():
+    """The calibration loads when the pipeline is built (not at the first contact), so a rig whose
+    GelSight is not the calibration's size is refused before any record, naming both sizes."""
+    import dataclasses
+
+    from vtloc.fusion.estimator_config import load_estimator_config
+    from vtloc.fusion.pipeline import Pipeline, PipelineSettings
+    from vtloc.sim.object_library import load_object
+
+    rig = load_rig()
+    small = dataclasses.replace(rig, gelsight=dataclasses.replace(rig.gelsight, width=320, height=240))
+    with pytest.raises(InputError, match=r"640x480.*320x240"):
+        Pipeline(small, load_object("box_cutter"), load_estimator_config(), settings=PipelineSettings(poe=False))
+    # without touch the pipeline needs no calibration
+    Pipeline(small, load_object("box_cutter"), load_estimator_config(),
+             settings=PipelineSettings(poe=False, touch=False))
