@@ -296,8 +296,18 @@ def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: 
     rms = float(np.sqrt(np.mean(lin.r_d**2)))
     cands = [TactileCandidate(P, float(c)) for P, c in ranked]
     info = prob.obs.information_with_systematic(np.radians(gel_cfg.systematic_rot_deg),
-                                                systematic_trans_cov(best.T, gel_cfg))
+                                                systematic_trans_cov(best.T, gel_cfg),
+                                                pivot_m=contact_centroid_obj_m(base, best.T))
     return Tactile(stamp_ns, best.T, info, quality, base.area_mm2, rms, METHOD, cands)
+
+
+def contact_centroid_obj_m(maps: TouchMaps, gel_T_obj: np.ndarray) -> np.ndarray:
+    """The centroid of the measured contact surface in the object frame (m): what the reconstruction's
+    systematic turn pivots about."""
+    x, y = maps.view.xy_mm()
+    m = maps.mask
+    c_gel = 1e-3 * np.array([x[m].mean(), y[m].mean(), maps.z_mm[m].mean()])
+    return gel_T_obj[:3, :3].T @ (c_gel - gel_T_obj[:3, 3])
 
 
 def systematic_trans_cov(gel_T_obj: np.ndarray, gel_cfg: GelSightConfig) -> np.ndarray:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .poses import skew
+
 REL_EIG_TOL = 1e-7        # eigenvalues below this share of the largest are numerical noise
 MAX_OBSERVED_STD_MM = 0.5   # a direction whose translation is known worse than this is not claimed
 MAX_OBSERVED_STD_DEG = 1.0  # nor one whose rotation is
@@ -74,10 +76,16 @@ class Observability:
         info = S @ H_s @ S
         return 0.5 * (info + info.T)
 
-    def information_with_systematic(self, sigma_rot_rad: float, trans_cov_m2: np.ndarray) -> np.ndarray:
+    def information_with_systematic(self, sigma_rot_rad: float, trans_cov_m2: np.ndarray,
+                                    pivot_m: np.ndarray | None = None) -> np.ndarray:
         """``information()`` with a systematic pose error ξ_sys ~ N(0, blockdiag(σ_r²·I, trans_cov_m2))
         added to what the patch observes: the reconstruction's own bias (calibration, Poisson drift), which
         no number of pixels averages away. ``trans_cov_m2`` (3×3) is in the tangent's translation axes.
+
+        The bias turns the pose about the contact, ``pivot_m`` (object frame, m), not about the object's
+        origin: a turn ω there moves the origin by ω × (origin − pivot), so in the tangent (whose v is the
+        origin's shift) the error is ξ = P·[ω, u] with P = [[I, 0], [[pivot]×, I]]. Without it, a 2° bias on
+        a contact 35 mm from the origin would claim the origin's place 1.2 mm better than it is known.
 
         The patch measures z = Aᵀξ with A = S·U (observed eigenvectors, unscaled), noise diag(1/λ); the
         systematic term adds Aᵀ C_sys A to that noise. The result A (diag(1/λ) + Aᵀ C_sys A)⁻¹ Aᵀ is still
@@ -86,6 +94,10 @@ class Observability:
         C_sys = np.zeros((6, 6))
         C_sys[:3, :3] = sigma_rot_rad**2 * np.eye(3)
         C_sys[3:, 3:] = np.asarray(trans_cov_m2, dtype=np.float64).reshape(3, 3)
+        if pivot_m is not None:
+            P = np.eye(6)
+            P[3:, :3] = skew(pivot_m)
+            C_sys = P @ C_sys @ P.T
         if not C_sys.any():
             return self.information()
         U = self.observed_basis

@@ -33,6 +33,33 @@ def test_floor_caps_a_full_rank_touch():
     np.testing.assert_allclose(info, expect, rtol=1e-6, atol=1e-6)
 
 
+def test_systematic_turn_pivots_about_the_contact():
+    """A systematic turn about a contact 35 mm from the object's origin moves the origin: the covariance
+    of a strong full-rank touch is P·C_sys·Pᵀ, whose origin shift across the lever grows by σ_r × lever,
+    and one sigma of turn about the contact (the origin moving on its circle) is one sigma, not more."""
+    from vtloc.frontends.poses import skew
+    from vtloc.frontends.tactile_info import local
+
+    obs = _observability(6, seed=3)
+    sr, st = np.radians(2.0), 0.3e-3
+    pivot = np.array([0.035, 0.0, 0.0])
+    cov = np.linalg.inv(obs.information_with_systematic(sr, st**2 * np.eye(3), pivot_m=pivot))
+    P = np.eye(6)
+    P[3:, :3] = skew(pivot)
+    expect = np.linalg.inv(obs.information()) + P @ np.diag([sr**2] * 3 + [st**2] * 3) @ P.T
+    np.testing.assert_allclose(cov, expect, rtol=1e-5, atol=1e-12)
+    assert np.isclose(np.sqrt(cov[4, 4]), np.hypot(st, sr * 0.035), rtol=1e-3)   # y across the x lever
+    turn = np.eye(4)                      # σ_r about z through the pivot
+    c, s = np.cos(sr), np.sin(sr)
+    turn[:2, :2] = [[c, -s], [s, c]]
+    turn[:3, 3] = pivot - turn[:3, :3] @ pivot
+    xi = local(np.eye(4), turn)
+    assert 0.9 < float(xi @ np.linalg.solve(cov, xi)) < 1.1
+    # about the origin instead, the same turn would have claimed (σ_r × lever / σ_t)² ≈ 16 times more
+    plain = obs.information_with_systematic(sr, st**2 * np.eye(3))
+    assert float(xi @ plain @ xi) > 10.0
+
+
 def test_floor_keeps_unobserved_directions_at_exactly_zero():
     obs = _observability(3, seed=2)
     assert obs.rank == 3
