@@ -10,7 +10,9 @@ The default is reduced (one object, one placement, one repeat: about 3 minutes p
 2-core machine); ``--full`` runs the whole protocol. Each trial uses the demo's decimation.
 
 JSON per mode: ``median_trans_mm``, ``median_rot_deg``, ``p95_trans_mm``, ``worst_trans_mm`` (world),
-``contact_median_trans_mm``, ``contact_median_rot_deg``, ``std_axis_mm`` (per-axis std, Table I),
+``contact_median_trans_mm``, ``contact_median_rot_deg`` (the contact frame: the object's origin seen from
+the gel, and the turn), ``touch_point_median_mm`` (where on the object the touch landed: the gel surface's
+centre in object coordinates), ``std_axis_mm`` (per-axis std, Table I),
 best/worst trials; once: ``play_floor_trans_mm``, ``play_floor_rot_deg`` (medians), and over
 featureless-touch trials ``worst_excess_over_vision_mm`` (fused minus vision, world frame; None if none).
 """
@@ -55,6 +57,8 @@ def _mode_figures(trials: list[dict], mode: str) -> dict:
     world = [t["scores"]["modes"][mode]["world"] for t in trials if mode in t["scores"].get("modes", {})]
     contact = [t["scores"]["modes"][mode]["contact"] for t in trials
                if mode in t["scores"].get("modes", {}) and t["scores"]["modes"][mode]["contact"]]
+    touch = [t["scores"]["modes"][mode]["touch_point_mm"] for t in trials
+             if t["scores"].get("modes", {}).get(mode, {}).get("touch_point_mm") is not None]
     if not world:
         return {"trials": 0}
     tr = np.array([w["trans_mm"] for w in world])
@@ -67,6 +71,7 @@ def _mode_figures(trials: list[dict], mode: str) -> dict:
         "p95_trans_mm": float(np.percentile(tr, 95)), "worst_trans_mm": float(tr.max()),
         "contact_median_trans_mm": float(np.median([c["trans_mm"] for c in contact])) if contact else None,
         "contact_median_rot_deg": float(np.median([c["rot_deg"] for c in contact])) if contact else None,
+        "touch_point_median_mm": float(np.median(touch)) if touch else None,
         "std_axis_mm": axes.std(axis=0).tolist() if len(axes) > 1 else None,
         "best": trials_id(trials, world, order[0]), "worst": trials_id(trials, world, order[-1]),
     }
@@ -123,10 +128,11 @@ def run(args: argparse.Namespace) -> int:
     rows = [[m, out[m].get("trials", 0), *(f"{out[m].get(k):.2f}" if out[m].get(k) is not None else "n/a"
                                            for k in ("median_trans_mm", "median_rot_deg", "p95_trans_mm",
                                                      "worst_trans_mm", "contact_median_trans_mm",
-                                                     "contact_median_rot_deg"))] for m in MODES]
+                                                     "contact_median_rot_deg", "touch_point_median_mm"))]
+            for m in MODES]
     if args.json != "-":
         print(markdown_table(["mode", "trials", "median mm", "median deg", "p95 mm", "worst mm", "contact mm",
-                              "contact deg"], rows))
+                              "contact deg", "touch point mm"], rows))
         print(f"play floor: {out['play_floor_trans_mm']} mm, {out['play_floor_rot_deg']} deg; "
               f"worst excess over vision (featureless): {out['worst_excess_over_vision_mm']}")
     if args.json:

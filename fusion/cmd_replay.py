@@ -151,7 +151,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         skipped = dict(getattr(reader, "skipped", {}) or {})
     wall = time.perf_counter() - t0
     scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
-                             model.config.symmetry)
+                             model.config.symmetry, gel_distance_m=1e-3 * rig.gelsight.gel_distance_mm)
     diagnostics = pipeline.diagnostics()
     diagnostics["reader_skipped"] = skipped
     diagnostics["missing"] = _missing(diagnostics)

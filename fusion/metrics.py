@@ -2,8 +2,9 @@
 
 Two frames:
 - world: ``world_T_obj`` estimated vs true;
-- contact: the object relative to the GelSight at contact (where on the object the touch landed),
-  ``gel_T_obj`` from the estimated hand and object vs the true ones.
+- contact: the object relative to the GelSight at contact, ``gel_T_obj`` from the estimated hand and
+  object vs the true ones (its translation is the object's origin seen from the gel), and where on the
+  object the touch landed (the gel surface's centre in object coordinates, ``touch_point_error_mm``).
 
 The play floor: no sensor sees the wrist play at contact, so the GelSight's true pose differs from its
 FK pose by the play; that displacement and rotation bounds the world-frame error from below.
@@ -81,6 +82,32 @@ def contact_frame_error(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarra
     return pose_error(est, true, symmetry)
 
 
+def touch_point_error_mm(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarray, world_T_obj_true: np.ndarray,
+                         world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, gel_distance_m: float,
+                         symmetry: str = "none") -> float:
+    """Where on the object the touch landed: the gel surface's centre (on the GelSight's axis, at
+    ``gel_distance_m``) in object coordinates, estimated vs true (mm). Unlike the contact frame's
+    translation, which is the object's origin seen from the gel, a turn of the estimate about the
+    contact does not lever it up by the origin's distance. Symmetric objects: to the nearest
+    equivalent point (``c2``: the half-turned one; ``cinf``: same height along and distance from the axis)."""
+    tip_gel = np.array([0.0, 0.0, float(gel_distance_m), 1.0])
+    est = (inverse(world_T_obj_est) @ world_T_hand_est @ hand_T_gel @ tip_gel)[:3]
+    true = (inverse(world_T_obj_true) @ world_T_hand_true @ hand_T_gel @ tip_gel)[:3]
+    if symmetry == "none":
+        return float(1e3 * np.linalg.norm(est - true))
+    kind, _, axis_name = symmetry.partition("_")
+    if axis_name not in AXES or kind not in ("c2", "cinf"):
+        raise InputError(f"symmetry: {symmetry!r} is not none, c2_<x|y|z> or cinf_<x|y|z>")
+    axis = AXES[axis_name]
+    if kind == "c2":
+        turned = _axis_rotation(axis, np.pi) @ est
+        return float(1e3 * min(np.linalg.norm(est - true), np.linalg.norm(turned - true)))
+    others = [k for k in range(3) if k != axis]
+    d_axial = est[axis] - true[axis]
+    d_radial = np.linalg.norm(est[others]) - np.linalg.norm(true[others])
+    return float(1e3 * np.hypot(d_axial, d_radial))
+
+
 def play_floor(world_T_hand_fk: np.ndarray, world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray) -> PoseError:
     """The GelSight's displacement and rotation caused by the play at contact (true vs FK pose)."""
     return pose_error(world_T_hand_true @ hand_T_gel, world_T_hand_fk @ hand_T_gel)
@@ -153,8 +180,9 @@ class TruthTracker:
 
 
 def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_gel: np.ndarray,
-                    symmetry: str = "none") -> dict:
-    """World- and contact-frame errors per mode, and the play floor at the last keyframe; {} without truth."""
+                    symmetry: str = "none", gel_distance_m: float | None = None) -> dict:
+    """World- and contact-frame errors per mode (with ``gel_distance_m``, also where on the object the
+    touch landed: ``touch_point_mm``), and the play floor at the last keyframe; {} without truth."""
     if not truth.has_truth:
         return {}
     out: dict = {"modes": {}}
@@ -169,6 +197,9 @@ def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_g
         if hand is not None:
             entry["contact"] = contact_frame_error(est.world_T_obj, hand, gt.world_T_obj, gt.world_T_hand,
                                                    hand_T_gel, symmetry).as_dict()
+            if gel_distance_m is not None:
+                entry["touch_point_mm"] = touch_point_error_mm(est.world_T_obj, hand, gt.world_T_obj,
+                                                               gt.world_T_hand, hand_T_gel, gel_distance_m, symmetry)
         out["modes"][mode] = entry
     gt = truth.at_contact()
     fk = truth.fk_near(gt.stamp_ns)

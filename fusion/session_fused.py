@@ -262,7 +262,7 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
             if writer is not None:
                 writer.close()
         scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
-                                 model.config.symmetry)
+                                 model.config.symmetry, gel_distance_m=1e-3 * rig.gelsight.gel_distance_mm)
         gt, _ = sink.truth.at(None)
         return FusedSessionResult(model.config.name, scen.name, int(seed), placement_index, final, scores,
                                   servo_info, pipeline.diagnostics(), sink.track,
@@ -294,20 +294,22 @@ DEMO_SETTINGS = PipelineSettings(paper_levels=(3, 4), paper_iterations=10)
 
 def error_rows(result: FusedSessionResult) -> tuple[list[str], list[list[str]]]:
     """The demo's table: per mode, world and contact-frame errors (or why there is none)."""
-    headers = ["mode", "constrained", "world trans mm", "world rot deg", "contact trans mm", "contact rot deg"]
+    headers = ["mode", "constrained", "world trans mm", "world rot deg", "contact trans mm", "contact rot deg",
+               "touch point mm"]
     rows = []
     modes = result.scores.get("modes", {})
     for mode, est in result.final.items():
         s = modes.get(mode)
         if s is None:
-            rows.append([mode, str(est.constrained), "n/a", "n/a", "n/a", "n/a"])
+            rows.append([mode, str(est.constrained), "n/a", "n/a", "n/a", "n/a", "n/a"])
             continue
         c = s.get("contact") or {}
         rows.append([mode, str(est.constrained), f"{s['world']['trans_mm']:.2f}", f"{s['world']['rot_deg']:.2f}",
-                     f"{c.get('trans_mm', float('nan')):.2f}", f"{c.get('rot_deg', float('nan')):.2f}"])
+                     f"{c.get('trans_mm', float('nan')):.2f}", f"{c.get('rot_deg', float('nan')):.2f}",
+                     f"{s.get('touch_point_mm', float('nan')):.2f}"])
     floor = result.scores.get("play_floor")
     if floor:
-        rows.append(["play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-"])
+        rows.append(["play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-", "-"])
     return headers, rows
 
 

@@ -160,6 +160,35 @@ def test_contact_frame_and_play_floor():
     assert floor.trans_mm == 0.0 and floor.rot_deg == 0.0
 
 
+def test_touch_point_is_where_on_the_object_the_gel_landed():
+    """An estimate turned about the touch point lands the touch at the same place on the object (0 mm),
+    while the contact frame's translation, the origin seen from the gel, moves by turn × lever; a shift
+    of the object along its own x moves the touch point by that shift; symmetric objects compare the
+    nearest equivalent point."""
+    from vtloc.fusion.metrics import touch_point_error_mm
+
+    gel_m = 0.025
+    hand_T_gel = make_pose(np.eye(3), [0.0, 0.0, -0.025])
+    hand = make_pose(np.diag([1.0, -1.0, -1.0]), [0.55, 0.0, 0.08])     # looking down at the table
+    tip = (hand @ hand_T_gel @ np.array([0.0, 0.0, gel_m, 1.0]))[:3]   # the gel surface's centre, in world
+    obj = make_pose(_rz(10), [0.5, 0.0, 0.0])                          # its origin 50 mm from the touch
+    turn = make_pose(_rz(1.0), tip - _rz(1.0) @ tip)                    # 1° about z through the touch point
+    assert touch_point_error_mm(turn @ obj, turn @ hand, obj, hand, hand_T_gel, gel_m) < 1e-9
+    lever_mm = 1e3 * np.linalg.norm((tip - obj[:3, 3])[:2])
+    c = contact_frame_error(turn @ obj, hand, obj, hand, hand_T_gel)
+    assert np.isclose(c.trans_mm, lever_mm * np.radians(1.0), rtol=0.01) and np.isclose(c.rot_deg, 1.0)
+    shifted = obj @ make_pose(np.eye(3), [0.002, 0.0, 0.0])
+    assert np.isclose(touch_point_error_mm(shifted, hand, obj, hand, hand_T_gel, gel_m), 2.0)
+    # symmetry about the object's z axis: half turned (c2) or any turn (cinf) is the same touch
+    half = obj @ make_pose(_rz(180), [0.0, 0.0, 0.0])
+    assert touch_point_error_mm(half, hand, obj, hand, hand_T_gel, gel_m) > 10.0
+    assert touch_point_error_mm(half, hand, obj, hand, hand_T_gel, gel_m, "c2_z") < 1e-9
+    spun = obj @ make_pose(_rz(37), [0.0, 0.0, 0.001])
+    assert np.isclose(touch_point_error_mm(spun, hand, obj, hand, hand_T_gel, gel_m, "cinf_z"), 1.0)
+    with pytest.raises(InputError):
+        touch_point_error_mm(obj, hand, obj, hand, hand_T_gel, gel_m, "c3_z")
+
+
 def test_fk_near_interpolates_and_holds_the_end_states_within_the_gap():
     truth = TruthTracker()
     for ms, x in ((0, 0.0), (8, 0.008), (16, 0.016)):
