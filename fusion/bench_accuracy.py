@@ -6,8 +6,8 @@ object's named contacts, featureless ones included, as in the paper's Table II).
 frame (``world_T_obj``) and in the contact frame (the object seen from the GelSight at contact). The play
 floor is the GelSight's displacement/rotation caused by the wrist play at contact, from the same trials.
 
-The default is reduced (one object, one placement, one repeat: about 3 minutes per trial on a loaded
-2-core machine); ``--full`` runs the whole protocol. Each trial uses the demo's decimation.
+The default is reduced (one object, one placement, one repeat: 25–60 s per trial on a 2-core machine,
+with all three modes); ``--full`` runs the whole protocol. Each trial uses the demo's decimation.
 
 JSON per mode: ``median_trans_mm``, ``median_rot_deg``, ``p95_trans_mm``, ``worst_trans_mm`` (world),
 ``contact_median_trans_mm``, ``contact_median_rot_deg`` (the contact frame: the object's origin seen from

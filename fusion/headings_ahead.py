@@ -63,14 +63,14 @@ def compute_heading(prev: CameraFrame, frame: CameraFrame, cam: CameraConfig, wo
 
 
 def default_workers() -> int:
-    """Heading workers for this machine: one core is left to the pipeline and one shared with the
-    reader; each pair's flow already uses OpenCV's threads, so more than 4 workers gain little."""
+    """Heading workers for this machine: every core but the pipeline's, at most 4 (each pair's flow
+    already runs on OpenCV's threads)."""
     return max(1, min(4, (os.cpu_count() or 2) - 1))
 
 
 class HeadingsAhead:
     """Replays the pipeline's heading schedule on records before the pipeline gets them (``watch``) and
-    computes the headings on a worker; ``take`` hands one over (waiting for it if needed)."""
+    computes the headings on worker threads; ``take`` hands one over (waiting for it if needed)."""
 
     def __init__(self, rig: RigConfig, every_m: float, workers: int | None = None):
         self.rig = rig
