@@ -273,6 +273,10 @@ class Estimator(TouchGating):
         """Process CPU time of every iSAM2 update, in ms (gtsam is single-threaded)."""
         return list(self._update_cpu_ms)
 
+    def last_keyframe_fk(self) -> np.ndarray | None:
+        """FK ``world_T_hand`` of the latest keyframe (None before any)."""
+        return self._track.keyframes[-1].world_T_hand_fk.copy() if self._track.keyframes else None
+
     def hand_estimate(self, index: int = -1) -> np.ndarray:
         """Current ``world_T_hand`` estimate of a keyframe (the latest by default; FK once marginalized)."""
         if not self._track.keyframes:

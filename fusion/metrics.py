@@ -2,9 +2,10 @@
 
 Two frames:
 - world: ``world_T_obj`` estimated vs true;
-- contact: the object relative to the GelSight at contact, ``gel_T_obj`` from the estimated hand and
+- contact: the object relative to the GelSight at the press, ``gel_T_obj`` from the estimated hand and
   object vs the true ones (its translation is the object's origin seen from the gel), and where on the
   object the touch landed (the gel surface's centre in object coordinates, ``touch_point_error_mm``).
+  Every mode is scored at the press: a mode without a keyframe there (vision) with the FK hand.
 
 The play floor: no sensor sees the wrist play at contact, so the GelSight's true pose differs from its
 FK pose by the play; that displacement and rotation bounds the world-frame error from below.
@@ -186,23 +187,32 @@ def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_g
     if not truth.has_truth:
         return {}
     out: dict = {"modes": {}}
+    at_contact = truth.at_contact()                # every mode's contact frame is taken at the press
+    fk_contact = truth.fk_near(at_contact.stamp_ns)
     for mode, est in final.items():
         gt, _ = truth.at(est.stamp_ns)
         world = pose_error(est.world_T_obj, gt.world_T_obj, symmetry)
         entry = {"constrained": bool(est.constrained), "world": world.as_dict(), "contact": None}
-        try:
-            hand = estimators[mode].hand_estimate(-1)
-        except Exception:   # an estimator without keyframes has no hand estimate to score
-            hand = None
+        hand = hand_at_contact(estimators[mode], fk_contact)
         if hand is not None:
+            gt = at_contact
             entry["contact"] = contact_frame_error(est.world_T_obj, hand, gt.world_T_obj, gt.world_T_hand,
                                                    hand_T_gel, symmetry).as_dict()
             if gel_distance_m is not None:
                 entry["touch_point_mm"] = touch_point_error_mm(est.world_T_obj, hand, gt.world_T_obj,
                                                                gt.world_T_hand, hand_T_gel, gel_distance_m, symmetry)
         out["modes"][mode] = entry
-    gt = truth.at_contact()
-    fk = truth.fk_near(gt.stamp_ns)
-    if fk is not None:
-        out["play_floor"] = play_floor(fk, gt.world_T_hand, hand_T_gel).as_dict()
+    if fk_contact is not None:
+        out["play_floor"] = play_floor(fk_contact, at_contact.world_T_hand, hand_T_gel).as_dict()
     return out
+
+
+def hand_at_contact(estimator, fk_contact: np.ndarray | None, same_place_m: float = 5e-4) -> np.ndarray | None:
+    """What ``estimator`` holds for the hand at the press: its latest keyframe's estimate when that
+    keyframe is where FK puts the hand at the press (the touch made it one), else FK itself (a mode
+    whose keyframes end earlier, e.g. vision, knows no more of the hand there); None without FK."""
+    last_fk = estimator.last_keyframe_fk()
+    if last_fk is not None and (fk_contact is None
+                                or np.linalg.norm(last_fk[:3, 3] - fk_contact[:3, 3]) <= same_place_m):
+        return estimator.hand_estimate(-1)
+    return None if fk_contact is None else fk_contact.copy()

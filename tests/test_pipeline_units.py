@@ -253,3 +253,23 @@ def test_a_calibration_that_does_not_fit_the_gelsight_fails_at_start():
     # without touch the pipeline needs no calibration
     Pipeline(small, load_object("box_cutter"), load_estimator_config(),
              settings=PipelineSettings(poe=False, touch=False))
+
+
+def test_every_mode_is_scored_at_the_press():
+    """A mode whose last keyframe is the press gives its own hand estimate; one whose keyframes end
+    higher up (vision) is scored with the FK hand at the press; without FK, the latest estimate."""
+    from types import SimpleNamespace
+
+    from vtloc.fusion.metrics import hand_at_contact
+
+    press = make_pose(np.eye(3), [0.5, 0.0, 0.05])
+    estimate = make_pose(_rz(0.2), [0.5003, 0.0, 0.05])
+
+    def estimator(last_fk):
+        return SimpleNamespace(last_keyframe_fk=lambda: last_fk, hand_estimate=lambda i=-1: estimate.copy())
+
+    np.testing.assert_array_equal(hand_at_contact(estimator(press.copy()), press), estimate)
+    above = make_pose(np.eye(3), [0.5, 0.0, 0.058])
+    np.testing.assert_array_equal(hand_at_contact(estimator(above), press), press)
+    np.testing.assert_array_equal(hand_at_contact(estimator(above), None), estimate)
+    assert hand_at_contact(estimator(None), None) is None
