@@ -183,7 +183,7 @@ class TruthTracker:
 def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_gel: np.ndarray,
                     symmetry: str = "none", gel_distance_m: float | None = None) -> dict:
     """World- and contact-frame errors per mode (with ``gel_distance_m``, also where on the object the
-    touch landed: ``touch_point_mm``), and the play floor at the last keyframe; {} without truth."""
+    touch landed: ``touch_point_mm``), and the play floor, all at the press; {} without truth."""
     if not truth.has_truth:
         return {}
     out: dict = {"modes": {}}
