@@ -49,15 +49,20 @@ def _axis_rotation(axis: int, angle: float) -> np.ndarray:
     return R
 
 
+def _symmetry(symmetry: str) -> tuple[str, int]:
+    """(``"c2"`` or ``"cinf"``, axis index) of a symmetry other than ``"none"``."""
+    kind, _, axis_name = symmetry.partition("_")
+    if axis_name not in AXES or kind not in ("c2", "cinf"):
+        raise InputError(f"symmetry: {symmetry!r} is not none, c2_<x|y|z> or cinf_<x|y|z>")
+    return kind, AXES[axis_name]
+
+
 def symmetric_rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray, symmetry: str = "none") -> float:
     """Angle of R_trueᵀ R_est, minimised over the object's symmetry group (rotations in the object frame)."""
     D = R_true.T @ R_est
     if symmetry == "none":
         return rotation_angle_deg(D)
-    kind, _, axis_name = symmetry.partition("_")
-    if axis_name not in AXES or kind not in ("c2", "cinf"):
-        raise InputError(f"symmetry: {symmetry!r} is not none, c2_<x|y|z> or cinf_<x|y|z>")
-    axis = AXES[axis_name]
+    kind, axis = _symmetry(symmetry)
     if kind == "c2":
         return min(rotation_angle_deg(D), rotation_angle_deg(D @ _axis_rotation(axis, np.pi)))
     # about a continuous axis only the tilt of that axis counts
@@ -96,10 +101,7 @@ def touch_point_error_mm(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarr
     true = (inverse(world_T_obj_true) @ world_T_hand_true @ hand_T_gel @ tip_gel)[:3]
     if symmetry == "none":
         return float(1e3 * np.linalg.norm(est - true))
-    kind, _, axis_name = symmetry.partition("_")
-    if axis_name not in AXES or kind not in ("c2", "cinf"):
-        raise InputError(f"symmetry: {symmetry!r} is not none, c2_<x|y|z> or cinf_<x|y|z>")
-    axis = AXES[axis_name]
+    kind, axis = _symmetry(symmetry)
     if kind == "c2":
         turned = _axis_rotation(axis, np.pi) @ est
         return float(1e3 * min(np.linalg.norm(est - true), np.linalg.norm(turned - true)))
