@@ -22,7 +22,7 @@ from vtloc.frontends.poses import skew
 
 from .metrics import TruthTracker, score_estimates
 from .pipeline import Pipeline, PipelineSettings
-from .servo import LATE_REPLAN_MAX_MOVE_M, final_replans
+from .servo import final_replans, late_replan_move
 
 log = logging.getLogger(__name__)
 
@@ -161,10 +161,9 @@ class FusedGoal:
         poe_goal = np.asarray(poe_goal, dtype=np.float64)
         fused = self._fused()
         if fused is not None and window is None:
-            # a late replan (no window: ``poe_goal`` is the current goal) refines; a jump is the estimate
-            # turning (a folding knife's goal moved 38 mm at 90 % and the touch missed), so the goal stays
-            move = float(np.linalg.norm(fused[0][:2] - poe_goal[:2]))
-            if move > LATE_REPLAN_MAX_MOVE_M:
+            # a late replan (no window: ``poe_goal`` is the current goal) refines; a jump is refused
+            move, refused = late_replan_move(poe_goal, fused[0])
+            if refused:
                 self.choices.append({"waypoint": waypoint, "source": "kept", "goal": poe_goal.tolist(),
                                      "refused_move_mm": 1e3 * move})
                 return poe_goal

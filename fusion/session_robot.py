@@ -36,7 +36,7 @@ from vtloc.frontends.rig import RigConfig
 from .pipeline_worker import PipelineWorker
 from .robot_driver import RobotDriver
 from .safety import ContactMonitor, StopGuard
-from .servo import LATE_REPLAN_MAX_MOVE_M
+from .servo import LATE_REPLAN_MAX_MOVE_M, late_replan_move
 from .sync import StampOrder
 
 log = logging.getLogger(__name__)
@@ -243,8 +243,8 @@ class OnlineSession:
             log.info("waypoint %d: fused estimate not confident (%.1f mm); goal kept", self._waypoint, std_mm)
             return False
         new_goal = (est.world_T_obj @ np.r_[self.contact_point_obj, 1.0])[:3]
-        move_m = float(np.linalg.norm((new_goal - self.goal)[:2]))
-        if self._waypoint > self.settings.late_after and move_m > LATE_REPLAN_MAX_MOVE_M:
+        move_m, too_far = late_replan_move(self.goal, new_goal)
+        if self._waypoint > self.settings.late_after and too_far:
             log.warning("waypoint %d: late correction of %.1f mm refused (over %.0f mm: the estimate turning); "
                         "goal kept", self._waypoint, 1e3 * move_m, 1e3 * LATE_REPLAN_MAX_MOVE_M)
             return False
