@@ -20,7 +20,7 @@ import numpy as np
 from .errors import MeshError
 from .gel_render import GelRenderer, GelView, renderer_near
 from .measurements import Tactile, TactileCandidate
-from .poses import check_matrix4
+from .poses import check_matrix4, inverse
 from .rig import GelSightConfig
 from .tactile_candidates import rank_candidates, shift_peaks, translate_in_gel
 from .tactile_heightmap import HeightModel, Linearization, linearize, measured_points
@@ -304,10 +304,8 @@ def _measurement(stamp_ns: int, best: LevelResult, ranked, base: TouchMaps, st: 
 def contact_centroid_obj_m(maps: TouchMaps, gel_T_obj: np.ndarray) -> np.ndarray:
     """The centroid of the measured contact surface in the object frame (m): what the reconstruction's
     systematic turn pivots about."""
-    x, y = maps.view.xy_mm()
-    m = maps.mask
-    c_gel = 1e-3 * np.array([x[m].mean(), y[m].mean(), maps.z_mm[m].mean()])
-    return gel_T_obj[:3, :3].T @ (c_gel - gel_T_obj[:3, 3])
+    c_gel_m = 1e-3 * measured_points(maps)[0].mean(axis=0)
+    return (inverse(gel_T_obj) @ np.r_[c_gel_m, 1.0])[:3]
 
 
 def systematic_trans_cov(gel_T_obj: np.ndarray, gel_cfg: GelSightConfig) -> np.ndarray:
