@@ -36,7 +36,7 @@ from vtloc.frontends.rig import RigConfig
 from .pipeline_worker import PipelineWorker
 from .robot_driver import RobotDriver
 from .safety import ContactMonitor, StopGuard
-from .servo import LATE_REPLAN_MAX_MOVE_M, late_replan_move
+from .servo import LATE_REPLAN_MAX_MOVE_M, final_replans, late_replan_move
 from .sync import StampOrder
 
 log = logging.getLogger(__name__)
@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 class OnlineSettings:
     approach_height_m: float = 0.6     # start this far above the goal
     waypoints: int = 100
-    corrections_at: tuple[int, ...] = (40, 80, 90)   # the paper's two, and vtloc's late one (servo)
+    corrections_at: tuple[int, ...] = (40, 80, *final_replans(100))   # the paper's two, and vtloc's late one
     late_after: int = 80               # corrections after this only refine the goal: a bigger move than
                                        # servo.LATE_REPLAN_MAX_MOVE_M is the estimate turning, refused
     speed_mps: float = 0.1
