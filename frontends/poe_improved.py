@@ -110,6 +110,24 @@ def rotation_from_homography(H: np.ndarray, K: np.ndarray, normal_cam0: np.ndarr
     return np.asarray(rotations[best], dtype=np.float64), u, abs(dots[best])
 
 
+def known_normal_projection(x0: np.ndarray, K: np.ndarray, n: np.ndarray, R: np.ndarray, u: np.ndarray):
+    """Frame-1 pixels of the normalized frame-0 rays ``x0`` (N×3) under H = K (R + u nᵀ), flattened as
+    [x₀, y₀, x₁, ...], and their analytic Jacobian (2N×6) for R → exp(δθ) R, u → u + δu."""
+    b = x0 @ R.T                                     # R x0 per ray
+    s = x0 @ n                                       # nᵀ x0 per ray
+    ph = (b + np.outer(s, u)) @ K.T
+    inv_w = 1.0 / ph[:, 2]
+    pix = ph[:, :2] * inv_w[:, None]
+    # Row k of d pixel/d a is r_k = (K_k − pixel_k K_2) / w; with da = −[b]× δθ + s δu its δθ part is
+    # r_k · (δθ × b) = (b × r_k) · δθ, and its δu part s r_k.
+    J = np.empty((len(x0), 2, 6))
+    for k in (0, 1):
+        r_k = (K[k] - pix[:, k:k + 1] * K[2]) * inv_w[:, None]
+        J[:, k, :3] = np.cross(b, r_k)
+        J[:, k, 3:] = r_k * s[:, None]
+    return pix.ravel(), J.reshape(-1, 6)
+
+
 def refine_with_known_normal(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, normal_cam0: np.ndarray,
                              R0: np.ndarray, u0: np.ndarray, iterations: int = 8, max_points: int = 3000):
     """Refit H = K (R + u nᵀ) K⁻¹ with the table normal n held fixed (6 unknowns instead of 8).
@@ -117,8 +135,9 @@ def refine_with_known_normal(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, norm
     A free homography lets its normal absorb flow noise, and the small-baseline coupling between a tilt
     of R and a lateral u then throws the POE tens of pixels off; fixing n removes that freedom (in this
     module's tests the rotation error fell from ~0.025° to ~0.003° per 3 mm pair). Gauss-Newton with
-    Cauchy IRLS weights against off-plane points. Returns (R, u, Σ) with Σ the 6×6 covariance of the
-    update [δθ, δu] (unit flow noise, to be scaled by the caller), and the robust residual σ̂ in px.
+    Cauchy IRLS weights against off-plane points, on the analytic Jacobian of
+    ``known_normal_projection``. Returns (R, u, Σ) with Σ the 6×6 covariance of the update [δθ, δu]
+    (unit flow noise, to be scaled by the caller), and the robust residual σ̂ in px.
     """
     from scipy.spatial.transform import Rotation
 
@@ -129,21 +148,11 @@ def refine_with_known_normal(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, norm
     x0 = np.column_stack([p0, np.ones(len(p0))]) @ np.linalg.inv(K).T
     target = p1.ravel()
 
-    def predict(R, u):
-        ph = x0 @ (K @ (R + np.outer(u, n))).T
-        return (ph[:, :2] / ph[:, 2:3]).ravel()
-
     R, u = np.asarray(R0, dtype=np.float64), np.asarray(u0, dtype=np.float64).copy()
-    step = 1e-6
     sigma, JtWJ = 1.0, np.eye(6)
     for _ in range(iterations):
-        pred = predict(R, u)
+        pred, J = known_normal_projection(x0, K, n, R, u)
         r = pred - target
-        J = np.empty((len(r), 6))
-        for k in range(6):                               # forward differences: 6 cheap evaluations
-            dq = np.zeros(6)
-            dq[k] = step
-            J[:, k] = (predict(Rotation.from_rotvec(dq[:3]).as_matrix() @ R, u + dq[3:]) - pred) / step
         sigma = max(1.4826 * float(np.median(np.abs(r))), 1e-4)
         w = 1.0 / (1.0 + (r / (2.385 * sigma)) ** 2)
         JtWJ = (J * w[:, None]).T @ J

@@ -89,3 +89,30 @@ def test_paraboloid_minimum_and_uniformity():
     for u0, v0, u1, v1 in [(0, 0, 20, 20), (10, 5, 60, 50), (55, 45, 70, 70)]:
         direct = uniformity(theta[v0:v1, u0:u1][counted[v0:v1, u0:u1]], 8)
         assert uniformity_from_counts(hists.box(u0, v0, u1, v1)) == pytest.approx(direct)
+
+
+def test_known_normal_projection_jacobian_matches_finite_differences():
+    """The homography refit's analytic Jacobian (R → exp(δθ) R, u → u + δu) against central differences."""
+    from vtloc.frontends.poe_improved import known_normal_projection
+
+    rng = np.random.default_rng(4)
+    p0 = rng.uniform([0, 0], [W, H], size=(50, 2))
+    x0 = np.column_stack([p0, np.ones(len(p0))]) @ np.linalg.inv(K).T
+    n = np.array([0.05, -0.1, 1.0]) / np.linalg.norm([0.05, -0.1, 1.0])
+    R = Rotation.from_rotvec(rng.normal(0, 0.01, 3)).as_matrix()
+    u = np.array([0.01, -0.02, -0.06])
+    pix, J = known_normal_projection(x0, K, n, R, u)
+    assert J.shape == (2 * len(p0), 6)
+    h = 1e-6
+    J_num = np.empty_like(J)
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        plus = known_normal_projection(x0, K, n, Rotation.from_rotvec(d[:3]).as_matrix() @ R, u + d[3:])[0]
+        minus = known_normal_projection(x0, K, n, Rotation.from_rotvec(-d[:3]).as_matrix() @ R, u - d[3:])[0]
+        J_num[:, k] = (plus - minus) / (2 * h)
+    np.testing.assert_allclose(J, J_num, rtol=1e-6, atol=1e-6 * np.abs(J_num).max())
+    # and the pixels are the homography's
+    Hm = K @ (R + np.outer(u, n)) @ np.linalg.inv(K)
+    ph = np.column_stack([p0, np.ones(len(p0))]) @ Hm.T
+    np.testing.assert_allclose(pix.reshape(-1, 2), ph[:, :2] / ph[:, 2:3], atol=1e-9)
