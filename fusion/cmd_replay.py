@@ -20,6 +20,10 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
+# The output copies every input message, so its compression is a large share of the replay's CPU: on the
+# 10.9 s bench log (338 MB of messages) zstd took 1.17 s for 164 MB, lz4 0.43 s for 205 MB.
+COMPRESSIONS = ("lz4", "zstd", "none")
+DEFAULT_COMPRESSION = "lz4"
 PREFETCH_RECORDS = 256    # records read ahead of the pipeline: 13.4 s on the 10.9 s bench log, 14.4 s at 64 (RSS 585 vs 510 MB)
 
 
@@ -33,8 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma list of estimator modes to run, fused among them (default: "
                              "vision,sequential,fused); without sequential the paper's tactile aligner is skipped")
     parser.add_argument("--heading-workers", type=_positive_int, default=None, metavar="N",
-                        help="threads computing the POE headings ahead (default: CPU cores - 1, at most 4); "
+                        help="threads computing the POE headings ahead (default: one per CPU core, at most 4); "
                              "the estimate does not depend on it")
+    parser.add_argument("--compression", choices=COMPRESSIONS, default=DEFAULT_COMPRESSION,
+                        help="chunk compression of OUT (default lz4: about 3x less CPU than zstd when copying "
+                             "the inputs, for files about 25%% larger)")
 
 
 def _positive_int(text: str) -> int:
@@ -92,12 +99,12 @@ def _object_name(metadata: dict, override: str | None) -> str:
 
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
                progress: bool = False, settings=None, modes: tuple[str, ...] | None = None,
-               heading_workers: int | None = None) -> dict:
+               heading_workers: int | None = None, compression: str = DEFAULT_COMPRESSION) -> dict:
     """Replay a log through the pipeline into ``out``; returns the summary (the ``--json`` content).
 
     ``settings`` (PipelineSettings) overrides the ones the log's metadata names; ``modes`` (default: all,
     and it must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
-    (``headings_ahead.default_workers`` when None).
+    (``headings_ahead.default_workers`` when None); ``compression`` that of ``out``'s chunks.
     """
     from vtloc.frontends.rig import load_rig
     from vtloc.sim.object_library import load_object
@@ -122,7 +129,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
                             headings_ahead=ahead)
         first = last = None
-        with LogWriter(out, rig=rig) as writer:
+        with LogWriter(out, rig=rig, compression=compression) as writer:
             # One pass over the input, on a background thread: each message is copied into the output as
             # it is read, and decoded into a record for the pipeline (see ``prefetch``).
             copy = writer.copier(reader)
@@ -227,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
     from .report_io import write_json
 
     summary = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
-                         modes=args.modes, heading_workers=args.heading_workers)
+                         modes=args.modes, heading_workers=args.heading_workers, compression=args.compression)
     if args.json != "-":
         T = np.asarray(summary["world_T_obj"])
         sigma = np.sqrt(np.diag(np.asarray(summary["cov"])))

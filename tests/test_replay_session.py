@@ -53,7 +53,15 @@ def test_replay_matches_the_live_run_and_reports_missing_gelsight(live, tmp_path
     with LogReader(tmp_path / "out.mcap") as reader:
         topics = reader.topics()
     assert any(t.startswith("/estimate/") for t in topics)
+    assert _chunk_compressions(tmp_path / "out.mcap") == {"lz4"}      # the replay's default
     assert any(t.startswith("/camera/") for t in topics) or len(topics) > 5
+
+
+def _chunk_compressions(path) -> set[str]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return {c.compression for c in make_reader(f).get_summary().chunk_indexes}
 
 
 def test_under_constrained_run_is_reported_as_such():
@@ -108,7 +116,7 @@ def test_headings_computed_ahead_give_the_inline_estimate(live, tmp_path):
     from vtloc.sim.object_library import load_object
 
     _, path = live
-    summary = replay_log(path, tmp_path / "out.mcap", heading_workers=3)
+    summary = replay_log(path, tmp_path / "out.mcap", heading_workers=3, compression="zstd")
     ahead = summary["headings_ahead"]
     assert ahead["computed"] > 0 and ahead["missed"] == 0 and ahead["workers"] == 3, ahead
     with LogReader(path) as reader:
@@ -120,3 +128,4 @@ def test_headings_computed_ahead_give_the_inline_estimate(live, tmp_path):
     assert summary["diagnostics"]["headings"]["total"] == len(inline.headings) == ahead["computed"]
     np.testing.assert_allclose(np.asarray(summary["world_T_obj"]), final["fused"].world_T_obj, rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.asarray(summary["cov"]), final["fused"].cov, rtol=1e-6, atol=1e-12)
+    assert _chunk_compressions(tmp_path / "out.mcap") == {"zstd"}
