@@ -5,7 +5,7 @@ The pipeline takes an improved-POE heading per camera between an anchor frame an
 anchor (``HeadingSchedule``). The choice depends on the records alone, never on an estimate, so a replay
 can make it before the pipeline sees the records: ``HeadingsAhead`` watches the records on the reader's
 thread, runs the same schedule and computes the headings on worker threads (flow and RANSAC release the
-GIL; one worker on a 2-core machine, up to 4 on larger ones, as the headings are independent). The
+GIL; a worker per core, at most 4, as the headings are independent). The
 pipeline then takes the finished heading instead of computing it. The heading is the same either way
 (the RANSAC generator is seeded per pair), so the estimate does not change, only the wall time.
 """
@@ -59,13 +59,14 @@ def compute_heading(prev: CameraFrame, frame: CameraFrame, cam: CameraConfig, wo
     normal_cam0 = world_T_cam0[:3, :3].T @ TABLE_NORMAL_WORLD
     return estimate_poe_improved(
         prev.rgb, frame.rgb, cam.K, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns, camera_id=cam.name,
-        table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs, depth0_m=prev.depth_m)
+        table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs)   # the normal is known: no depth needed
 
 
 def default_workers() -> int:
-    """Heading workers for this machine: every core but the pipeline's, at most 4 (each pair's flow
-    already runs on OpenCV's threads)."""
-    return max(1, min(4, (os.cpu_count() or 2) - 1))
+    """Heading workers for this machine: one per core, at most 4. The pipeline thread spends much of a
+    replay waiting for headings, so a worker per core keeps the cores busy: on the 2-core bench log, 2
+    workers gave RTF 1.50 / 1.29 / 1.47 against 1.29 / 1.28 / 1.37 for 1 (alternating runs)."""
+    return max(1, min(4, os.cpu_count() or 1))
 
 
 class HeadingsAhead:

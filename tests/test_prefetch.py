@@ -83,7 +83,7 @@ def test_heading_workers_bad_count_is_refused(tmp_path, capsys):
     assert "--heading-workers" in err and "got 0" in err
 
 
-def test_default_heading_workers_leave_a_core():
+def test_default_heading_workers_one_per_core_at_most_four():
     import os
     from unittest import mock
 
@@ -93,4 +93,4 @@ def test_default_heading_workers_leave_a_core():
     for cores in (1, 2, 3, 8, 64):
         with mock.patch.object(os, "cpu_count", return_value=cores):
             with_cores[cores] = default_workers()
-    assert with_cores == {1: 1, 2: 1, 3: 2, 8: 4, 64: 4}
+    assert with_cores == {1: 1, 2: 2, 3: 3, 8: 4, 64: 4}
