@@ -6,6 +6,7 @@ log round trip is lossless. Poses are 4×4 float64 arrays; stamps are integer na
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,23 +36,71 @@ def _check_pose(T, what: str) -> np.ndarray:
     return arr
 
 
+class EncodedRGB:
+    """A compressed (JPEG or PNG) RGB image, decoded on first use and then kept.
+
+    A replay reads every frame of a log, but its frontends use about a quarter of them (headings every
+    2 cm, edges every 3 cm): decoding only those saves most of the reader's time. ``shape_hw`` is what the
+    file's header claims; the decoded image must match it. Thread-safe: a frame may be first used on a
+    heading worker and on the pipeline thread at once.
+    """
+
+    __slots__ = ("_array", "_error", "_lock", "data", "shape", "what")
+
+    def __init__(self, data: bytes, shape_hw: tuple[int, int], what: str):
+        h, w = (int(v) for v in shape_hw)
+        if h <= 0 or w <= 0:
+            raise InputError(f"{what}: the compressed image claims {w}x{h} pixels")
+        self.data, self.shape, self.what = bytes(data), (h, w, 3), what
+        self._lock = threading.Lock()
+        self._array: np.ndarray | None = None
+        self._error: str | None = None
+
+    def decode(self) -> np.ndarray:
+        """The RGB pixels; InputError (the same one on every call) when the image cannot be decoded."""
+        with self._lock:
+            if self._array is None and self._error is None:
+                import cv2
+
+                bgr = cv2.imdecode(np.frombuffer(self.data, dtype=np.uint8), cv2.IMREAD_COLOR)
+                if bgr is None:
+                    self._error = f"{self.what}: undecodable compressed image ({len(self.data)} bytes)"
+                elif bgr.shape != self.shape:
+                    self._error = (f"{self.what}: decoded to {bgr.shape[1]}x{bgr.shape[0]}, its header claims "
+                                   f"{self.shape[1]}x{self.shape[0]}")
+                else:
+                    self._array = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            if self._error is not None:
+                raise InputError(self._error)
+            return self._array
+
+
 @dataclass
 class CameraFrame:
+    """One camera frame. ``rgb`` may be given as an ``EncodedRGB``: it is then decoded when first read
+    (InputError if it cannot be), and ``shape`` is known without decoding."""
+
     stamp_ns: int
     camera_id: str
-    rgb: np.ndarray                      # HxWx3 uint8
+    rgb: np.ndarray                      # HxWx3 uint8 (a property, see below)
     depth_mm: np.ndarray | None = None   # HxW uint16, 0 = invalid
 
     def __post_init__(self):
         self.stamp_ns = _check_stamp(self.stamp_ns)
-        self.rgb = _check_rgb(self.rgb, f"camera {self.camera_id} frame")
+        if not isinstance(self._rgb, EncodedRGB):
+            self._rgb = _check_rgb(self._rgb, f"camera {self.camera_id} frame")
         if self.depth_mm is not None:
             d = np.asarray(self.depth_mm)
-            if d.dtype != np.uint16 or d.shape != self.rgb.shape[:2]:
+            if d.dtype != np.uint16 or d.shape != self.shape[:2]:
                 raise InputError(
-                    f"camera {self.camera_id} depth: expected uint16 {self.rgb.shape[:2]}, got {d.dtype} {d.shape}"
+                    f"camera {self.camera_id} depth: expected uint16 {self.shape[:2]}, got {d.dtype} {d.shape}"
                 )
             self.depth_mm = d
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The RGB image's shape (H, W, 3), without decoding it."""
+        return self._rgb.shape
 
     @property
     def depth_m(self) -> np.ndarray | None:
@@ -61,6 +110,22 @@ class CameraFrame:
         d = self.depth_mm.astype(np.float32) / 1000.0
         d[self.depth_mm == 0] = np.nan
         return d
+
+
+def _frame_rgb(frame: CameraFrame) -> np.ndarray:
+    value = frame._rgb
+    if isinstance(value, EncodedRGB):
+        value = value.decode()
+        frame._rgb = value
+    return value
+
+
+def _set_frame_rgb(frame: CameraFrame, value) -> None:
+    frame._rgb = value
+
+
+# Set after the dataclass is built, so that ``rgb`` stays an ordinary constructor field.
+CameraFrame.rgb = property(_frame_rgb, _set_frame_rgb, doc="HxWx3 uint8 RGB, decoded on first read if encoded")
 
 
 @dataclass

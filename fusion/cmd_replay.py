@@ -187,6 +187,8 @@ def _missing(diag: dict) -> list[str]:
         out.append(f"{s}: {g['count']} gap(s), about {g['missing_records']} records dropped (longest {g['longest_s']:.3f} s)")
     for s, n in streams["out_of_order_dropped"].items():
         out.append(f"{s}: {n} out-of-order record(s) dropped")
+    if diag["counts"].get("undecodable_frames"):
+        out.append(f"{diag['counts']['undecodable_frames']} color frame(s) could not be decoded (skipped)")
     return out
 
 

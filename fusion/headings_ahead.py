@@ -20,6 +20,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
+from vtloc.frontends.errors import InputError
 from vtloc.frontends.measurements import Heading
 from vtloc.frontends.records import CameraFrame, RobotState
 from vtloc.frontends.rig import CameraConfig, RigConfig
@@ -41,7 +42,7 @@ class HeadingSchedule:
     def offer(self, frame: CameraFrame, world_T_cam: np.ndarray) -> tuple[CameraFrame, np.ndarray] | None:
         """The (anchor frame, its ``world_T_cam``) to take a heading from ``frame`` with, or None."""
         held = self._anchor.get(frame.camera_id)
-        if held is not None and held[0].rgb.shape != frame.rgb.shape:
+        if held is not None and held[0].shape != frame.shape:
             held = None                          # the image size changed: start again from this frame
         if held is None:
             self._anchor[frame.camera_id] = (frame, world_T_cam)
@@ -57,8 +58,12 @@ def compute_heading(prev: CameraFrame, frame: CameraFrame, cam: CameraConfig, wo
     from vtloc.frontends.poe_improved import estimate_poe_improved
 
     normal_cam0 = world_T_cam0[:3, :3].T @ TABLE_NORMAL_WORLD
+    try:
+        rgb0, rgb1 = prev.rgb, frame.rgb          # a replayed frame is decoded here, on first use
+    except InputError as exc:
+        return Heading.invalid(prev.stamp_ns, frame.stamp_ns, cam.name, "improved", str(exc))
     return estimate_poe_improved(
-        prev.rgb, frame.rgb, cam.K, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns, camera_id=cam.name,
+        rgb0, rgb1, cam.K, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns, camera_id=cam.name,
         table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs)   # the normal is known: no depth needed
 
 

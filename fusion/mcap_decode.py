@@ -18,7 +18,14 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
 from vtloc.frontends import poses
 from vtloc.frontends.errors import InputError
-from vtloc.frontends.records import CameraFrame, GelSightFrame, GelSightTruth, GroundTruth, RobotState
+from vtloc.frontends.records import (
+    CameraFrame,
+    EncodedRGB,
+    GelSightFrame,
+    GelSightTruth,
+    GroundTruth,
+    RobotState,
+)
 
 from . import topics
 from .mcap_codec import PROTO_CLASSES, BadMessageError
@@ -31,7 +38,7 @@ class ImagePart:
     role: str                 # the topic role (topics.parse)
     sensor_id: str | None
     stamp_ns: int
-    array: np.ndarray
+    array: np.ndarray | EncodedRGB     # a camera's color may arrive still encoded
 
 
 def _parse_proto(schema_name: str, data: bytes, expected: tuple[str, ...]):
@@ -111,7 +118,10 @@ def _claimed_size(buf: bytes) -> tuple[int, int] | None:
     return None
 
 
-def _decode_color(schema_name: str, data: bytes, log_time: int) -> tuple[int, np.ndarray]:
+def _decode_color(schema_name: str, data: bytes, log_time: int, *, defer: bool = False,
+                  what: str = "image") -> tuple[int, np.ndarray | EncodedRGB]:
+    """(stamp, RGB pixels). With ``defer``, a compressed image whose header states its size comes back as
+    an ``EncodedRGB``, decoded when first used (most replayed frames never are)."""
     msg = _parse_proto(schema_name, data, ("foxglove.CompressedImage", "foxglove.RawImage"))
     stamp = _stamp_ns(msg, log_time)
     if schema_name == "foxglove.RawImage":
@@ -121,6 +131,8 @@ def _decode_color(schema_name: str, data: bytes, log_time: int) -> tuple[int, np
     size = _claimed_size(msg.data)
     if size is not None and (size[0] * size[1] > MAX_IMAGE_PIXELS or min(size) == 0):
         raise BadMessageError(f"compressed image header claims {size[1]}x{size[0]} pixels")
+    if defer and size is not None:
+        return stamp, EncodedRGB(msg.data, size, f"{what} at {stamp}")
     buf = np.frombuffer(msg.data, dtype=np.uint8)
     bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
     if bgr is None:
@@ -178,7 +190,7 @@ def decode(role: str, sensor_id: str | None, schema_name: str, data: bytes, log_
     """
     try:
         if role == "camera_color":
-            stamp, rgb = _decode_color(schema_name, data, log_time)
+            stamp, rgb = _decode_color(schema_name, data, log_time, defer=True, what=f"camera {sensor_id} color")
             return ImagePart(role, sensor_id, stamp, rgb)
         if role in ("camera_depth", "truth_gelsight_depth", "truth_gelsight_normals", "truth_gelsight_mask"):
             msg = _parse_proto(schema_name, data, ("foxglove.RawImage",))

@@ -25,6 +25,7 @@ import numpy as np
 
 from vtloc.frontends.edge_images import frame_edges
 from vtloc.frontends.edge_model import EdgeModel
+from vtloc.frontends.errors import InputError
 from vtloc.frontends.poses import inverse
 from vtloc.frontends.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.rig import RigConfig
@@ -112,7 +113,8 @@ class Pipeline(TouchFrontend):
         self.cam_poses: list = []
         self.timings_ms: dict[str, list[float]] = {"poe": [], "edge_images": [], "edges": [], "tactile": [],
                                                    "align": [], "align_paper": [], "update": []}
-        self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0}
+        self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0,
+                       "undecodable_frames": 0}
         if settings.touch:
             self.prepare_touch()
 
@@ -268,8 +270,14 @@ class Pipeline(TouchFrontend):
         prior = None if world_T_obj is None else inverse(world_T_cam) @ world_T_obj
         up_cam = world_T_cam[:3, :3].T @ TABLE_NORMAL_WORLD
         t0 = time.perf_counter()
+        try:
+            rgb = frame.rgb                       # a replayed frame is decoded here, on first use
+        except InputError as exc:
+            self.counts["undecodable_frames"] += 1
+            log.warning("edge pose skipped: %s", exc)
+            return False
         depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)
-        edges = frame_edges(frame.rgb, depth, range_m, cam)
+        edges = frame_edges(rgb, depth, range_m, cam)
         self.timings_ms["edge_images"].append(1e3 * (time.perf_counter() - t0))
         if not edges.valid:
             return False

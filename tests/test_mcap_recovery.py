@@ -341,3 +341,57 @@ def test_damaged_chunk_in_a_complete_log_is_skipped_and_reported(chunked_log, tm
         assert_same(full[key(rec)], rec)
     scanned = LogReader(bad, use_summary=False)           # the full scan finds it before reading
     assert any("chunk at byte" in p for p in scanned.problems)
+
+
+def test_color_frames_decode_on_first_use_and_a_late_failure_names_the_frame(tmp_path):
+    """Replayed color frames are decoded only when a frontend reads them. A JPEG whose header is intact
+    but whose image data is missing passes the reader (its size is known); the first read of ``rgb``
+    raises InputError naming the camera and stamp, and a heading on it comes back invalid with that
+    reason instead of an exception."""
+    import struct
+
+    from vtloc.frontends.errors import InputError
+    from vtloc.frontends.records import EncodedRGB
+    from vtloc.fusion.headings_ahead import compute_heading
+
+    rig = tiny_rig()
+    cam = rig.camera("wide")
+    rng = np.random.default_rng(3)
+    images = [rng.integers(0, 256, (cam.height, cam.width, 3), dtype=np.uint8) for _ in range(2)]
+    encoded = [cv2.imencode(".jpg", cv2.cvtColor(im, cv2.COLOR_RGB2BGR))[1].tobytes() for im in images]
+    sof = encoded[1].index(b"\xff\xc0")
+    headless = encoded[1][:sof + 2 + struct.unpack(">H", encoded[1][sof + 2:sof + 4])[0]]  # up to SOF only
+    path = tmp_path / "late.mcap"
+    writer = Writer(str(path))
+    writer.start()
+    cid = writer.register_schema("foxglove.CompressedImage", "protobuf",
+                                 build_file_descriptor_set(CompressedImage).SerializeToString())
+    color = writer.register_channel("/cam/wide/color", "protobuf", cid)
+    for stamp, data in ((10, encoded[0]), (20, headless)):
+        writer.add_message(color, stamp, CompressedImage(data=data, format="jpeg").SerializeToString(), stamp)
+    writer.finish()
+
+    reader = LogReader(path)
+    good, bad = list(reader.records())
+    assert reader.skipped == {}
+    assert isinstance(good.__dict__["_rgb"], EncodedRGB) and good.shape == (cam.height, cam.width, 3)
+    decoded = cv2.cvtColor(cv2.imdecode(np.frombuffer(encoded[0], np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    np.testing.assert_array_equal(good.rgb, decoded)
+    assert good.rgb is good.rgb                       # decoded once, then kept
+    assert bad.shape == (cam.height, cam.width, 3)
+    for _ in range(2):                                # the same clear error on every read
+        with pytest.raises(InputError, match=r"camera wide color at 20: undecodable compressed image"):
+            _ = bad.rgb
+    heading = compute_heading(good, bad, cam, np.eye(4))
+    assert not heading.valid and "undecodable compressed image" in heading.reason
+
+
+def test_encoded_rgb_checks_the_decoded_size_against_its_header():
+    from vtloc.frontends.errors import InputError
+    from vtloc.frontends.records import EncodedRGB
+
+    png = cv2.imencode(".png", np.zeros((4, 6, 3), np.uint8))[1].tobytes()
+    with pytest.raises(InputError, match="decoded to 6x4, its header claims 8x4"):
+        EncodedRGB(png, (4, 8), "camera x color").decode()
+    with pytest.raises(InputError, match="claims 0x4 pixels"):
+        EncodedRGB(png, (4, 0), "camera x color")

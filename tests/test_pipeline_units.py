@@ -273,3 +273,22 @@ def test_every_mode_is_scored_at_the_press():
     np.testing.assert_array_equal(hand_at_contact(estimator(above), press), press)
     np.testing.assert_array_equal(hand_at_contact(estimator(above), None), estimate)
     assert hand_at_contact(estimator(None), None) is None
+
+
+def test_a_frame_that_fails_to_decode_skips_its_edge_pose_and_is_counted():
+    """A replayed color frame is decoded at its first use; one that cannot be is counted and skipped."""
+    from vtloc.frontends.records import CameraFrame, EncodedRGB
+    from vtloc.fusion.estimator_config import load_estimator_config
+    from vtloc.fusion.pipeline import Pipeline, PipelineSettings
+    from vtloc.sim.object_library import load_object
+
+    rig = load_rig()
+    cam = rig.cameras[0]
+    pipeline = Pipeline(rig, load_object("box_cutter"), load_estimator_config(),
+                        settings=PipelineSettings(poe=False, touch=False))
+    down = make_pose(np.diag([1.0, -1.0, -1.0]), [0.5, 0.0, 0.3])       # 30 cm above the table, looking down
+    pipeline.consume(RobotState(1_000, down))
+    broken = EncodedRGB(b"\xff\xd8\xff\xd9", (cam.height, cam.width), f"camera {cam.name} color at 2000")
+    pipeline.consume(CameraFrame(2_000, cam.name, broken))
+    assert pipeline.counts["undecodable_frames"] == 1
+    assert pipeline.cam_poses == []
