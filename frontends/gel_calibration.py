@@ -14,8 +14,8 @@ A calibration is tied to its resolution: applying it to another raises ``InputEr
 
 from __future__ import annotations
 
-import functools
 import logging
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -59,6 +59,8 @@ class GelCalibration:
     mlp: MLP | None = None
     lut: LookupTable | None = None
     meta: dict = field(default_factory=dict)
+    _background_angles: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _background_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -88,17 +90,28 @@ class GelCalibration:
         feats = np.column_stack([delta, cols / self.width, rows / self.height]).astype(np.float32)
         return self.mlp.predict(feats) - self._mlp_background[rows, cols]
 
-    def warm(self) -> None:
-        """Compute the per-pixel background term now rather than at the first reconstruction."""
-        if self.method == "mlp":
-            self._mlp_background  # noqa: B018 (a cached property, computed on first access)
+    def warm(self, in_background: bool = False) -> None:
+        """Compute the per-pixel background term now rather than at the first reconstruction (about 0.5 s
+        at 640×480); with ``in_background``, on a thread, which the first reconstruction waits for."""
+        if self.method != "mlp":
+            return
+        if in_background:
+            threading.Thread(target=self._mlp_background_term, name="vtloc-gel-warm", daemon=True).start()
+        else:
+            self._mlp_background_term()
 
-    @functools.cached_property
+    @property
     def _mlp_background(self) -> np.ndarray:
+        return self._mlp_background_term()
+
+    def _mlp_background_term(self) -> np.ndarray:
         """The MLP's slope angles for the no-contact frame (ΔRGB = 0) at every pixel, computed once."""
-        v, u = np.mgrid[0:self.height, 0:self.width]
-        feats = np.column_stack([np.zeros((u.size, 3)), u.ravel() / self.width, v.ravel() / self.height])
-        return self.mlp.predict(feats.astype(np.float32)).reshape(self.height, self.width, 2)
+        with self._background_lock:
+            if self._background_angles is None:
+                v, u = np.mgrid[0:self.height, 0:self.width]
+                feats = np.column_stack([np.zeros((u.size, 3)), u.ravel() / self.width, v.ravel() / self.height])
+                self._background_angles = self.mlp.predict(feats.astype(np.float32)).reshape(self.height, self.width, 2)
+            return self._background_angles
 
     def gradients(self, image: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Slopes (gx, gy), mm/mm along columns and rows, of the gel under ``image`` (RGB uint8)."""

@@ -58,7 +58,7 @@ class TouchFrontend:
         an online session would otherwise spend at the moment it touches."""
         from vtloc.frontends import tactile_align, tactile_align_paper  # noqa: F401
 
-        self._calib().warm()
+        self._calib().warm(in_background=True)   # overlaps the approach; the first touch waits for it
 
     def _calib(self):
         if self._calibration is None:

@@ -91,6 +91,25 @@ def test_background_maps_to_zero_slope():
     assert calib.meta["n_presses"] == 48 and calib.meta["ball_radius_mm"] == 2.0
 
 
+def test_background_term_warmed_on_a_thread_is_the_one_computed_inline():
+    """``warm(in_background=True)`` computes the per-pixel background term on a thread; a reconstruction
+    racing it waits for that one result instead of computing a second."""
+    rng = np.random.default_rng(1)
+    bg = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    img = np.clip(bg.astype(int) + rng.integers(-40, 40, bg.shape), 0, 255).astype(np.uint8)
+    inline = load_calibration("default")
+    expected = inline.gradients(img, bg)
+    warmed = load_calibration("default")
+    assert warmed._background_angles is None
+    warmed.warm(in_background=True)
+    got = warmed.gradients(img, bg)              # may run while the thread still computes
+    term = warmed._mlp_background
+    for a, b in zip(got, expected):
+        np.testing.assert_array_equal(a, b)
+    assert warmed._mlp_background is term        # computed once
+    np.testing.assert_array_equal(term, inline._mlp_background)
+
+
 def test_default_calibration_ships_and_wrong_resolution_fails_at_load(tmp_path):
     assert DEFAULT_CALIBRATION.is_file() and DEFAULT_CALIBRATION.stat().st_size < 200_000
     calib = load_calibration("default", expect_shape=(480, 640))
