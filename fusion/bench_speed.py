@@ -111,8 +111,9 @@ def poe_pairs(n_pairs: int, seed: int, camera: str = "rgbd", to_waypoint: int = 
 
 
 def bench_poe(n_pairs: int, seed: int) -> dict:
-    from vtloc.frontends.poe_improved import estimate_poe_improved
     from vtloc.frontends.poe_paper import PaperPOEConfig, estimate_poe_paper
+
+    from .headings_ahead import compute_heading
 
     cam, pairs = poe_pairs(n_pairs, seed)
     paper_cfg = PaperPOEConfig(seed=seed)
@@ -125,11 +126,8 @@ def bench_poe(n_pairs: int, seed: int) -> dict:
         times["paper"][0].append(c.wall_ms)
         times["paper"][1].append(c.cpu_ms)
         valid["paper"] += bool(h.valid)
-        normal_cam0 = world_T_cam0[:3, :3].T @ np.array([0.0, 0.0, 1.0])   # as the pipeline does, from FK
         with Clock() as c:
-            h = estimate_poe_improved(f0.rgb, f1.rgb, cam.K, stamp0_ns=f0.stamp_ns, stamp1_ns=f1.stamp_ns,
-                                      camera_id=cam.name, table_normal_cam0=normal_cam0,
-                                      dist_coeffs=cam.dist_coeffs)
+            h = compute_heading(f0, f1, cam, world_T_cam0)     # the pipeline's own call (normal from FK)
         times["improved"][0].append(c.wall_ms)
         times["improved"][1].append(c.cpu_ms)
         valid["improved"] += bool(h.valid)
