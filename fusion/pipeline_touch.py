@@ -53,9 +53,10 @@ class TouchFrontend:
             self._touch_frame = None
 
     def prepare_touch(self) -> None:
-        """Import the touch's modules and load the GelSight calibration now, with its per-pixel background
-        term: at the first contact they cost about 0.9 s here (scipy.signal's import alone 0.7 s), which
-        an online session would otherwise spend at the moment it touches."""
+        """Import the touch's modules and load the GelSight calibration now, and start computing its
+        per-pixel background term on a thread: at the first contact they cost about 0.9 s here
+        (scipy.signal's import alone 0.7 s), which an online session would otherwise spend at the moment
+        it touches. A calibration that does not fit the rig fails here, before the arm moves."""
         from vtloc.frontends import tactile_align, tactile_align_paper  # noqa: F401
 
         self._calib().warm(in_background=True)   # overlaps the approach; the first touch waits for it
