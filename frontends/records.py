@@ -36,6 +36,15 @@ def _check_pose(T, what: str) -> np.ndarray:
     return arr
 
 
+def decode_compressed_rgb(data: bytes) -> np.ndarray | None:
+    """A JPEG or PNG as HxWx3 uint8 RGB, or None when OpenCV cannot decode it."""
+    import cv2
+
+    buf = np.frombuffer(data, dtype=np.uint8)
+    bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+    return None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
 class EncodedRGB:
     """A compressed (JPEG or PNG) RGB image, decoded on first use and then kept.
 
@@ -60,16 +69,14 @@ class EncodedRGB:
         """The RGB pixels; InputError (the same one on every call) when the image cannot be decoded."""
         with self._lock:
             if self._array is None and self._error is None:
-                import cv2
-
-                bgr = cv2.imdecode(np.frombuffer(self.data, dtype=np.uint8), cv2.IMREAD_COLOR)
-                if bgr is None:
+                rgb = decode_compressed_rgb(self.data)
+                if rgb is None:
                     self._error = f"{self.what}: undecodable compressed image ({len(self.data)} bytes)"
-                elif bgr.shape != self.shape:
-                    self._error = (f"{self.what}: decoded to {bgr.shape[1]}x{bgr.shape[0]}, its header claims "
+                elif rgb.shape != self.shape:
+                    self._error = (f"{self.what}: decoded to {rgb.shape[1]}x{rgb.shape[0]}, its header claims "
                                    f"{self.shape[1]}x{self.shape[0]}")
                 else:
-                    self._array = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                    self._array = rgb
             if self._error is not None:
                 raise InputError(self._error)
             return self._array

@@ -11,7 +11,6 @@ import json
 import struct
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
@@ -25,6 +24,7 @@ from vtloc.frontends.records import (
     GelSightTruth,
     GroundTruth,
     RobotState,
+    decode_compressed_rgb,
 )
 
 from . import topics
@@ -133,11 +133,10 @@ def _decode_color(schema_name: str, data: bytes, log_time: int, *, defer: bool =
         raise BadMessageError(f"compressed image header claims {size[1]}x{size[0]} pixels")
     if defer and size is not None:
         return stamp, EncodedRGB(msg.data, size, f"{what} at {stamp}")
-    buf = np.frombuffer(msg.data, dtype=np.uint8)
-    bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
-    if bgr is None:
-        raise BadMessageError(f"undecodable {msg.format or 'compressed'} image ({buf.size} bytes)")
-    return stamp, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    rgb = decode_compressed_rgb(msg.data)
+    if rgb is None:
+        raise BadMessageError(f"undecodable {msg.format or 'compressed'} image ({len(msg.data)} bytes)")
+    return stamp, rgb
 
 
 def load_json_object(data: bytes) -> dict:
