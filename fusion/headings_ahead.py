@@ -55,13 +55,13 @@ class HeadingSchedule:
 
 def compute_heading(prev: CameraFrame, frame: CameraFrame, cam: CameraConfig, world_T_cam0: np.ndarray) -> Heading:
     """The improved POE between two frames of ``cam``, with the table normal from the first frame's FK."""
-    from vtloc.frontends.poe_improved import estimate_poe_improved
+    from vtloc.frontends.poe_improved import METHOD, estimate_poe_improved
 
     normal_cam0 = world_T_cam0[:3, :3].T @ TABLE_NORMAL_WORLD
     try:
         rgb0, rgb1 = prev.rgb, frame.rgb          # a replayed frame is decoded here, on first use
     except InputError as exc:
-        return Heading.invalid(prev.stamp_ns, frame.stamp_ns, cam.name, "improved", str(exc))
+        return Heading.invalid(prev.stamp_ns, frame.stamp_ns, cam.name, METHOD, str(exc))
     return estimate_poe_improved(
         rgb0, rgb1, cam.K, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns, camera_id=cam.name,
         table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs)   # the normal is known: no depth needed
