@@ -14,7 +14,10 @@ JSON per mode: ``median_trans_mm``, ``median_rot_deg``, ``p95_trans_mm``, ``wors
 the gel, and the turn), ``touch_point_median_mm`` (where on the object the touch landed: the gel surface's
 centre in object coordinates), ``std_axis_mm`` (per-axis std, Table I),
 best/worst trials; once: ``play_floor_trans_mm``, ``play_floor_rot_deg`` (medians), and over
-featureless-touch trials ``worst_excess_over_vision_mm`` (fused minus vision, world frame; None if none).
+featureless-touch trials ``worst_excess_over_vision_mm`` (fused minus vision, world frame; None if none)
+and ``sequential_worst_excess_over_vision_mm`` (the paper's failure; ``..._over_paper_vision_mm``: over the
+sequential touch's own prior, what the touch added); ``paper_vision_median_trans_mm`` and
+``paper_vision_median_rot_deg``: the paper's edge pose alone, the prior of the sequential touch.
 """
 
 from __future__ import annotations
@@ -77,10 +80,49 @@ def _mode_figures(trials: list[dict], mode: str) -> dict:
     }
 
 
+def _fmt(value) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
+
+
 def trials_id(trials, world, i) -> dict:
     t = [t for t in trials if t["scores"].get("modes")][int(i)]
     return {"object": t["object"], "placement": t["placement"], "seed": t["seed"], "contact": t["contact"],
             "trans_mm": world[int(i)]["trans_mm"]}
+
+
+def _world_mm(trial: dict, mode: str) -> float | None:
+    """A mode's world-frame error in a trial (``paper_vision``: the sequential touch's prior)."""
+    scores = trial["scores"]
+    if mode == "paper_vision":
+        return scores["paper_vision"]["trans_mm"] if "paper_vision" in scores else None
+    entry = scores["modes"].get(mode)
+    return None if entry is None else entry["world"]["trans_mm"]
+
+
+def _worst_excess(trials: list[dict], mode: str, base: str) -> float | None:
+    """The largest ``mode`` minus ``base`` world-frame error over ``trials`` (None if none has both)."""
+    pairs = [(_world_mm(t, mode), _world_mm(t, base)) for t in trials]
+    excess = [a - b for a, b in pairs if a is not None and b is not None]
+    return float(max(excess)) if excess else None
+
+
+def summarize(trials: list[dict]) -> dict:
+    """The bench's figures from its trials (those that failed or hold no scores are left out)."""
+    ok = [t for t in trials if t["scores"].get("modes")]
+    out: dict = {m: _mode_figures(ok, m) for m in MODES}
+    floors = [t["scores"]["play_floor"] for t in ok if "play_floor" in t["scores"]]
+    out["play_floor_trans_mm"] = float(np.median([f["trans_mm"] for f in floors])) if floors else None
+    out["play_floor_rot_deg"] = float(np.median([f["rot_deg"] for f in floors])) if floors else None
+    featureless = [t for t in ok if t["kind"] in FEATURELESS]
+    out["worst_excess_over_vision_mm"] = _worst_excess(featureless, "fused", "vision")
+    # the paper's failure: its sequential touch moving the pose away from vision (paper: 42 mm worse) ...
+    out["sequential_worst_excess_over_vision_mm"] = _worst_excess(featureless, "sequential", "vision")
+    # ... and what its touch added to its own vision's error (the paper: 3-4 cm re-introduced)
+    out["sequential_worst_excess_over_paper_vision_mm"] = _worst_excess(featureless, "sequential", "paper_vision")
+    paper = [t["scores"]["paper_vision"] for t in ok if "paper_vision" in t["scores"]]
+    out["paper_vision_median_trans_mm"] = float(np.median([p["trans_mm"] for p in paper])) if paper else None
+    out["paper_vision_median_rot_deg"] = float(np.median([p["rot_deg"] for p in paper])) if paper else None
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -116,14 +158,7 @@ def run(args: argparse.Namespace) -> int:
         trials.append({"object": obj, "placement": placement, "seed": seed, "scores": r.scores,
                        "contact": contact.name if contact else "default", "kind": kind, "wall_s": r.wall_s,
                        "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"}})
-    ok = [t for t in trials if t["scores"].get("modes")]
-    out: dict = {m: _mode_figures(ok, m) for m in MODES}
-    floors = [t["scores"]["play_floor"] for t in ok if "play_floor" in t["scores"]]
-    out["play_floor_trans_mm"] = float(np.median([f["trans_mm"] for f in floors])) if floors else None
-    out["play_floor_rot_deg"] = float(np.median([f["rot_deg"] for f in floors])) if floors else None
-    excess = [t["scores"]["modes"]["fused"]["world"]["trans_mm"] - t["scores"]["modes"]["vision"]["world"]["trans_mm"]
-              for t in ok if t["kind"] in FEATURELESS]
-    out["worst_excess_over_vision_mm"] = float(max(excess)) if excess else None
+    out = summarize(trials)
     out["trials"] = trials
     rows = [[m, out[m].get("trials", 0), *(f"{out[m].get(k):.2f}" if out[m].get(k) is not None else "n/a"
                                            for k in ("median_trans_mm", "median_rot_deg", "p95_trans_mm",
@@ -133,8 +168,12 @@ def run(args: argparse.Namespace) -> int:
     if args.json != "-":
         print(markdown_table(["mode", "trials", "median mm", "median deg", "p95 mm", "worst mm", "contact mm",
                               "contact deg", "touch point mm"], rows))
-        print(f"play floor: {out['play_floor_trans_mm']} mm, {out['play_floor_rot_deg']} deg; "
-              f"worst excess over vision (featureless): {out['worst_excess_over_vision_mm']}")
+        print(f"play floor: {_fmt(out['play_floor_trans_mm'])} mm, {_fmt(out['play_floor_rot_deg'])} deg; "
+              f"worst excess over vision (featureless touches): fused {_fmt(out['worst_excess_over_vision_mm'])} mm, "
+              f"sequential {_fmt(out['sequential_worst_excess_over_vision_mm'])} mm (over the paper's own vision "
+              f"{_fmt(out['sequential_worst_excess_over_paper_vision_mm'])} mm); the paper's vision alone "
+              f"(sequential's prior): {_fmt(out['paper_vision_median_trans_mm'])} mm, "
+              f"{_fmt(out['paper_vision_median_rot_deg'])} deg median")
     if args.json:
         write_json(args.json, out)
     return 0

@@ -5,9 +5,9 @@ the frontends on them: an improved-POE heading per camera every ``heading_every_
 an edge-based camera pose every ``edge_every_m`` inside the usable range, and GelSight reconstruction
 plus alignment when a touch ends. Every measurement goes to one estimator per mode, so one run compares
 ``vision``, ``sequential`` and ``fused`` on identical measurements. The sequential mode gets the paper's
-tactile alignment (from the vision estimate), as in the paper's pipeline; the fused mode vtloc's
-rank-aware one (touch handling: ``pipeline_touch``; the heading schedule: ``headings_ahead``). Ground
-truth is never looked at here.
+tactile alignment from the paper's edge pose on the last edge frame (``paper_vision``), as in the
+paper's pipeline; the fused mode vtloc's rank-aware one (touch handling: ``pipeline_touch``; the heading
+schedule: ``headings_ahead``). Ground truth is never looked at here.
 
 Edge solves are screened before any estimator sees them (``edge_screen.py``): a converged but wrong
 solve initialising the object pose once put the estimate 46 m off. Records that arrive out of order for
@@ -35,6 +35,7 @@ from .edge_turns import TurnCheck
 from .estimator import MODES, Estimate, Estimator
 from .estimator_config import EstimatorConfig
 from .headings_ahead import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
+from .paper_vision import EdgeFrame, PaperVision
 from .pipeline_touch import TouchFrontend, TouchResult, decision_dict
 from .stream_check import StreamCheck
 
@@ -70,6 +71,13 @@ class PipelineSettings:
     touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
     paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's aligner (sequential mode): pyramid ...
     paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)
+    # The sequential mode's touch aligns from the paper's last visual estimate ("paper": its edge method
+    # on the last edge frame, as in the paper's pipeline) or from vtloc's vision estimate ("vision").
+    sequential_prior: str = "paper"
+
+    def __post_init__(self):
+        if self.sequential_prior not in ("paper", "vision"):
+            raise ValueError(f"sequential_prior must be 'paper' or 'vision', got {self.sequential_prior!r}")
 
 
 @dataclass
@@ -93,6 +101,8 @@ class Pipeline(TouchFrontend):
         self._inputs: list[tuple[str, object]] = []   # what the estimators got, in order (for a re-seed)
         self.reseeded = False
         self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
+        paper_prior = settings.sequential_prior == "paper" and "sequential" in self._modes
+        self.paper_vision = PaperVision(self.edge_model) if paper_prior and self.edge_model is not None else None
         self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
@@ -163,6 +173,8 @@ class Pipeline(TouchFrontend):
             "cam_poses": {"solves": len(self.cam_poses), "converged": sum(bool(c.converged) for c in self.cam_poses),
                           **self.screen.report()},
             "reseeded_turned": self.reseeded,
+            "paper_vision": None if self.paper_vision is None or self.paper_vision.result is None
+            else self.paper_vision.result.as_dict(),
             "flip_checks": self.turns.checks[-20:],
             "touches": [{"stamp_ns": t.stamp_ns,
                          "valid": bool(t.improved is not None and t.improved.valid),
@@ -284,6 +296,9 @@ class Pipeline(TouchFrontend):
         solve_from = self._solve_from(edges, cam, depth, up_cam, range_m, frame)
         pose = solve_from(prior)
         self.cam_poses.append(pose)
+        if self.paper_vision is not None and pose.converged:
+            self.paper_vision.offer(EdgeFrame(int(frame.stamp_ns), cam.name, edges, cam.K, depth, up_cam,
+                                              float(range_m), world_T_cam.copy()))
         was_trusted = self.screen.trusted
         latest = self.latest("fused") if world_T_obj is not None else None
         admitted = self.screen.screen(pose, world_T_cam, range_m, world_T_obj, None if latest is None else latest.cov)

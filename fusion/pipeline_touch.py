@@ -4,7 +4,7 @@
 frame is the gel's background; a touch is a run of frames whose departure from it exceeds
 ``touch_departure_dn``, and its deepest frame is reconstructed and aligned when the touch ends (or at
 ``finish``). The fused and vision modes get vtloc's alignment from the fused estimate; the sequential
-mode the paper's, from the vision estimate, as in the paper's pipeline.
+mode the paper's, from the paper's own last visual estimate (``paper_vision``), as in the paper's pipeline.
 """
 
 from __future__ import annotations
@@ -93,8 +93,7 @@ class TouchFrontend:
             if "sequential" in self.estimators:
                 from vtloc.frontends.tactile_align_paper import PaperSettings
 
-                paper_prior = inverse(world_T_gel) @ (self.object_estimate("vision")
-                                                      if "vision" in self.estimators else self.object_estimate())
+                paper_prior = inverse(world_T_gel) @ self._sequential_prior()
                 t1 = time.perf_counter()
                 result.paper = align_paper(*args, paper_prior, gel, stamp_ns=frame.stamp_ns,
                                            settings=PaperSettings(levels=self.settings.paper_levels,
@@ -106,6 +105,19 @@ class TouchFrontend:
             result.decisions[mode] = est.add_tactile(meas)
         self.touches.append(result)
         self._dirty = True
+
+
+    def _sequential_prior(self):
+        """``world_T_obj`` the paper's aligner starts from: the paper's own last visual estimate
+        (``paper_vision``), or vtloc's vision estimate when so configured or when the paper's edge pose
+        failed (logged, and in ``diagnostics()["paper_vision"]``)."""
+        if self.paper_vision is not None:
+            paper = self.paper_vision.estimate()
+            if paper.world_T_obj is not None:
+                return paper.world_T_obj
+            log.warning("sequential: the paper's edge pose failed (%s); its touch aligns from vtloc's vision",
+                        paper.reason)
+        return self.object_estimate("vision") if "vision" in self.estimators else self.object_estimate()
 
 
 def decision_dict(decision) -> dict:

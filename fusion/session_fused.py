@@ -20,7 +20,7 @@ import numpy as np
 
 from vtloc.frontends.poses import skew
 
-from .metrics import TruthTracker, score_estimates
+from .metrics import TruthTracker, pose_error, score_estimates
 from .pipeline import Pipeline, PipelineSettings
 from .servo import final_replans, late_replan_move
 
@@ -262,6 +262,11 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                 writer.close()
         scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
                                  model.config.symmetry, gel_distance_m=1e-3 * rig.gelsight.gel_distance_mm)
+        paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
+        if scores and paper is not None and paper.world_T_obj is not None:
+            # the sequential touch's prior, scored like a mode: the paper's vision alone (its ±1.5 cm)
+            scores["paper_vision"] = pose_error(paper.world_T_obj, sink.truth.at(paper.stamp_ns)[0].world_T_obj,
+                                                model.config.symmetry).as_dict()
         gt, _ = sink.truth.at(None)
         return FusedSessionResult(model.config.name, scen.name, int(seed), placement_index, final, scores,
                                   servo_info, pipeline.diagnostics(), sink.track,
@@ -306,6 +311,10 @@ def error_rows(result: FusedSessionResult) -> tuple[list[str], list[list[str]]]:
         rows.append([mode, str(est.constrained), f"{s['world']['trans_mm']:.2f}", f"{s['world']['rot_deg']:.2f}",
                      f"{c.get('trans_mm', float('nan')):.2f}", f"{c.get('rot_deg', float('nan')):.2f}",
                      f"{s.get('touch_point_mm', float('nan')):.2f}"])
+    paper = result.scores.get("paper_vision")
+    if paper:   # not a mode: the paper's edge pose alone, where the sequential touch starts from
+        rows.append(["paper vision (sequential's prior)", "-", f"{paper['trans_mm']:.2f}", f"{paper['rot_deg']:.2f}",
+                     "-", "-", "-"])
     floor = result.scores.get("play_floor")
     if floor:
         rows.append(["play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-", "-"])
