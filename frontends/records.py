@@ -65,6 +65,11 @@ class EncodedRGB:
         self._array: np.ndarray | None = None
         self._error: str | None = None
 
+    @property
+    def failed(self) -> bool:
+        """True once a decode was tried and failed (False before any decode)."""
+        return self._error is not None
+
     def decode(self) -> np.ndarray:
         """The RGB pixels; InputError (the same one on every call) when the image cannot be decoded."""
         with self._lock:
@@ -108,6 +113,11 @@ class CameraFrame:
     def shape(self) -> tuple[int, ...]:
         """The RGB image's shape (H, W, 3), without decoding it."""
         return self._rgb.shape
+
+    @property
+    def undecodable(self) -> bool:
+        """True when the colour image was compressed and its decode (already tried) failed."""
+        return isinstance(self._rgb, EncodedRGB) and self._rgb.failed
 
     @property
     def depth_m(self) -> np.ndarray | None:

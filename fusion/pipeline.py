@@ -125,6 +125,7 @@ class Pipeline(TouchFrontend):
                                                    "align": [], "align_paper": [], "update": []}
         self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0,
                        "undecodable_frames": 0}
+        self._undecodable: set[tuple[str, int]] = set()   # (camera, stamp): each frame counted once
         if settings.touch:
             self.prepare_touch()
 
@@ -258,10 +259,18 @@ class Pipeline(TouchFrontend):
         if heading is None:
             heading = compute_heading(prev, frame, cam, world_T_cam0)
         self.timings_ms["poe"].append(1e3 * (time.perf_counter() - t0))   # computing, or waiting for the worker
+        for f in (prev, frame):
+            if f.undecodable:
+                self._count_undecodable(f)
         self.headings.append(heading)
         self._inputs.append(("heading", heading))
         for est in self.estimators.values():
             est.add_heading(heading)
+
+    def _count_undecodable(self, frame: CameraFrame) -> None:
+        """Count a frame whose colour image failed to decode, once, whichever frontend read it first."""
+        self._undecodable.add((frame.camera_id, int(frame.stamp_ns)))
+        self.counts["undecodable_frames"] = len(self._undecodable)
 
     def _expected_range_m(self, world_T_cam: np.ndarray) -> float:
         """Distance along the optical axis to the object: from the estimate, else to the table plane."""
@@ -285,7 +294,7 @@ class Pipeline(TouchFrontend):
         try:
             rgb = frame.rgb                       # a replayed frame is decoded here, on first use
         except InputError as exc:
-            self.counts["undecodable_frames"] += 1
+            self._count_undecodable(frame)
             log.warning("edge pose skipped: %s", exc)
             return False
         depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)

@@ -292,3 +292,27 @@ def test_a_frame_that_fails_to_decode_skips_its_edge_pose_and_is_counted():
     pipeline.consume(CameraFrame(2_000, cam.name, broken))
     assert pipeline.counts["undecodable_frames"] == 1
     assert pipeline.cam_poses == []
+
+
+@pytest.mark.parametrize("edges", [False, True])
+def test_an_undecodable_frame_is_counted_once_whichever_frontend_reads_it(edges):
+    """The heading reads the frame first (and comes back invalid); with edges on, the edge pose then fails
+    on the same frame, which still counts once."""
+    from vtloc.frontends.records import CameraFrame, EncodedRGB
+    from vtloc.fusion.estimator_config import load_estimator_config
+    from vtloc.fusion.pipeline import Pipeline, PipelineSettings
+    from vtloc.sim.object_library import load_object
+
+    rig = load_rig()
+    cam = rig.cameras[0]
+    pipeline = Pipeline(rig, load_object("box_cutter"), load_estimator_config(),
+                        settings=PipelineSettings(touch=False, edges=edges))
+    look_down = np.diag([1.0, -1.0, -1.0])
+    pipeline.consume(RobotState(1_000, make_pose(look_down, [0.5, 0.0, 0.33])))
+    blank = np.full((cam.height, cam.width, 3), 128, np.uint8)          # no edges, no texture: both skip it
+    pipeline.consume(CameraFrame(2_000, cam.name, blank))
+    pipeline.consume(RobotState(3_000, make_pose(look_down, [0.5, 0.0, 0.30])))   # 3 cm on: a heading is due
+    broken = EncodedRGB(b"\xff\xd8\xff\xd9", (cam.height, cam.width), f"camera {cam.name} color at 4000")
+    pipeline.consume(CameraFrame(4_000, cam.name, broken))
+    assert len(pipeline.headings) == 1 and "undecodable" in pipeline.headings[0].reason
+    assert pipeline.counts["undecodable_frames"] == 1
