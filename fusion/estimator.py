@@ -195,9 +195,13 @@ class Estimator(TouchGating, SolverUpkeep):
         self._counts["heading"] += 1
         return True
 
-    def add_tactile(self, meas: Tactile) -> GateDecision:
-        """Gate a touch and, in fused mode, keep its best passing candidate as a factor."""
-        decision = self._tactile(meas)
+    def add_tactile(self, meas: Tactile, prior_cov: np.ndarray | None = None) -> GateDecision:
+        """Gate a touch and, in fused mode, keep its best passing candidate as a factor.
+
+        ``prior_cov`` (sequential mode only): the 6×6 covariance (right tangent of O) of the visual estimate
+        the touch was aligned from, kept where the touch does not observe; default this estimator's own.
+        """
+        decision = self._tactile(meas, prior_cov)
         self._decisions.append(decision)
         return decision
 

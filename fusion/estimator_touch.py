@@ -25,7 +25,7 @@ from .keyframes import OBJ_KEY, Keyframe
 class TouchGating:
     """Touch handling for ``Estimator``; not used on its own."""
 
-    def _tactile(self, meas: Tactile) -> GateDecision:
+    def _tactile(self, meas: Tactile, prior_cov: np.ndarray | None = None) -> GateDecision:
         stamp = int(meas.stamp_ns)
         if self.mode == "vision":
             self._counts["tactile_ignored"] += 1
@@ -34,6 +34,8 @@ class TouchGating:
             self._skip("tactile", stamp, f"no contact: {meas.reason or 'no reason given'}")
             return GateDecision(stamp, False, f"no contact: {meas.reason or 'no reason given'}")
         try:
+            if prior_cov is not None:
+                prior_cov = check_matrix("sequential prior covariance", prior_cov, (6, 6), psd=True)
             poses = [c.gel_T_obj for c in meas.candidates] or [meas.gel_T_obj]
             poses = [check_matrix4(p, f"Tactile candidate {i}") for i, p in enumerate(poses)]
             costs = [c.cost for c in meas.candidates] or [meas.residual]
@@ -48,7 +50,7 @@ class TouchGating:
             return GateDecision(stamp, False, place)
         hand_T_gel = place.hand_kf_T_hand @ self._hand_T_gel
         if self.mode == "sequential":
-            return self._sequential_touch(stamp, place.keyframe, hand_T_gel, poses, costs, whitening)
+            return self._sequential_touch(stamp, place.keyframe, hand_T_gel, poses, costs, whitening, prior_cov)
         if not self._obj_initialized:
             self._init_object(place.keyframe.world_T_hand_fk @ hand_T_gel @ poses[0], None)
 
@@ -88,8 +90,11 @@ class TouchGating:
         return decision
 
     def _sequential_touch(self, stamp: int, kf: Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
-                          costs: list[float], whitening: TactileWhitening) -> GateDecision:
-        """The paper's pipeline: the touch alone replaces the visual estimate (no gating, frontend's best)."""
+                          costs: list[float], whitening: TactileWhitening,
+                          prior_cov: np.ndarray | None) -> GateDecision:
+        """The paper's pipeline: the touch alone replaces the visual estimate (no gating, frontend's best).
+        Where the touch does not observe, the covariance is the prior's: ``prior_cov`` (that of the visual
+        estimate the touch started from), else this estimator's own vision estimate's."""
         best = int(np.argmin(costs))
         hand_T_obj = hand_T_gel @ poses[best]
         world_T_obj = kf.world_T_hand_fk @ hand_T_obj
@@ -98,7 +103,7 @@ class TouchGating:
         play_cov = np.asarray(self._prior_noise.covariance())
         cov = Ad @ play_cov @ Ad.T + np.linalg.pinv(whitening.information, rcond=1e-12, hermitian=True)
         if whitening.unobserved.size:
-            vision_cov = self.update().cov
+            vision_cov = self.update().cov if prior_cov is None else prior_cov
             U = whitening.unobserved
             cov = cov + U @ (U.T @ vision_cov @ U) @ U.T
         self._sequential = (world_T_obj, 0.5 * (cov + cov.T), kf)

@@ -45,6 +45,7 @@ class EdgeFrame:
 @dataclass
 class PaperVisionResult:
     world_T_obj: np.ndarray | None   # None when the solve failed or no frame was kept
+    cov: np.ndarray | None           # 6×6, right tangent of the object: the method's fixed one (it has none)
     stamp_ns: int | None
     camera: str | None
     reason: str = ""                 # why it failed, or which newer frames failed before it
@@ -90,7 +91,7 @@ class PaperVision:
 
         tried = self.candidates()[:MAX_SOLVES]
         if not tried:
-            return PaperVisionResult(None, None, None, "no edge frame was kept before the touch")
+            return PaperVisionResult(None, None, None, None, "no edge frame was kept before the touch")
         reasons, total_ms = [], 0.0
         for f in tried:
             result = solve(f.edges, f.K, self.edge_model, depth_m=f.depth_m, up_cam=f.up_cam,
@@ -100,8 +101,9 @@ class PaperVision:
             if pose.converged:
                 log.info("the paper's edge pose on %s at %.2f m (try %d): %.0f ms", f.camera, f.range_m,
                          len(reasons) + 1, result.solve_ms)
-                return PaperVisionResult(f.world_T_cam @ pose.cam_T_obj, f.stamp_ns, f.camera,
+                # CamPose's covariance is in the object's right tangent, which world_T_cam does not move
+                return PaperVisionResult(f.world_T_cam @ pose.cam_T_obj, pose.cov, f.stamp_ns, f.camera,
                                          "; ".join(reasons), total_ms)
             reasons.append(f"{f.camera} at {f.stamp_ns}: {pose.reason or 'did not converge'}")
             log.info("the paper's edge pose failed on %s", reasons[-1])
-        return PaperVisionResult(None, tried[0].stamp_ns, tried[0].camera, "; ".join(reasons), total_ms)
+        return PaperVisionResult(None, None, tried[0].stamp_ns, tried[0].camera, "; ".join(reasons), total_ms)

@@ -84,6 +84,7 @@ class TouchFrontend:
         elif self._fk is None or self.object_estimate() is None:
             result.improved = no_contact(frame.stamp_ns, "no trusted visual prior to align the touch from")
         else:
+            seq_prior_cov = None
             world_T_gel = self._fk @ gel.hand_T_gel.matrix()
             prior = inverse(world_T_gel) @ self.object_estimate("fused")
             args = (rec.depth_mm, rec.normals, rec.mask, self.obj.mesh)
@@ -93,7 +94,8 @@ class TouchFrontend:
             if "sequential" in self.estimators:
                 from vtloc.frontends.tactile_align_paper import PaperSettings
 
-                paper_prior = inverse(world_T_gel) @ self._sequential_prior()
+                world_T_obj_prior, seq_prior_cov = self._sequential_prior()
+                paper_prior = inverse(world_T_gel) @ world_T_obj_prior
                 t1 = time.perf_counter()
                 result.paper = align_paper(*args, paper_prior, gel, stamp_ns=frame.stamp_ns,
                                            settings=PaperSettings(levels=self.settings.paper_levels,
@@ -101,23 +103,26 @@ class TouchFrontend:
                 self.timings_ms["align_paper"].append(1e3 * (time.perf_counter() - t1))
         self.timings_ms["tactile"].append(1e3 * (time.perf_counter() - t0))
         for mode, est in self.estimators.items():
-            meas = result.paper if mode == "sequential" and result.paper is not None else result.improved
-            result.decisions[mode] = est.add_tactile(meas)
+            if mode == "sequential" and result.paper is not None:
+                result.decisions[mode] = est.add_tactile(result.paper, prior_cov=seq_prior_cov)
+            else:
+                result.decisions[mode] = est.add_tactile(result.improved)
         self.touches.append(result)
         self._dirty = True
 
 
     def _sequential_prior(self):
-        """``world_T_obj`` the paper's aligner starts from: the paper's own last visual estimate
-        (``paper_vision``), or vtloc's vision estimate when so configured or when the paper's edge pose
-        failed (logged, and in ``diagnostics()["paper_vision"]``)."""
+        """(``world_T_obj``, its covariance or None) the paper's aligner starts from: the paper's own last
+        visual estimate (``paper_vision``), or vtloc's vision estimate (covariance None: the sequential
+        estimator's own) when so configured or when the paper's edge pose failed (logged, and in
+        ``diagnostics()["paper_vision"]``)."""
         if self.paper_vision is not None:
             paper = self.paper_vision.estimate()
             if paper.world_T_obj is not None:
-                return paper.world_T_obj
+                return paper.world_T_obj, paper.cov
             log.warning("sequential: the paper's edge pose failed (%s); its touch aligns from vtloc's vision",
                         paper.reason)
-        return self.object_estimate("vision") if "vision" in self.estimators else self.object_estimate()
+        return (self.object_estimate("vision") if "vision" in self.estimators else self.object_estimate()), None
 
 
 def decision_dict(decision) -> dict:

@@ -57,3 +57,24 @@ def test_sequential_flat_touch_repeats_the_papers_failure():
     assert err_v < 3e-3 and err_s > 15e-3
     # its covariance at least admits the unobserved directions: they carry the vision uncertainty
     assert np.sqrt(np.max(np.linalg.eigvalsh(s.cov[3:, 3:]))) > 1e-4
+
+
+def test_sequential_keeps_its_priors_covariance_where_the_touch_is_blind():
+    """Aligned from another visual estimate (the paper's), the blind directions carry that one's covariance."""
+    sc = make_descent(RIG, n_states=25, seed=21, touch=FLAT, cam_lateral_sigma_m=1e-3, cam_depth_sigma_m=5e-3)
+    own, given = Estimator(RIG, mode="sequential"), Estimator(RIG, mode="sequential")
+    feed(own, sc, touch=False)
+    feed(given, sc, touch=False)
+    prior_cov = np.diag([np.radians(1.0)] * 3 + [0.002, 0.002, 0.005]) ** 2    # the paper method's fixed one
+    assert own.add_tactile(sc.touch).accepted and given.add_tactile(sc.touch, prior_cov=prior_cov).accepted
+    s_own, s_given = own.update(), given.update()
+    np.testing.assert_array_equal(s_own.world_T_obj, s_given.world_T_obj)   # the pose is the touch's alone
+    # the blind directions: the given prior's ~mm sigmas, not the estimator's own sharper vision
+    widest = [np.sqrt(np.max(np.linalg.eigvalsh(s.cov[3:, 3:]))) for s in (s_own, s_given)]
+    assert widest[1] > 1.5e-3 and widest[1] > 1.5 * widest[0], widest   # measured 2.2 mm against 1.1 mm
+    # a prior covariance that is not one is refused by name, and nothing is replaced
+    bad = Estimator(RIG, mode="sequential")
+    feed(bad, sc, touch=False)
+    decision = bad.add_tactile(sc.touch, prior_cov=np.full((6, 6), np.nan))
+    assert not decision.accepted and "sequential prior covariance" in decision.reason
+    assert bad.update().solver != "sequential"
