@@ -17,7 +17,8 @@ best/worst trials; once: ``play_floor_trans_mm``, ``play_floor_rot_deg`` (median
 featureless-touch trials ``worst_excess_over_vision_mm`` (fused minus vision, world frame; None if none)
 and ``sequential_worst_excess_over_vision_mm`` (the paper's failure; ``..._over_paper_vision_mm``: over the
 sequential touch's own prior, what the touch added); ``paper_vision_median_trans_mm`` and
-``paper_vision_median_rot_deg``: the paper's edge pose alone, the prior of the sequential touch.
+``paper_vision_median_rot_deg``: the paper's edge pose alone, the prior of the sequential touch, over the
+``paper_vision_trials`` where it passed its own gate.
 """
 
 from __future__ import annotations
@@ -122,6 +123,7 @@ def summarize(trials: list[dict]) -> dict:
     paper = [t["scores"]["paper_vision"] for t in ok if "paper_vision" in t["scores"]]
     out["paper_vision_median_trans_mm"] = float(np.median([p["trans_mm"] for p in paper])) if paper else None
     out["paper_vision_median_rot_deg"] = float(np.median([p["rot_deg"] for p in paper])) if paper else None
+    out["paper_vision_trials"] = len(paper)   # in the others its edge pose failed: vtloc's vision was the prior
     return out
 
 
@@ -173,7 +175,8 @@ def run(args: argparse.Namespace) -> int:
               f"sequential {_fmt(out['sequential_worst_excess_over_vision_mm'])} mm (over the paper's own vision "
               f"{_fmt(out['sequential_worst_excess_over_paper_vision_mm'])} mm); the paper's vision alone "
               f"(sequential's prior): {_fmt(out['paper_vision_median_trans_mm'])} mm, "
-              f"{_fmt(out['paper_vision_median_rot_deg'])} deg median")
+              f"{_fmt(out['paper_vision_median_rot_deg'])} deg median over {out['paper_vision_trials']} of "
+              f"{out['fused'].get('trials', 0)} trials (in the others it failed)")
     if args.json:
         write_json(args.json, out)
     return 0

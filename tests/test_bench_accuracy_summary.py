@@ -29,7 +29,7 @@ def test_excesses_are_taken_over_featureless_touches_only():
     assert out["worst_excess_over_vision_mm"] == pytest.approx(0.2)
     assert out["sequential_worst_excess_over_vision_mm"] == pytest.approx(8.5)
     assert out["sequential_worst_excess_over_paper_vision_mm"] == pytest.approx(1.0)   # only where it exists
-    assert out["paper_vision_median_trans_mm"] == pytest.approx(5.0)
+    assert out["paper_vision_median_trans_mm"] == pytest.approx(5.0) and out["paper_vision_trials"] == 2
     assert out["fused"]["median_trans_mm"] == pytest.approx(0.7)
     assert out["sequential"]["worst_trans_mm"] == pytest.approx(30.0)
     assert out["play_floor_trans_mm"] == pytest.approx(0.5)
