@@ -186,7 +186,8 @@ REPLAY_MODULES = ("vtloc.fusion.cmd_replay", "vtloc.fusion.pipeline", "vtloc.fus
                   "vtloc.frontends.poe_improved", "vtloc.frontends.edges_improved", "vtloc.frontends.tactile_align",
                   "vtloc.frontends.tactile_align_paper", "vtloc.frontends.gel_reconstruct",
                   "vtloc.frontends.gel_calibration", "vtloc.sim.object_library")
-DISJOINT_STAGES = ("poe", "edge_images", "edges", "tactile", "update")   # "tactile" holds align, align_paper
+# "tactile" holds align, align_paper and paper_vision
+DISJOINT_STAGES = ("poe", "edge_images", "edges", "tactile", "update")
 
 
 def replay_figures(summary: dict, wall_s: float, cpu_s: float) -> dict:

@@ -122,7 +122,7 @@ class Pipeline(TouchFrontend):
         self.headings: list = []
         self.cam_poses: list = []
         self.timings_ms: dict[str, list[float]] = {"poe": [], "edge_images": [], "edges": [], "tactile": [],
-                                                   "align": [], "align_paper": [], "update": []}
+                                                   "align": [], "align_paper": [], "paper_vision": [], "update": []}
         self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0,
                        "undecodable_frames": 0}
         self._undecodable: set[tuple[str, int]] = set()   # (camera, stamp): each frame counted once

@@ -117,7 +117,9 @@ class TouchFrontend:
         estimator's own) when so configured or when the paper's edge pose failed (logged, and in
         ``diagnostics()["paper_vision"]``)."""
         if self.paper_vision is not None:
+            t0 = time.perf_counter()
             paper = self.paper_vision.estimate()
+            self.timings_ms["paper_vision"].append(1e3 * (time.perf_counter() - t0))
             if paper.world_T_obj is not None:
                 return paper.world_T_obj, paper.cov
             log.warning("sequential: the paper's edge pose failed (%s); its touch aligns from vtloc's vision",
