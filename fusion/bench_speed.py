@@ -18,7 +18,7 @@ The modules replay imports lazily are imported before its clock starts (``import
 the CLI). Simulating the default log (the ``paper`` scenario, 10.8 s, replanned toward the truth at waypoint 80
 so that the touch lands on the object) takes minutes on a 2-core machine: ``vtloc sim --oracle-replan-at 80
 --out LOG`` once, then ``--log LOG`` reuses it. ``--modes fused`` times replay without the
-vision and sequential estimators (and without the paper's tactile aligner).
+vision and sequential estimators (and without the paper's edge pose and tactile aligner at the touch).
 """
 
 from __future__ import annotations

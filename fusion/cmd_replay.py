@@ -35,7 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="PATH", help="write the final estimate and errors as JSON (- = stdout)")
     parser.add_argument("--modes", type=parse_modes, default=None,
                         help="comma list of estimator modes to run, fused among them (default: "
-                             "vision,sequential,fused); without sequential the paper's tactile aligner is skipped")
+                             "vision,sequential,fused); without sequential the paper's edge pose and tactile "
+                             "aligner are skipped")
     parser.add_argument("--heading-workers", type=_positive_int, default=None, metavar="N",
                         help="threads computing the POE headings ahead (default: one per CPU core, at most 4); "
                              "the estimate does not depend on it")
