@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from vtloc.frontends.poses import inverse, matrix_to_rotvec, rotvec_to_matrix
+from vtloc.frontends.poses import inverse, matrix_to_rotvec, rotation_angle, rotvec_to_matrix
 from vtloc.frontends.records import RobotState
 
 from .sync import StateBuffer
@@ -86,7 +86,7 @@ class KeyframeTrack:
         if not self.keyframes:
             return True
         delta = inverse(self.keyframes[-1].world_T_hand_fk) @ world_T_hand_fk
-        turn = np.degrees(np.linalg.norm(matrix_to_rotvec(delta[:3, :3])))
+        turn = np.degrees(rotation_angle(delta[:3, :3]))   # per robot state (125 Hz): no SciPy call
         return bool(np.linalg.norm(delta[:3, 3]) >= self.travel_m or turn >= self.rotation_deg)
 
     def append(self, stamp_ns: int, world_T_hand_fk: np.ndarray) -> Keyframe:

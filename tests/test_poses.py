@@ -99,3 +99,11 @@ def test_look_at_is_opencv_optical_frame():
     T = poses.look_at([0, 0, 1], [0, 0, 0], up=(0, 1, 0))
     poses.check_matrix4(T)
     assert np.allclose(T[:3, 2], [0, 0, -1])  # z forward, toward the target
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.3, 2.0, np.pi - 1e-6, np.pi])
+def test_rotation_angle_matches_scipy_over_the_whole_range(angle):
+    rng = np.random.default_rng(3)
+    axis = rng.normal(size=3)
+    R = poses.rotvec_to_matrix(angle * axis / np.linalg.norm(axis))
+    assert poses.rotation_angle(R) == pytest.approx(np.linalg.norm(poses.matrix_to_rotvec(R)), abs=1e-12)
