@@ -4,9 +4,8 @@
 the frontends on them: an improved-POE heading per camera every ``heading_every_m`` of camera travel,
 an edge-based camera pose every ``edge_every_m`` inside the usable range, and GelSight reconstruction
 plus alignment when a touch ends. Every measurement goes to one estimator per mode, so one run compares
-``vision``, ``sequential`` and ``fused`` on identical measurements. The sequential mode gets the paper's
-tactile alignment from the paper's edge pose on the last edge frame (``paper_vision``), as in the
-paper's pipeline; the fused mode vtloc's rank-aware one (touch handling: ``pipeline_touch``; the heading
+``vision``, ``sequential`` and ``fused``. The sequential mode's touch is the paper's tactile alignment,
+from the paper's edge pose on the last edge frames (``paper_vision``), as in the paper's pipeline; the fused mode vtloc's rank-aware one (touch handling: ``pipeline_touch``; the heading
 schedule: ``headings_ahead``). Ground truth is never looked at here.
 
 Edge solves are screened before any estimator sees them (``edge_screen.py``): a converged but wrong
@@ -72,7 +71,7 @@ class PipelineSettings:
     paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's aligner (sequential mode): pyramid ...
     paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)
     # The sequential mode's touch aligns from the paper's last visual estimate ("paper": its edge method
-    # on the last edge frame, as in the paper's pipeline) or from vtloc's vision estimate ("vision").
+    # on the last edge frames, as in the paper's pipeline) or from vtloc's vision estimate ("vision").
     sequential_prior: str = "paper"
 
     def __post_init__(self):

@@ -110,7 +110,6 @@ class TouchFrontend:
         self.touches.append(result)
         self._dirty = True
 
-
     def _sequential_prior(self):
         """(``world_T_obj``, its covariance or None) the paper's aligner starts from: the paper's own last
         visual estimate (``paper_vision``), or vtloc's vision estimate (covariance None: the sequential

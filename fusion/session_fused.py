@@ -264,7 +264,7 @@ def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", 
                                  model.config.symmetry, gel_distance_m=1e-3 * rig.gelsight.gel_distance_mm)
         paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
         if scores and paper is not None and paper.world_T_obj is not None:
-            # the sequential touch's prior, scored like a mode: the paper's vision alone (its ±1.5 cm)
+            # the sequential touch's prior, scored like a mode: the paper's vision alone (it reported ±1.5 cm)
             scores["paper_vision"] = pose_error(paper.world_T_obj, sink.truth.at(paper.stamp_ns)[0].world_T_obj,
                                                 model.config.symmetry).as_dict()
         gt, _ = sink.truth.at(None)
