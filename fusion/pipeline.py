@@ -5,8 +5,9 @@ the frontends on them: an improved-POE heading per camera every ``heading_every_
 an edge-based camera pose every ``edge_every_m`` inside the usable range, and GelSight reconstruction
 plus alignment when a touch ends. Every measurement goes to one estimator per mode, so one run compares
 ``vision``, ``sequential`` and ``fused``. The sequential mode's touch is the paper's tactile alignment,
-from the paper's edge pose on the last edge frames (``paper_vision``), as in the paper's pipeline; the fused mode vtloc's rank-aware one (touch handling: ``pipeline_touch``; the heading
-schedule: ``headings_ahead``). Ground truth is never looked at here.
+from the paper's edge pose on the last edge frames (``paper_vision``), as in the paper's pipeline; the
+fused mode's is vtloc's rank-aware one (touch handling: ``pipeline_touch``; the heading schedule:
+``headings_ahead``). Ground truth is never looked at here.
 
 Edge solves are screened before any estimator sees them (``edge_screen.py``): a converged but wrong
 solve initialising the object pose once put the estimate 46 m off. Records that arrive out of order for
