@@ -44,6 +44,22 @@ def pose_gap(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return dt, float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
 
+def implausible(pose: CamPose, world_T_cam: np.ndarray, expected_range_m: float) -> str:
+    """Why a solve cannot be the object ('' if it can): not converged, behind the camera, far from the
+    expected range, or off the table plane."""
+    if not pose.converged:
+        return "not converged"
+    world_T_obj = world_T_cam @ np.asarray(pose.cam_T_obj, dtype=np.float64)
+    depth = float(pose.cam_T_obj[2, 3])
+    if not np.isfinite(world_T_obj).all() or depth <= 0:
+        return "behind the camera or not finite"
+    if np.isfinite(expected_range_m) and abs(depth - expected_range_m) > RANGE_TOLERANCE * expected_range_m:
+        return "range far from the expected one"
+    if not TABLE_BAND_M[0] <= world_T_obj[2, 3] <= TABLE_BAND_M[1]:
+        return "object off the table plane"
+    return ""
+
+
 class EdgeScreen:
     """Admits edge solves that are plausible and consistent; counts why the others were dropped."""
 
@@ -68,16 +84,10 @@ class EdgeScreen:
 
         ``estimate_cov`` (6×6, right tangent [ω, v] of ``estimate``) widens the gate to the estimate's own
         3σ where it is unsure (see ``far_from``)."""
-        if not pose.converged:
-            return self._drop("not converged")
+        why = implausible(pose, world_T_cam, expected_range_m)
+        if why:
+            return self._drop(why)
         world_T_obj = world_T_cam @ np.asarray(pose.cam_T_obj, dtype=np.float64)
-        depth = float(pose.cam_T_obj[2, 3])
-        if not np.isfinite(world_T_obj).all() or depth <= 0:
-            return self._drop("behind the camera or not finite")
-        if np.isfinite(expected_range_m) and abs(depth - expected_range_m) > RANGE_TOLERANCE * expected_range_m:
-            return self._drop("range far from the expected one")
-        if not TABLE_BAND_M[0] <= world_T_obj[2, 3] <= TABLE_BAND_M[1]:
-            return self._drop("object off the table plane")
         if self.trusted:
             ref = estimate if estimate is not None else self.reference
             if ref is None:            # just re-seeded: nothing to compare with yet

@@ -13,12 +13,15 @@ preferred a wrong quarter turn as often as the right one.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 
 import numpy as np
 
 from vtloc.frontends.measurements import CamPose
+
+from .edge_screen import implausible, pose_gap
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +41,29 @@ def vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
 
 def _usable(pose: CamPose) -> bool:
     return bool(pose.converged) and np.isfinite(pose.cost) and pose.cost > 0
+
+
+def screened(solve_from: SolveFrom, world_T_cam: np.ndarray, range_m: float, gate_m: float, gate_deg: float,
+             dropped: dict[str, int]) -> SolveFrom:
+    """``solve_from`` for the turned retries, held to the screen's plausibility and to the pose it started
+    from (within the edge gate). A turned solve once ran off to 196 m, where no model edge is compared and
+    the cost is tiny, and at first trust it replaced the agreed pose. A rejected solve comes back not
+    converged (so it neither replaces the pose nor votes), and is counted in ``dropped``."""
+    def solve_turned(start: np.ndarray) -> CamPose:
+        pose = solve_from(start)
+        if not pose.converged:
+            return pose
+        why, kind = implausible(pose, world_T_cam, range_m), "turned solve implausible"
+        if not why:
+            dt, dr = pose_gap(world_T_cam @ pose.cam_T_obj, world_T_cam @ start)
+            if dt > gate_m or dr > gate_deg:
+                why, kind = f"moved {1e3 * dt:.0f} mm / {dr:.1f} deg from its start", "turned solve left its start"
+        if not why:
+            return pose
+        log.info("turned edge solve rejected: %s", why)
+        dropped[kind] = dropped.get(kind, 0) + 1
+        return dataclasses.replace(pose, converged=False, reason=f"turned solve rejected: {why}")
+    return solve_turned
 
 
 class TurnCheck:

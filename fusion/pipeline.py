@@ -31,7 +31,7 @@ from vtloc.frontends.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.rig import RigConfig
 
 from .edge_screen import EdgeScreen, despeckle_depth, turn_cam_pose
-from .edge_turns import TurnCheck
+from .edge_turns import TurnCheck, screened
 from .estimator import MODES, Estimate, Estimator
 from .estimator_config import EstimatorConfig
 from .headings_ahead import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
@@ -311,10 +311,13 @@ class Pipeline(TouchFrontend):
         was_trusted = self.screen.trusted
         latest = self.latest("fused") if world_T_obj is not None else None
         admitted = self.screen.screen(pose, world_T_cam, range_m, world_T_obj, None if latest is None else latest.cov)
+        if admitted:   # the turned retries are held to the same plausibility (``edge_turns.screened``)
+            solve_turned = screened(solve_from, world_T_cam, range_m, self.settings.edge_gate_m,
+                                    self.settings.edge_gate_deg, self.screen.dropped)
         if admitted and not was_trusted:
-            admitted = self._resolve_flip(admitted, solve_from, world_T_cam)
+            admitted = self._resolve_flip(admitted, solve_turned, world_T_cam)
         elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:
-            if self._turn_vote(admitted[-1], solve_from, frame, cam, range_m):
+            if self._turn_vote(admitted[-1], solve_turned, frame, cam, range_m):
                 return pose.converged
         admitted = [dataclasses.replace(p, cov=self.settings.edge_cov_inflation * p.cov) for p in admitted]
         for p in admitted:

@@ -169,14 +169,34 @@ class FusedGoal:
                 return poe_goal
         if fused is not None:
             point, cov = fused
+            goal = np.r_[point[:2], poe_goal[2]]       # keep the planned height: the touch finds the surface
+            refused = _outside_workspace(goal, self.pipeline.rig.safety)
+            if refused:   # an estimate gone wrong must not steer the arm away (as a driver would refuse it)
+                log.warning("fused goal refused: %s; keeping %s", refused, np.round(poe_goal, 4).tolist())
+                self.choices.append({"waypoint": waypoint, "source": "kept", "goal": poe_goal.tolist(),
+                                     "refused": refused})
+                return poe_goal
             if cov_xy is None or np.trace(cov[:2, :2]) <= np.trace(cov_xy):
-                goal = np.r_[point[:2], poe_goal[2]]   # keep the planned height: the touch finds the surface
                 self.choices.append({"waypoint": waypoint, "source": "fused", "goal": goal.tolist(),
                                      "poe_goal": poe_goal.tolist(),
                                      "sigma_xy_mm": (1e3 * np.sqrt(np.diag(cov[:2, :2]))).tolist()})
                 return goal
         self.choices.append({"waypoint": waypoint, "source": "poe", "goal": poe_goal.tolist()})
         return poe_goal
+
+
+def _outside_workspace(goal: np.ndarray, limits) -> str:
+    """Why a goal position lies outside the rig's workspace box ('' if it does not)."""
+    from vtloc.frontends.errors import SafetyError
+    from vtloc.frontends.poses import make_pose
+
+    from .safety import check_target
+
+    try:
+        check_target(make_pose(None, goal), limits)
+    except SafetyError as exc:
+        return str(exc)
+    return ""
 
 
 def run_fused_session(object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,

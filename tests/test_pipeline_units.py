@@ -316,3 +316,52 @@ def test_an_undecodable_frame_is_counted_once_whichever_frontend_reads_it(edges)
     pipeline.consume(CameraFrame(4_000, cam.name, broken))
     assert len(pipeline.headings) == 1 and "undecodable" in pipeline.headings[0].reason
     assert pipeline.counts["undecodable_frames"] == 1
+
+
+def test_a_turned_solve_that_runs_off_neither_replaces_nor_votes():
+    """Turned retries are held to the screen: once one ran off to 196 m (tiny cost, nothing compared) and
+    replaced the agreed pose at first trust."""
+    from vtloc.fusion.edge_turns import TurnCheck, screened
+    from vtloc.sim.object_library import load_object
+
+    world_T_cam = make_pose(np.diag([1.0, -1.0, -1.0]), [0.5, 0.0, 0.4])   # 40 cm above, looking down
+    agreed = CamPose(1, "rgbd", make_pose(np.eye(3), [0.0, 0.0, 0.4]), np.eye(6) * 1e-6, 1.0, 0.9, True, "improved")
+
+    def solve_to(t_cam, cost):
+        return lambda start: CamPose(1, "rgbd", make_pose(start[:3, :3], t_cam), np.eye(6) * 1e-6, cost, 0.9,
+                                     True, "improved")
+
+    dropped: dict[str, int] = {}
+    check = TurnCheck(load_object("box_cutter").mesh, 0.9, votes=1)
+    ran_off = screened(solve_to([11.8, -13.6, 196.0], 0.01), world_T_cam, 0.4, 0.03, 15.0, dropped)
+    turned, record = check.best_turned(agreed, ran_off)
+    assert turned is None and not record["turned"]
+    assert check.vote(agreed, ran_off) is None and check.evidence == 0.0       # no vote either
+    # plausible in range and on the table, but 5 cm from where it started: also refused
+    slid = screened(solve_to([0.05, 0.0, 0.4], 0.01), world_T_cam, 0.4, 0.03, 15.0, dropped)
+    assert check.best_turned(agreed, slid)[0] is None
+    assert dropped == {"turned solve implausible": 2, "turned solve left its start": 1}
+    # a turned solve that stays where it started and fits clearly better is still taken
+    stays = screened(lambda start: CamPose(1, "rgbd", start, np.eye(6) * 1e-6, 0.5, 0.9, True, "improved"),
+                     world_T_cam, 0.4, 0.03, 15.0, dropped)
+    assert check.best_turned(agreed, stays)[0] is not None
+
+
+def test_a_fused_goal_outside_the_workspace_is_refused_and_the_goal_kept():
+    from types import SimpleNamespace
+
+    from vtloc.fusion.estimator import Estimate
+    from vtloc.fusion.session_fused import FusedGoal
+
+    def goal_hook(world_T_obj):
+        est = Estimate(world_T_obj, np.eye(6) * 1e-8, True, None, "fused", "isam2", 0)
+        pipe = SimpleNamespace(latest=lambda mode: est, screen=SimpleNamespace(trusted=True), rig=load_rig())
+        return FusedGoal(pipe, [0.0, 0.0, 0.02], poe_corrector=None)
+
+    planned = np.array([0.5, 0.0, 0.03])
+    gone = goal_hook(make_pose(np.eye(3), [11.8, -13.6, -196.4]))        # the estimate of a bad solve
+    np.testing.assert_array_equal(gone(50, planned, None, window=object()), planned)
+    assert gone.choices[-1]["source"] == "kept" and "outside the workspace box" in gone.choices[-1]["refused"]
+    near = goal_hook(make_pose(np.eye(3), [0.52, 0.01, 0.0]))
+    np.testing.assert_allclose(near(50, planned, None, window=object()), [0.52, 0.01, 0.03])
+    assert near.choices[-1]["source"] == "fused"
