@@ -345,23 +345,3 @@ def test_a_turned_solve_that_runs_off_neither_replaces_nor_votes():
     stays = screened(lambda start: CamPose(1, "rgbd", start, np.eye(6) * 1e-6, 0.5, 0.9, True, "improved"),
                      world_T_cam, 0.4, 0.03, 15.0, dropped)
     assert check.best_turned(agreed, stays)[0] is not None
-
-
-def test_a_fused_goal_outside_the_workspace_is_refused_and_the_goal_kept():
-    from types import SimpleNamespace
-
-    from vtloc.fusion.estimator import Estimate
-    from vtloc.fusion.session_fused import FusedGoal
-
-    def goal_hook(world_T_obj):
-        est = Estimate(world_T_obj, np.eye(6) * 1e-8, True, None, "fused", "isam2", 0)
-        pipe = SimpleNamespace(latest=lambda mode: est, screen=SimpleNamespace(trusted=True), rig=load_rig())
-        return FusedGoal(pipe, [0.0, 0.0, 0.02], poe_corrector=None)
-
-    planned = np.array([0.5, 0.0, 0.03])
-    gone = goal_hook(make_pose(np.eye(3), [11.8, -13.6, -196.4]))        # the estimate of a bad solve
-    np.testing.assert_array_equal(gone(50, planned, None, window=object()), planned)
-    assert gone.choices[-1]["source"] == "kept" and "outside the workspace box" in gone.choices[-1]["refused"]
-    near = goal_hook(make_pose(np.eye(3), [0.52, 0.01, 0.0]))
-    np.testing.assert_allclose(near(50, planned, None, window=object()), [0.52, 0.01, 0.03])
-    assert near.choices[-1]["source"] == "fused"

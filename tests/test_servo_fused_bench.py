@@ -134,7 +134,9 @@ def test_a_late_fused_replan_refines_but_never_follows_a_jump():
     from vtloc.fusion.session_fused import FusedGoal
 
     est = SimpleNamespace(world_T_obj=make_pose(t=(0.5, 0.0, 0.0)), cov=np.eye(6) * 1e-8, constrained=True)
-    pipeline = SimpleNamespace(latest=lambda mode: est, screen=SimpleNamespace(trusted=True))
+    from vtloc.frontends.rig import load_rig
+
+    pipeline = SimpleNamespace(latest=lambda mode: est, screen=SimpleNamespace(trusted=True), rig=load_rig())
     goal = FusedGoal(pipeline, contact_obj=(0.01, 0.0, 0.01), poe_corrector=None)
     near = np.array([0.511, 0.0005, 0.02])          # 1.1 mm from the fused contact point (0.51, 0, ·)
     np.testing.assert_allclose(goal(90, near, None, None)[:2], [0.51, 0.0], atol=1e-12)
@@ -143,6 +145,28 @@ def test_a_late_fused_replan_refines_but_never_follows_a_jump():
     assert goal.choices[-1]["source"] == "kept" and goal.choices[-1]["refused_move_mm"] == pytest.approx(10.0)
     # a window's replan is not capped: the first fused goal may be far from the POE one
     np.testing.assert_allclose(goal(80, far, np.eye(2), object())[:2], [0.51, 0.0], atol=1e-12)
+
+
+def test_a_fused_goal_outside_the_workspace_is_refused_and_the_goal_kept():
+    from types import SimpleNamespace
+
+    from vtloc.frontends.poses import make_pose
+    from vtloc.frontends.rig import load_rig
+    from vtloc.fusion.estimator import Estimate
+    from vtloc.fusion.session_fused import FusedGoal
+
+    def goal_hook(world_T_obj):
+        est = Estimate(world_T_obj, np.eye(6) * 1e-8, True, None, "fused", "isam2", 0)
+        pipe = SimpleNamespace(latest=lambda mode: est, screen=SimpleNamespace(trusted=True), rig=load_rig())
+        return FusedGoal(pipe, [0.0, 0.0, 0.02], poe_corrector=None)
+
+    planned = np.array([0.5, 0.0, 0.03])
+    gone = goal_hook(make_pose(np.eye(3), [11.8, -13.6, -196.4]))        # the estimate of a bad solve
+    np.testing.assert_array_equal(gone(50, planned, None, window=object()), planned)
+    assert gone.choices[-1]["source"] == "kept" and "outside the workspace box" in gone.choices[-1]["refused"]
+    near = goal_hook(make_pose(np.eye(3), [0.52, 0.01, 0.0]))
+    np.testing.assert_allclose(near(50, planned, None, window=object()), [0.52, 0.01, 0.03])
+    assert near.choices[-1]["source"] == "fused"
 
 
 class _LineWorld:
