@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from vtloc.frontends.measurements import CamPose
-from vtloc.frontends.poses import adjoint, inverse
+from vtloc.frontends.poses import adjoint, inverse, rotation_angle
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +40,7 @@ def despeckle_depth(depth_m: np.ndarray | None, ksize: int) -> np.ndarray | None
 def pose_gap(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """(translation m, rotation deg) between two 4×4 poses."""
     dt = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
-    cos = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1.0) / 2.0
-    return dt, float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return dt, float(np.degrees(rotation_angle(a[:3, :3].T @ b[:3, :3])))
 
 
 def implausible(pose: CamPose, world_T_cam: np.ndarray, expected_range_m: float) -> str:
@@ -74,7 +73,8 @@ class EdgeScreen:
         self.admitted = 0
         self.flip_check: dict | None = None     # the pipeline's half-turn check at first trust
 
-    def _drop(self, why: str) -> list[CamPose]:
+    def drop(self, why: str) -> list[CamPose]:
+        """Count a solve dropped for ``why``; returns the (no) solves to add."""
         self.dropped[why] = self.dropped.get(why, 0) + 1
         return []
 
@@ -86,7 +86,7 @@ class EdgeScreen:
         3σ where it is unsure (see ``far_from``)."""
         why = implausible(pose, world_T_cam, expected_range_m)
         if why:
-            return self._drop(why)
+            return self.drop(why)
         world_T_obj = world_T_cam @ np.asarray(pose.cam_T_obj, dtype=np.float64)
         if self.trusted:
             ref = estimate if estimate is not None else self.reference
@@ -94,7 +94,7 @@ class EdgeScreen:
                 self.admitted += 1
                 return [pose]
             if self.far_from(world_T_obj, ref, estimate_cov if estimate is not None else None):
-                return self._drop("far from the estimate")
+                return self.drop("far from the estimate")
             self.admitted += 1
             return [pose]
         self._candidates.append((pose, world_T_obj))

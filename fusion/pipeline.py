@@ -313,7 +313,7 @@ class Pipeline(TouchFrontend):
         admitted = self.screen.screen(pose, world_T_cam, range_m, world_T_obj, None if latest is None else latest.cov)
         if admitted:   # the turned retries are held to the same plausibility (``edge_turns.screened``)
             solve_turned = screened(solve_from, world_T_cam, range_m, self.settings.edge_gate_m,
-                                    self.settings.edge_gate_deg, self.screen.dropped)
+                                    self.settings.edge_gate_deg, self.screen.drop)
         if admitted and not was_trusted:
             admitted = self._resolve_flip(admitted, solve_turned, world_T_cam)
         elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:

@@ -331,17 +331,17 @@ def test_a_turned_solve_that_runs_off_neither_replaces_nor_votes():
         return lambda start: CamPose(1, "rgbd", make_pose(start[:3, :3], t_cam), np.eye(6) * 1e-6, cost, 0.9,
                                      True, "improved")
 
-    dropped: dict[str, int] = {}
+    screen = EdgeScreen(2, 0.015, 8.0, 0.03, 15.0)    # counts what the turned retries drop
     check = TurnCheck(load_object("box_cutter").mesh, 0.9, votes=1)
-    ran_off = screened(solve_to([11.8, -13.6, 196.0], 0.01), world_T_cam, 0.4, 0.03, 15.0, dropped)
+    ran_off = screened(solve_to([11.8, -13.6, 196.0], 0.01), world_T_cam, 0.4, 0.03, 15.0, screen.drop)
     turned, record = check.best_turned(agreed, ran_off)
     assert turned is None and not record["turned"]
     assert check.vote(agreed, ran_off) is None and check.evidence == 0.0       # no vote either
     # plausible in range and on the table, but 5 cm from where it started: also refused
-    slid = screened(solve_to([0.05, 0.0, 0.4], 0.01), world_T_cam, 0.4, 0.03, 15.0, dropped)
+    slid = screened(solve_to([0.05, 0.0, 0.4], 0.01), world_T_cam, 0.4, 0.03, 15.0, screen.drop)
     assert check.best_turned(agreed, slid)[0] is None
-    assert dropped == {"turned solve implausible": 2, "turned solve left its start": 1}
+    assert screen.dropped == {"turned solve implausible": 2, "turned solve left its start": 1}
     # a turned solve that stays where it started and fits clearly better is still taken
     stays = screened(lambda start: CamPose(1, "rgbd", start, np.eye(6) * 1e-6, 0.5, 0.9, True, "improved"),
-                     world_T_cam, 0.4, 0.03, 15.0, dropped)
+                     world_T_cam, 0.4, 0.03, 15.0, screen.drop)
     assert check.best_turned(agreed, stays)[0] is not None
