@@ -121,9 +121,7 @@ def pose_error(a_T_b, a_T_c) -> tuple[float, float]:
     A = np.asarray(a_T_b, dtype=np.float64)
     B = np.asarray(a_T_c, dtype=np.float64)
     dt = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
-    dR = A[:3, :3].T @ B[:3, :3]
-    ang = float(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
-    return dt, ang
+    return dt, rotation_angle(A[:3, :3].T @ B[:3, :3])
 
 
 def skew(v) -> np.ndarray:

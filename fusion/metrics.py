@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from vtloc.frontends.errors import InputError
-from vtloc.frontends.poses import inverse
+from vtloc.frontends.poses import inverse, rotation_angle
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -37,8 +37,7 @@ class PoseError:
 
 
 def rotation_angle_deg(R: np.ndarray) -> float:
-    cos = (np.trace(R) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return float(np.degrees(rotation_angle(R)))
 
 
 def _axis_rotation(axis: int, angle: float) -> np.ndarray:
