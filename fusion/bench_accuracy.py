@@ -162,11 +162,9 @@ def run(args: argparse.Namespace) -> int:
                        "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"}})
     out = summarize(trials)
     out["trials"] = trials
-    rows = [[m, out[m].get("trials", 0), *(f"{out[m].get(k):.2f}" if out[m].get(k) is not None else "n/a"
-                                           for k in ("median_trans_mm", "median_rot_deg", "p95_trans_mm",
-                                                     "worst_trans_mm", "contact_median_trans_mm",
-                                                     "contact_median_rot_deg", "touch_point_median_mm"))]
-            for m in MODES]
+    columns = ("median_trans_mm", "median_rot_deg", "p95_trans_mm", "worst_trans_mm", "contact_median_trans_mm",
+               "contact_median_rot_deg", "touch_point_median_mm")
+    rows = [[m, out[m].get("trials", 0), *(_fmt(out[m].get(k)) for k in columns)] for m in MODES]
     if args.json != "-":
         print(markdown_table(["mode", "trials", "median mm", "median deg", "p95 mm", "worst mm", "contact mm",
                               "contact deg", "touch point mm"], rows))

@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from vtloc.frontends.poses import skew
+from vtloc.frontends.errors import SafetyError
+from vtloc.frontends.poses import make_pose, skew
 
 from .metrics import TruthTracker, pose_error, score_estimates
 from .pipeline import Pipeline, PipelineSettings
+from .safety import check_target
 from .servo import final_replans, late_replan_move
 
 log = logging.getLogger(__name__)
@@ -187,11 +189,6 @@ class FusedGoal:
 
 def _outside_workspace(goal: np.ndarray, limits) -> str:
     """Why a goal position lies outside the rig's workspace box ('' if it does not)."""
-    from vtloc.frontends.errors import SafetyError
-    from vtloc.frontends.poses import make_pose
-
-    from .safety import check_target
-
     try:
         check_target(make_pose(None, goal), limits)
     except SafetyError as exc:
