@@ -12,10 +12,9 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from vtloc.frontends.poses import adjoint, inverse, to_pose3
-
-from .custom import guarded_custom_factor
-from .noise import gaussian_from_covariance
+from vtloc.factors.custom import guarded_custom_factor
+from vtloc.factors.noise import gaussian_from_covariance
+from vtloc.frontends.core.poses import adjoint, inverse, to_pose3
 
 
 def camera_frame_to_right_covariance(cov_cam_frame: np.ndarray, cam_T_obj: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 
-from vtloc.frontends.errors import VtlocError
+from vtloc.frontends.core.errors import VtlocError
 
 POSE_DIM = 6
 

@@ -14,12 +14,11 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from vtloc.frontends.errors import MeasurementError
-from vtloc.frontends.measurements import check_matrix
-from vtloc.frontends.poses import skew
-
-from .custom import guarded_custom_factor
-from .noise import gaussian_from_covariance
+from vtloc.factors.custom import guarded_custom_factor
+from vtloc.factors.noise import gaussian_from_covariance
+from vtloc.frontends.core.errors import MeasurementError
+from vtloc.frontends.core.measurements import check_matrix
+from vtloc.frontends.core.poses import skew
 
 # Below this predicted camera travel (m) the bearing is undefined; the norm is regularized instead.
 _MIN_TRAVEL_M = 1e-9

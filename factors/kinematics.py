@@ -10,9 +10,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from vtloc.frontends.poses import inverse, to_pose3
-
-from .noise import gaussian_from_covariance, pivot_rotation_covariance
+from vtloc.factors.noise import gaussian_from_covariance, pivot_rotation_covariance
+from vtloc.frontends.core.poses import inverse, to_pose3
 
 
 def play_noise(play_rad: float, trans_sigma_m: float, pivot_hand_m) -> gtsam.noiseModel.Base:

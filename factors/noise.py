@@ -12,9 +12,9 @@ from typing import Literal
 import gtsam
 import numpy as np
 
-from vtloc.frontends.errors import MeasurementError
-from vtloc.frontends.measurements import check_matrix
-from vtloc.frontends.poses import skew
+from vtloc.frontends.core.errors import MeasurementError
+from vtloc.frontends.core.measurements import check_matrix
+from vtloc.frontends.core.poses import skew
 
 RobustKind = Literal["none", "huber"]
 

@@ -13,11 +13,10 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from vtloc.frontends.poses import to_pose3
-
-from .camera_pose import between_error
-from .custom import guarded_custom_factor
-from .noise import RobustKind, rank_aware_sqrt_information, robust
+from vtloc.factors.camera_pose import between_error
+from vtloc.factors.custom import guarded_custom_factor
+from vtloc.factors.noise import RobustKind, rank_aware_sqrt_information, robust
+from vtloc.frontends.core.poses import to_pose3
 
 
 @dataclass

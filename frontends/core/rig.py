@@ -1,0 +1,164 @@
+"""The rig: cameras and GelSight on the hand, as typed configs (DESIGN §4).
+
+Loaded from ``configs/rig/*.yaml``. Extrinsics are ``hand_T_<sensor>``; optical frames follow OpenCV
+(x right, y down, z forward).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from vtloc.frontends.core import typed_config
+from vtloc.frontends.core.poses import make_pose
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """A rigid transform in YAML: translation in m, then extrinsic x-y-z (roll, pitch, yaw) in degrees."""
+
+    translation_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def matrix(self) -> np.ndarray:
+        R = Rotation.from_euler("xyz", self.rpy_deg, degrees=True).as_matrix()
+        return make_pose(R, self.translation_m)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A pinhole camera with OpenCV distortion ``(k1, k2, p1, p2, k3)`` and its mount on the hand."""
+
+    name: str
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    hand_T_cam: PoseConfig
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    rate_hz: float = 30.0
+    has_depth: bool = False
+    color_min_range_m: float = 0.15   # closer than this, blur and cropping ruin edges
+    depth_min_range_m: float = 0.25   # depth is invalid closer than this
+    depth_max_range_m: float = 3.0
+    depth_noise_m: float = 0.002
+    # the live source of this camera for `vtloc run --cameras usb|realsense`: an OpenCV device index
+    # ("0", quoted), a device path (/dev/video2), a video file, or "realsense" (a D400); None: not wired
+    device: str | None = None
+
+    def __post_init__(self):
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"width/height: image size must be positive, got {self.width}x{self.height}")
+        for key in ("fx", "fy"):
+            if not getattr(self, key) > 0:
+                raise ValueError(f"{key}: focal length must be positive, got {getattr(self, key)}")
+        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
+            raise ValueError(f"cx/cy: principal point ({self.cx}, {self.cy}) lies outside the image")
+        if len(self.distortion) not in (4, 5, 8):
+            raise ValueError(f"distortion: expected 4, 5 or 8 coefficients, got {len(self.distortion)}")
+        if self.rate_hz <= 0:
+            raise ValueError(f"rate_hz: must be positive, got {self.rate_hz}")
+        if not 0 <= self.depth_min_range_m < self.depth_max_range_m:
+            raise ValueError("depth_min_range_m/depth_max_range_m: need 0 <= min < max")
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist_coeffs(self) -> np.ndarray:
+        return np.asarray(self.distortion, dtype=np.float64)
+
+    @property
+    def hfov_deg(self) -> float:
+        return math.degrees(2 * math.atan2(self.width / 2, self.fx))
+
+    def project(self, cam_points: np.ndarray) -> np.ndarray:
+        """Undistorted pinhole projection of N×3 camera-frame points to N×2 pixels."""
+        p = np.asarray(cam_points, dtype=np.float64)
+        z = p[:, 2]
+        return np.column_stack([self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy])
+
+
+@dataclass(frozen=True)
+class GelSightConfig:
+    """The GelSight: its camera's optical frame ``gel`` with the gel surface at z = gel_distance_mm."""
+
+    width: int = 640
+    height: int = 480
+    pixmm: float = 0.0295             # mm per pixel of the orthographic height map
+    gel_distance_mm: float = 25.0
+    hand_T_gel: PoseConfig = field(default_factory=PoseConfig)
+    calibration: str = "default"      # "default" (shipped, fitted on the real presses) or a path
+    rate_hz: float = 30.0
+    # The reconstruction's systematic pose error, added to every touch's information (tactile_info):
+    # calibration bias and Poisson drift do not average out over pixels. Measured through the whole
+    # chain (image simulator -> reconstruction -> alignment) by `vtloc bench tactile --source gelsight`.
+    systematic_rot_deg: float = 2.0
+    systematic_trans_mm: float = 0.3     # across the gel
+    systematic_depth_mm: float = 0.6     # along the gel's axis: the integrated depth's level drifts most
+    device: str | None = None         # the GelSight Mini's UVC source for `vtloc run` (like CameraConfig.device)
+
+    def __post_init__(self):
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"width/height: image size must be positive, got {self.width}x{self.height}")
+        if not self.pixmm > 0:
+            raise ValueError(f"pixmm: must be positive, got {self.pixmm}")
+        if not self.gel_distance_mm > 0:
+            raise ValueError(f"gel_distance_mm: must be positive, got {self.gel_distance_mm}")
+        for key in ("systematic_rot_deg", "systematic_trans_mm", "systematic_depth_mm"):
+            if not getattr(self, key) >= 0:
+                raise ValueError(f"{key}: must be non-negative, got {getattr(self, key)}")
+
+    @property
+    def field_mm(self) -> tuple[float, float]:
+        return self.width * self.pixmm, self.height * self.pixmm
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits enforced before any robot command is sent (DESIGN §8.3)."""
+
+    workspace_min_m: tuple[float, float, float] = (-0.8, -0.8, 0.0)
+    workspace_max_m: tuple[float, float, float] = (0.8, 0.8, 1.4)
+    table_z_m: float = 0.0
+    min_table_clearance_m: float = 0.0
+    max_speed_mps: float = 0.25
+    max_accel_mps2: float = 1.0
+    contact_force_n: float = 15.0
+
+    def __post_init__(self):
+        if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
+            raise ValueError("workspace_min_m/workspace_max_m: every min must be below its max")
+        if not (self.max_speed_mps > 0 and self.max_accel_mps2 > 0):
+            raise ValueError("max_speed_mps/max_accel_mps2: caps must be positive")
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    name: str
+    cameras: list[CameraConfig]
+    gelsight: GelSightConfig = field(default_factory=GelSightConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+    def __post_init__(self):
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise ValueError(f"cameras: duplicate camera names {names}")
+
+    def camera(self, name: str) -> CameraConfig:
+        for cam in self.cameras:
+            if cam.name == name:
+                return cam
+        raise KeyError(f"no camera {name!r} in rig {self.name!r} (has {[c.name for c in self.cameras]})")
+
+
+def load_rig(name_or_path: str | Path = "ur5e_collocated") -> RigConfig:
+    """Load a rig by name from ``configs/rig/`` or from a YAML path."""
+    return typed_config.load_yaml(RigConfig, typed_config.resolve_config("rig", name_or_path))

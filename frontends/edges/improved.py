@@ -1,0 +1,234 @@
+"""Edge-based object pose, vtloc's improved form (DESIGN §5.3): model edges against a distance tensor.
+
+Two stages, both Levenberg-Marquardt with step acceptance, over a right perturbation cam_T_obj·Exp(ξ),
+ξ = [ω, v]:
+1. Basin stage: for each visible model edge sample the residual is the observed-edge distance read
+   (bilinearly) from the orientation-binned, truncated distance tensor at the sample's projection, for its
+   projected orientation, under a Huber loss. The Jacobian is analytic, J = ∇D · ∂u/∂ξ, the tensor's
+   spatial gradient times the pinhole projection derivative
+       ∂p_cam/∂ξ = [−R [p_obj]×, R],   ∂u/∂p_cam = [[fx/z, 0, −fx x/z²], [0, fy/z, −fy y/z²]]
+   (the point interaction matrix, written for a body-frame twist); orientation is held fixed in a step.
+   It starts from the coarse poses (θ and θ + π are screened briefly, the better one continues) or a prior.
+2. Finish: a signed point-to-line residual against the nearest same-orientation sub-pixel edge point,
+   re-associated every iteration. The tensor lives on the pixel grid, and Canny marks one side of a
+   step, so stage 1 alone is biased by up to half a pixel; this removes it.
+Samples on the outline weigh 1, crease samples ``crease_weight``: on a white object against black the
+outline always shows, a crease only where the lighting makes its faces differ. Visibility (facing plus a
+splatted depth buffer) is refreshed every few iterations when the pose has moved. Optionally the table
+normal from kinematics is a soft prior on the object's tilt (the paper's guess assumes the object lies
+flat; an outline alone pins tilt weakly).
+
+Covariance: σ̂²(JᵀWJ)⁻¹ from the finish residuals, inflated by the number of samples per correlation
+length along an edge (systematic edge-location errors are correlated over tens of pixels; the length is
+calibrated so that the bench's NEES is consistent), plus the prior's information, eigenvalues floored.
+Depth along the optical axis comes out weakest because the fit makes it so; nothing here strengthens it.
+
+The two LM stages live in ``edge_fit``, the projection and its Jacobian in ``edge_projection``; this
+module chooses the starts, runs the stages, gates the result and forms the measurement.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vtloc.frontends.core.errors import InputError, MeasurementError
+from vtloc.frontends.core.measurements import CamPose
+from vtloc.frontends.edges.coarse import coarse_poses
+from vtloc.frontends.edges.fit import EdgeFit, huber_cost
+from vtloc.frontends.edges.images import EdgeImage
+from vtloc.frontends.edges.model import EdgeModel
+from vtloc.frontends.edges.projection import project, projected_line_angle
+from vtloc.frontends.edges.tensor import DistanceTensor
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ImprovedSettings:
+    n_bins: int = 6
+    truncate_px: float = 15.0
+    orientation_penalty_px: float = 4.0
+    huber_px: float = 2.0
+    inlier_px: float = 3.0
+    max_iterations: int = 40
+    initial_lambda: float = 1e-3      # LM damping at a start (relative to diag(H))
+    refresh_every: int = 5            # iterations between visibility checks; refreshed only if the pose
+    refresh_rad: float = 0.03         # moved by more than these since the last depth buffer
+    refresh_m: float = 0.004
+    screen_iterations: int = 4        # each start gets this many; only the best start goes on,
+    close_ratio: float = 1.5          # with the runner-up when its cost is within this factor
+    max_samples: int = 300            # per view, evenly thinned beyond this
+    min_inlier_fraction: float = 0.5
+    min_samples: int = 30
+    step_tol_rad: float = 2e-5        # converged: a step below these, or a relative decrease < cost_tol
+    step_tol_m: float = 2e-6
+    cost_tol: float = 1e-3
+    finish_iterations: int = 10
+    crease_weight: float = 0.3        # creases may not show (lighting); the outline always does
+    finish_huber_px: float = 1.0
+    finish_gate_px: float = 3.0
+    finish_prior_px: float = 2.0      # the same in the finish, whose residuals are smaller
+    up_prior_px: float = 5.0          # a tilt of one up-prior sigma weighs like this residual (px)
+    correlation_px: float = 5.0       # residual correlation length along an edge (bench-calibrated)
+    floor_rot_rad: float = 2e-4       # covariance eigenvalue floors (std), applied in a unit-scaled space
+    floor_trans_m: float = 5e-5
+
+
+@dataclass
+class EdgeSolve:
+    """A solve's measurement plus what ``bench speed`` and diagnostics need."""
+
+    pose: CamPose
+    solve_ms: float                   # wall clock
+    iterations: int
+    renders: int
+    candidate_costs: list[float] = field(default_factory=list)
+    solve_cpu_ms: float = float("nan")   # this process's CPU time: robust to a machine shared with others
+
+
+def _invalid(stamp_ns: int, camera_id: str, reason: str) -> CamPose:
+    log.info("edge pose (improved) failed: %s", reason)
+    return CamPose(stamp_ns, camera_id, np.full((4, 4), np.nan), np.full((6, 6), np.nan), float("nan"),
+                   0.0, False, "improved", reason)
+
+
+def _covariance(J: np.ndarray, r: np.ndarray, weights: np.ndarray, spacing_px: float,
+                settings: ImprovedSettings, prior_info: np.ndarray | None = None) -> np.ndarray:
+    """σ̂²(JᵀWJ)⁻¹ over the weighted inliers (weight 0 = outlier), inflated for correlated samples, plus
+    any prior's information, with eigenvalues floored at the floor stds (in a space scaled so that both
+    floors are 1)."""
+    dof = max(1.0, float(weights.sum()) - 6)
+    sigma2 = max(float(weights @ r**2) / dof, 1e-6)
+    # Neighbouring samples closer than the correlation length see the same pixels: count them once.
+    inflation = max(1.0, settings.correlation_px / max(spacing_px, 1e-6))
+    info = (J.T @ (weights[:, None] * J)) / (sigma2 * inflation)
+    if prior_info is not None:
+        info = info + prior_info
+    scale = np.array([settings.floor_rot_rad] * 3 + [settings.floor_trans_m] * 3)
+    Hs = info * np.outer(scale, scale)
+    evals, evecs = np.linalg.eigh(0.5 * (Hs + Hs.T))
+    evals = np.maximum(evals, 1e-12)
+    cov_s = (evecs / evals) @ evecs.T
+    # Floor the eigenvalues at the floor stds (1 in the scaled space).
+    ce, cv = np.linalg.eigh(0.5 * (cov_s + cov_s.T))
+    cov_s = (cv * np.maximum(ce, 1.0)) @ cv.T
+    cov = cov_s * np.outer(scale, scale)
+    return 0.5 * (cov + cov.T)
+
+
+def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarray | None = None,
+          depth_m: np.ndarray | None = None, up_cam=(0.0, 0.0, -1.0), default_depth_m: float | None = None,
+          up_sigma_rad: float | None = None, settings: ImprovedSettings = ImprovedSettings(),
+          stamp_ns: int = 0, camera_id: str = "rgbd") -> EdgeSolve:
+    """Estimate ``cam_T_obj`` from an edge image; from ``prior`` when given, else from the coarse poses.
+
+    ``up_cam`` is the table normal in the camera frame (from kinematics). With ``up_sigma_rad`` it also
+    becomes a soft prior that the object rests flat (its z axis along the normal, within that sigma):
+    the paper's guess assumes exactly that, and it pins the tilts an outline alone leaves weak. The
+    covariance then includes that prior's information.
+    """
+    t0, c0 = time.perf_counter(), time.process_time()
+
+    def done(pose, iterations=0, renders=0, costs=()):
+        return EdgeSolve(pose, (time.perf_counter() - t0) * 1e3, iterations, renders, list(costs),
+                         (time.process_time() - c0) * 1e3)
+
+    K = np.asarray(K, dtype=np.float64)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+        return done(_invalid(stamp_ns, camera_id, f"intrinsics must be a finite 3x3 matrix, got {K.shape}"))
+    if not edges.valid:
+        return done(_invalid(stamp_ns, camera_id, f"edge image invalid: {edges.reason}"))
+    h, w = edges.shape
+    try:
+        tensor = DistanceTensor.build(edges, settings.n_bins, settings.truncate_px,
+                                      settings.orientation_penalty_px)
+        starts = [np.asarray(prior, float)] if prior is not None else coarse_poses(
+            edges, K, model, depth_m=depth_m, default_depth_m=default_depth_m, up_cam=up_cam)
+    except InputError as exc:
+        return done(_invalid(stamp_ns, camera_id, str(exc)))
+
+    up_prior = None
+    if up_sigma_rad is not None:
+        up = np.asarray(up_cam, dtype=np.float64)
+        if not (up_sigma_rad > 0 and up.shape == (3,) and np.all(np.isfinite(up)) and np.linalg.norm(up) > 0):
+            return done(_invalid(stamp_ns, camera_id, f"up prior needs a finite up_cam and sigma > 0, got "
+                                 f"{up_cam!r}, {up_sigma_rad!r}"))
+        up_prior = (up / np.linalg.norm(up), float(up_sigma_rad))
+    fit = EdgeFit(tensor, model, K, w, h, settings, up_prior)
+
+    def mean_cost(T, P, D):
+        r = tensor.lookup_distance(project(P, T, K), projected_line_angle(P, D, T, K))
+        sw = fit.sample_weights(T)
+        return huber_cost(r, settings.huber_px, sw) / max(float(sw.sum()), 1e-9)
+
+    iterations = 0
+    costs = []
+    screened = []
+    multi = len(starts) > 1
+    for T0 in starts:
+        T, P, D, ok, it, reason = fit.run(T0, settings.screen_iterations if multi else settings.max_iterations,
+                                          occlusion=not multi, lam=settings.initial_lambda)
+        iterations += it
+        if len(P) < settings.min_samples:
+            costs.append(float("inf"))
+            continue
+        c = mean_cost(T, P, D)
+        costs.append(c)
+        screened.append((c, T, P, D, fit.idx, ok, reason, fit.lam))
+    screened.sort(key=lambda c: c[0])
+    # Continue the best start; when the runner-up is close (a near-symmetric outline), continue it too
+    # and keep whichever ends lower: a short screen cannot tell θ from θ + π there.
+    finalists = screened[:1] + [c for c in screened[1:2] if c[0] < settings.close_ratio * screened[0][0]]
+    best = None
+    for c, T, P, D, idx, ok, reason, lam in finalists:
+        if multi:
+            T, P, D, ok, it, reason = fit.run(T, settings.max_iterations, lam=lam)
+            iterations += it
+            idx = fit.idx
+            if len(P) < settings.min_samples:
+                continue
+            c = mean_cost(T, P, D)
+        if best is None or c < best[0]:
+            best = (c, T, P, D, idx, ok, reason)
+    if best is None:
+        return done(_invalid(stamp_ns, camera_id, "no start pose left enough visible model edges"),
+                    iterations, fit.renders, costs)
+    final_cost, T, P, D, fit.idx, ok, reason = best
+    weights = np.zeros(len(P))
+    if ok:
+        T, r, J, found, it = fit.finish(T, P, D)
+        iterations += it
+        inliers = found & (np.abs(r) <= settings.inlier_px)
+        weights = fit.sample_weights(T) * inliers
+    else:
+        inliers = np.zeros(len(P), bool)
+    inlier_fraction = float(inliers.mean()) if len(P) else 0.0
+    if ok and inlier_fraction < settings.min_inlier_fraction:
+        ok, reason = False, f"inlier fraction {inlier_fraction:.2f} below {settings.min_inlier_fraction}"
+    if ok and inliers.sum() < settings.min_samples:
+        ok, reason = False, f"only {int(inliers.sum())} inlier samples"
+    if not ok:
+        pose = _invalid(stamp_ns, camera_id, reason)
+        pose.inlier_fraction = inlier_fraction
+        return done(pose, iterations, fit.renders, costs)
+    uv = project(P, T, K)
+    spacing_px = float(np.median(np.linalg.norm(np.diff(uv, axis=0), axis=1))) if len(uv) > 1 else 1.0
+    try:
+        prior_info = None
+        if up_prior is not None:
+            _, Jp = fit.prior_terms(T, 1.0)        # in rad/σ units: JᵀJ is the prior's information
+            prior_info = Jp.T @ Jp
+        cov = _covariance(J, r, weights, spacing_px, settings, prior_info)
+        pose = CamPose(stamp_ns, camera_id, T, cov, final_cost, inlier_fraction, True, "improved")
+    except MeasurementError as exc:
+        pose = _invalid(stamp_ns, camera_id, f"non-finite result: {exc}")
+    return done(pose, iterations, fit.renders, costs)
+
+
+def estimate_pose(edges: EdgeImage, K: np.ndarray, model: EdgeModel, **kwargs) -> CamPose:
+    """``solve(...)`` returning only the measurement."""
+    return solve(edges, K, model, **kwargs).pose

@@ -1,0 +1,389 @@
+"""Records in, measurements out, estimators updated: the one path every source takes (DESIGN §2).
+
+``Pipeline.consume(record)`` takes records in time order from any source (sim, replay, robot) and runs
+the frontends on them: an improved-POE heading per camera every ``heading_every_m`` of camera travel,
+an edge-based camera pose every ``edge_every_m`` inside the usable range, and GelSight reconstruction
+plus alignment when a touch ends. Every measurement goes to one estimator per mode, so one run compares
+``vision``, ``sequential`` and ``fused``. The sequential mode's touch is the paper's tactile alignment,
+from the paper's edge pose on the last edge frames (``paper_vision``), as in the paper's pipeline; the
+fused mode's is vtloc's rank-aware one (touch handling: ``pipeline_touch``; the heading schedule:
+``headings_ahead``). Ground truth is never looked at here.
+
+Edge solves are screened before any estimator sees them (``edge_screen.py``): a converged but wrong
+solve initialising the object pose once put the estimate 46 m off. Records that arrive out of order for
+their stream are dropped and counted; gaps and missing streams are reported by ``diagnostics()``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from vtloc.frontends.core.errors import InputError
+from vtloc.frontends.core.poses import inverse
+from vtloc.frontends.core.records import CameraFrame, GelSightFrame, RobotState
+from vtloc.frontends.core.rig import RigConfig
+from vtloc.frontends.edges.images import frame_edges
+from vtloc.frontends.edges.model import EdgeModel
+from vtloc.fusion.estimator.config import EstimatorConfig
+from vtloc.fusion.estimator.estimator import MODES, Estimate, Estimator
+from vtloc.fusion.pipeline.headings import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
+from vtloc.fusion.pipeline.paper_vision import EdgeFrame, PaperVision
+from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_pose
+from vtloc.fusion.pipeline.streams import StreamCheck
+from vtloc.fusion.pipeline.touch import TouchFrontend, TouchResult, decision_dict
+from vtloc.fusion.pipeline.turns import TurnCheck, screened
+
+log = logging.getLogger(__name__)
+
+FLIP_COST_RATIO = 0.9     # the turned solve must fit clearly better to replace the agreed pose
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """How often the frontends run, and on what."""
+
+    heading_every_m: float = 0.02       # a POE heading per camera between frames this far apart
+    edge_every_m: float = 0.03          # an edge solve per camera after this much hand travel
+    edge_max_range_m: float = 0.6       # farther, the object is too small for a useful edge fit
+    edge_up_sigma_deg: float = 2.0      # soft prior that the object rests flat on the table
+    depth_median_px: int = 5            # median filter against depth speckle before depth edges (0: off)
+    edge_min_consistent: int = 2        # agreeing solves needed before vision is trusted
+    edge_agree_m: float = 0.015         # two solves agree: object positions this close ...
+    edge_agree_deg: float = 8.0         # ... and orientations this close
+    edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
+    edge_gate_deg: float = 15.0
+    # Successive edge solves of one static object share their errors (same outline, similar views), yet
+    # enter the graph as independent: ~25 of them shrink the covariance ~5x below the real error, and
+    # the touch is then gated out (chi2 67 for rank 6 in the demo). Inflate each solve's covariance.
+    edge_cov_inflation: float = 10.0
+    flip_check_range_m: float = 0.35    # closer, every admitted solve is also tried turned by π (see below)
+    flip_votes: int = 2                 # consecutive clearly better turned solves that re-seed the estimate
+    update_every_keyframes: int = 3     # iSAM2 update cadence (sooner after a new camera pose or touch)
+    poe: bool = True
+    edges: bool = True
+    touch: bool = True
+    touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
+    paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's aligner (sequential mode): pyramid ...
+    paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)
+    # The sequential mode's touch aligns from the paper's last visual estimate ("paper": its edge method
+    # on the last edge frames, as in the paper's pipeline) or from vtloc's vision estimate ("vision").
+    sequential_prior: str = "paper"
+
+    def __post_init__(self):
+        if self.sequential_prior not in ("paper", "vision"):
+            raise ValueError(f"sequential_prior must be 'paper' or 'vision', got {self.sequential_prior!r}")
+
+
+@dataclass
+class Step:
+    """The estimates after one update."""
+
+    stamp_ns: int
+    estimates: dict[str, Estimate]
+
+
+class Pipeline(TouchFrontend):
+    def __init__(self, rig: RigConfig, obj, est_config: EstimatorConfig, *, modes=MODES,
+                 settings: PipelineSettings = PipelineSettings(), calibration=None, batch: bool = False,
+                 headings_ahead: HeadingsAhead | None = None):
+        self.rig = rig
+        self.obj = obj
+        self.settings = settings
+        self.batch = batch
+        self._est_config, self._modes = est_config, tuple(modes)
+        self.estimators = self._new_estimators()
+        self._inputs: list[tuple[str, object]] = []   # what the estimators got, in order (for a re-seed)
+        self.reseeded = False
+        self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
+        paper_prior = settings.sequential_prior == "paper" and "sequential" in self._modes
+        self.paper_vision = PaperVision(self.edge_model) if paper_prior and self.edge_model is not None else None
+        self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,
+                                 settings.edge_gate_m, settings.edge_gate_deg)
+        self.streams = StreamCheck(rig)
+        self.turns = TurnCheck(obj.mesh, FLIP_COST_RATIO, settings.flip_votes)
+        self._calibration = calibration
+        self._fk: np.ndarray | None = None
+        self._headings = HeadingSchedule(settings.heading_every_m)
+        self.headings_ahead = headings_ahead
+        self._edge_at: dict[str, np.ndarray] = {}
+        self._gel_background: GelSightFrame | None = None
+        self._touch_frame: GelSightFrame | None = None
+        self._touch_departure = 0.0
+        self._keyframes_since_update = 0
+        self._dirty = False
+        self.steps: list[Step] = []
+        self.touches: list[TouchResult] = []
+        self.headings: list = []
+        self.cam_poses: list = []
+        self.timings_ms: dict[str, list[float]] = {"poe": [], "edge_images": [], "edges": [], "tactile": [],
+                                                   "align": [], "align_paper": [], "paper_vision": [], "update": []}
+        self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0,
+                       "undecodable_frames": 0}
+        self._undecodable: set[tuple[str, int]] = set()   # (camera, stamp): each frame counted once
+        if settings.touch:
+            self.prepare_touch()
+
+    def _new_estimators(self) -> dict[str, Estimator]:
+        return {m: Estimator(self.rig, self._est_config, mode=m, mesh=self.obj.mesh) for m in self._modes}
+
+    # ----------------------------------------------------------------------------------------- input
+    @property
+    def fused(self) -> Estimator:
+        return self.estimators.get("fused") or next(iter(self.estimators.values()))
+
+    def consume(self, record) -> Step | None:
+        """Take one record; returns the new estimates when it triggered an update."""
+        if not self.streams.accept(record):
+            return None   # out of order for its stream: the estimator needs time order
+        if isinstance(record, RobotState):
+            return self._robot_state(record)
+        if isinstance(record, CameraFrame):
+            self.counts["frames"] += 1
+            self._camera_frame(record)
+        elif isinstance(record, GelSightFrame):
+            self.counts["gelsight_frames"] += 1
+            self._gelsight_frame(record)
+        else:
+            self.counts["ignored"] += 1  # ground truth and anything else the estimator must not see
+        return None
+
+    def finish(self) -> dict[str, Estimate]:
+        """Process a touch still pending, run a final full update (or batch), return the estimates by mode."""
+        if self._touch_frame is not None:
+            self._process_touch(self._touch_frame)
+            self._touch_frame = None
+        final = {}
+        for m, est in self.estimators.items():
+            final[m] = est.batch() if self.batch and m != "sequential" else est.update(relinearize_all=True)
+        if self._fk is not None:
+            self.steps.append(Step(self.steps[-1].stamp_ns if self.steps else 0, final))
+        return final
+
+    def diagnostics(self) -> dict:
+        """What the run saw and what it missed (streams, gaps, order), and what the frontends produced."""
+        return {
+            "counts": dict(self.counts),
+            "streams": self.streams.report(),
+            "headings": {"total": len(self.headings), "valid": sum(bool(h.valid) for h in self.headings)},
+            "cam_poses": {"solves": len(self.cam_poses), "converged": sum(bool(c.converged) for c in self.cam_poses),
+                          **self.screen.report()},
+            "reseeded_turned": self.reseeded,
+            "paper_vision": None if self.paper_vision is None or self.paper_vision.result is None
+            else self.paper_vision.result.as_dict(),
+            "flip_checks": self.turns.checks[-20:],
+            "touches": [{"stamp_ns": t.stamp_ns,
+                         "valid": bool(t.improved is not None and t.improved.valid),
+                         "reason": getattr(t.improved, "reason", ""),
+                         "decisions": {m: decision_dict(d) for m, d in t.decisions.items()}}
+                        for t in self.touches],
+            "timings_ms": {k: {"n": len(v), "median": float(np.median(v)) if v else None,
+                               "total": float(np.sum(v))} for k, v in self.timings_ms.items()},
+        }
+
+    # ------------------------------------------------------------------------------------- handlers
+    def _robot_state(self, state: RobotState) -> Step | None:
+        self.counts["robot_states"] += 1
+        self._fk = state.world_T_hand
+        self._inputs.append(("state", state))
+        made = [est.add_robot_state(state) for est in self.estimators.values()]
+        if not any(made):
+            return None
+        self._keyframes_since_update += 1
+        if self._keyframes_since_update < self.settings.update_every_keyframes and not self._dirty:
+            return None
+        return self.update(state.stamp_ns)
+
+    def update(self, stamp_ns: int) -> Step:
+        """One update of every estimator; the step is kept for the report."""
+        t0 = time.perf_counter()
+        estimates = {m: est.update() for m, est in self.estimators.items()}
+        self.timings_ms["update"].append(1e3 * (time.perf_counter() - t0))
+        self._keyframes_since_update, self._dirty = 0, False
+        step = Step(stamp_ns, estimates)
+        self.steps.append(step)
+        return step
+
+    def object_estimate(self, mode: str = "fused") -> np.ndarray | None:
+        """``world_T_obj`` of a mode after the latest update, or None while vision is not yet trusted."""
+        if not self.screen.trusted:
+            return None
+        for step in reversed(self.steps):
+            est = step.estimates.get(mode) or next(iter(step.estimates.values()))
+            return est.world_T_obj if est.constrained else None
+        return self.screen.reference
+
+    def latest(self, mode: str = "fused") -> Estimate | None:
+        for step in reversed(self.steps):
+            if mode in step.estimates:
+                return step.estimates[mode]
+        return None
+
+    def _world_T_cam(self, camera_id: str) -> np.ndarray | None:
+        if self._fk is None:
+            return None
+        return self._fk @ self.rig.camera(camera_id).hand_T_cam.matrix()
+
+    def _camera_frame(self, frame: CameraFrame) -> None:
+        try:
+            cam = self.rig.camera(frame.camera_id)
+        except KeyError:
+            self.counts["ignored"] += 1
+            return
+        world_T_cam = self._world_T_cam(frame.camera_id)
+        if world_T_cam is None:
+            return  # no kinematics yet: nothing to anchor a measurement to
+        if self.settings.poe:
+            self._maybe_heading(frame, cam, world_T_cam)
+        if self.settings.edges:
+            last = self._edge_at.get(frame.camera_id)
+            if last is None or np.linalg.norm(world_T_cam[:3, 3] - last) >= self.settings.edge_every_m:
+                if self._edge_pose(frame, cam, world_T_cam):
+                    self._edge_at[frame.camera_id] = world_T_cam[:3, 3].copy()
+
+    def _maybe_heading(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> None:
+        """A heading between the anchor frame and this one once the camera moved far enough (decimated)."""
+        pair = self._headings.offer(frame, world_T_cam)
+        if pair is None:
+            return
+        prev, world_T_cam0 = pair
+        t0 = time.perf_counter()
+        heading = None
+        if self.headings_ahead is not None:
+            heading = self.headings_ahead.take(cam.name, prev.stamp_ns, frame.stamp_ns)
+        if heading is None:
+            heading = compute_heading(prev, frame, cam, world_T_cam0)
+        self.timings_ms["poe"].append(1e3 * (time.perf_counter() - t0))   # computing, or waiting for the worker
+        for f in (prev, frame):
+            if f.undecodable:
+                self._count_undecodable(f)
+        self.headings.append(heading)
+        self._inputs.append(("heading", heading))
+        for est in self.estimators.values():
+            est.add_heading(heading)
+
+    def _count_undecodable(self, frame: CameraFrame) -> None:
+        """Count a frame whose colour image failed to decode, once, whichever frontend read it first."""
+        self._undecodable.add((frame.camera_id, int(frame.stamp_ns)))
+        self.counts["undecodable_frames"] = len(self._undecodable)
+
+    def _expected_range_m(self, world_T_cam: np.ndarray) -> float:
+        """Distance along the optical axis to the object: from the estimate, else to the table plane."""
+        world_T_obj = self.object_estimate()
+        if world_T_obj is not None:
+            p = inverse(world_T_cam) @ world_T_obj @ np.r_[self.obj.mesh.centroid, 1.0]
+            return float(p[2])
+        axis = world_T_cam[:3, 2]
+        if axis[2] >= -1e-3:
+            return float("inf")
+        return float(-world_T_cam[2, 3] / axis[2])
+
+    def _edge_pose(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> bool:
+        range_m = self._expected_range_m(world_T_cam)
+        if not cam.color_min_range_m <= range_m <= self.settings.edge_max_range_m:
+            return False
+        world_T_obj = self.object_estimate()
+        prior = None if world_T_obj is None else inverse(world_T_cam) @ world_T_obj
+        up_cam = world_T_cam[:3, :3].T @ TABLE_NORMAL_WORLD
+        t0 = time.perf_counter()
+        try:
+            rgb = frame.rgb                       # a replayed frame is decoded here, on first use
+        except InputError as exc:
+            self._count_undecodable(frame)
+            log.warning("edge pose skipped: %s", exc)
+            return False
+        depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)
+        edges = frame_edges(rgb, depth, range_m, cam)
+        self.timings_ms["edge_images"].append(1e3 * (time.perf_counter() - t0))
+        if not edges.valid:
+            return False
+        solve_from = self._solve_from(edges, cam, depth, up_cam, range_m, frame)
+        pose = solve_from(prior)
+        self.cam_poses.append(pose)
+        if self.paper_vision is not None and pose.converged:
+            self.paper_vision.offer(EdgeFrame(int(frame.stamp_ns), cam.name, edges, cam.K, depth, up_cam,
+                                              float(range_m), world_T_cam.copy()))
+        was_trusted = self.screen.trusted
+        latest = self.latest("fused") if world_T_obj is not None else None
+        admitted = self.screen.screen(pose, world_T_cam, range_m, world_T_obj, None if latest is None else latest.cov)
+        if admitted:   # the turned retries are held to the same plausibility (``edge_turns.screened``)
+            solve_turned = screened(solve_from, world_T_cam, range_m, self.settings.edge_gate_m,
+                                    self.settings.edge_gate_deg, self.screen.drop)
+        if admitted and not was_trusted:
+            admitted = self._resolve_flip(admitted, solve_turned, world_T_cam)
+        elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:
+            if self._turn_vote(admitted[-1], solve_turned, frame, cam, range_m):
+                return pose.converged
+        admitted = [dataclasses.replace(p, cov=self.settings.edge_cov_inflation * p.cov) for p in admitted]
+        for p in admitted:
+            self._inputs.append(("cam", p))
+            for e in self.estimators.values():
+                e.add_cam_pose(p)
+        if admitted:
+            self._dirty = True
+        return pose.converged
+
+    def _solve_from(self, edges, cam, depth, up_cam, range_m, frame):
+        """The edge solve on this frame's edges, as a function of the prior ``cam_T_obj`` (None: the coarse
+        step): the frame's own solve and its turned retries share it."""
+        from vtloc.frontends.edges.improved import solve
+
+        def solve_from(prior):
+            result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,
+                           default_depth_m=range_m, up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg),
+                           stamp_ns=frame.stamp_ns, camera_id=cam.name)
+            self.timings_ms["edges"].append(result.solve_ms)
+            return result.pose
+        return solve_from
+
+    def _resolve_flip(self, admitted, solve_from, world_T_cam):
+        """At first trust, also solve from the agreed pose turned by π (``edge_turns``); if that fits the
+        same image clearly better, it replaces the agreed pose."""
+        latest = admitted[-1]
+        turned, record = self.turns.best_turned(latest, solve_from)
+        self.screen.flip_check = record
+        if turned is None:
+            return admitted
+        log.info("edge pose turned by pi at first trust: cost %.3f < %.3f", turned.cost, latest.cost)
+        self.screen.reference = world_T_cam @ turned.cam_T_obj
+        return [turned]
+
+    def _turn_vote(self, pose, solve_from, frame, cam, range_m) -> bool:
+        """Closer in, the outline's details show: if the turned pose keeps fitting better, the estimate
+        started on the wrong half turn. Re-seed every estimator (turning every camera pose they got) and return
+        True; the current solve is then already in, turned."""
+        turned = self.turns.vote(pose, solve_from, stamp_ns=int(frame.stamp_ns), camera=cam.name,
+                                 range_m=float(range_m))
+        if turned is None:
+            return False
+        self._reseed(turned)
+        return True
+
+    def _reseed(self, current) -> None:
+        self.reseeded = True
+        self.estimators = self._new_estimators()
+        inputs, self._inputs = self._inputs, []
+        for kind, item in inputs:
+            if kind == "state":
+                self._inputs.append((kind, item))
+                for e in self.estimators.values():
+                    e.add_robot_state(item)
+            elif kind == "heading":
+                self._inputs.append((kind, item))
+                for e in self.estimators.values():
+                    e.add_heading(item)
+            elif kind == "cam":
+                turned = turn_cam_pose(item, self.turns.flip)
+                self._inputs.append((kind, turned))
+                for e in self.estimators.values():
+                    e.add_cam_pose(turned)
+        current = dataclasses.replace(current, cov=self.settings.edge_cov_inflation * current.cov)
+        self._inputs.append(("cam", current))
+        for e in self.estimators.values():
+            e.add_cam_pose(current)
+        self.screen.reference = None
+        self.update(self.steps[-1].stamp_ns if self.steps else 0)

@@ -1,0 +1,101 @@
+"""Half-turn ambiguity of edge poses about the object's vertical axis (DESIGN §5.3).
+
+An outline can fit almost as well turned by π: a long, nearly symmetric one (the box cutter), or a
+square one (the circuit board). Agreeing edge solves can all pick the wrong half, and the estimate then
+stays on it, so the pipeline also solves from the turned pose on the same image:
+- at first trust, a turned solve that fits clearly better (``cost_ratio``) replaces the agreed pose;
+- closer in, where the outline's details show, the evidence is summed over views, and the estimate is
+  re-seeded turned (``Pipeline._reseed``) once it passes the same ratio (``TurnCheck.vote``).
+
+Quarter turns of square outlines were tried and dropped: on the circuit board's views the edge costs
+preferred a wrong quarter turn as often as the right one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable
+
+import numpy as np
+
+from vtloc.frontends.core.measurements import CamPose
+from vtloc.fusion.pipeline.screen import implausible, pose_gap
+
+log = logging.getLogger(__name__)
+
+MAX_CHECK_EVIDENCE = 0.05   # one check counts as a fit at most 5 % better or worse (a bad solve of the
+                            # pose itself would otherwise decide alone)
+
+SolveFrom = Callable[[np.ndarray], CamPose]   # an edge solve on one image from a prior cam_T_obj
+
+
+def vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
+    """``obj_T_obj'``: a half turn about the vertical (obj z) axis through the centroid."""
+    c = np.array([centroid_obj[0], centroid_obj[1], 0.0])
+    F = np.diag([-1.0, -1.0, 1.0, 1.0])
+    F[:3, 3] = c - F[:3, :3] @ c
+    return F
+
+
+def _usable(pose: CamPose) -> bool:
+    return bool(pose.converged) and np.isfinite(pose.cost) and pose.cost > 0
+
+
+def screened(solve_from: SolveFrom, world_T_cam: np.ndarray, range_m: float, gate_m: float, gate_deg: float,
+             drop: Callable[[str], object]) -> SolveFrom:
+    """``solve_from`` for the turned retries, held to the screen's plausibility and to the pose it started
+    from (within the edge gate). A turned solve once ran off to 196 m, where no model edge is compared and
+    the cost is tiny, and at first trust it replaced the agreed pose. A rejected solve comes back not
+    converged (so it neither replaces the pose nor votes), and is counted through ``drop`` (the screen's)."""
+    def solve_turned(start: np.ndarray) -> CamPose:
+        pose = solve_from(start)
+        if not pose.converged:
+            return pose
+        why, kind = implausible(pose, world_T_cam, range_m), "turned solve implausible"
+        if not why:
+            dt, dr = pose_gap(world_T_cam @ pose.cam_T_obj, world_T_cam @ start)
+            if dt > gate_m or dr > gate_deg:
+                why, kind = f"moved {1e3 * dt:.0f} mm / {dr:.1f} deg from its start", "turned solve left its start"
+        if not why:
+            return pose
+        log.info("turned edge solve rejected: %s", why)
+        drop(kind)
+        return dataclasses.replace(pose, converged=False, reason=f"turned solve rejected: {why}")
+    return solve_turned
+
+
+class TurnCheck:
+    """Solves from the half-turned pose and sums, view by view, how much better it fits."""
+
+    def __init__(self, mesh, cost_ratio: float, votes: int):
+        self.flip = vertical_flip(mesh.centroid)
+        self.cost_ratio, self.votes_needed = cost_ratio, max(1, int(votes))
+        self.checks: list[dict] = []
+        self.evidence = 0.0          # Σ log(turned cost / cost) over the closer-in checks
+
+    def best_turned(self, pose: CamPose, solve_from: SolveFrom) -> tuple[CamPose | None, dict]:
+        """The turned solve if it fits clearly better than ``pose`` (else None), and the costs."""
+        turned = solve_from(pose.cam_T_obj @ self.flip)
+        better = _usable(turned) and turned.cost < self.cost_ratio * pose.cost
+        record = {"cost": float(pose.cost), "turned_cost": float(turned.cost), "turned": bool(better)}
+        return (turned if better else None), record
+
+    def vote(self, pose: CamPose, solve_from: SolveFrom, **context) -> CamPose | None:
+        """One closer-in check; the turned solve once the evidence for the half turn is strong enough.
+
+        Each check adds log(turned cost / cost), clipped to ±``MAX_CHECK_EVIDENCE``. The turn is taken when
+        the sum falls below log(``cost_ratio``) after at least ``votes`` checks: a square board's true half
+        turn fits each view only 2–3 % better, but does so view after view."""
+        turned = solve_from(pose.cam_T_obj @ self.flip) if _usable(pose) else None
+        ok = turned is not None and _usable(turned)
+        if ok:
+            self.evidence += float(np.clip(np.log(turned.cost / pose.cost), -MAX_CHECK_EVIDENCE, MAX_CHECK_EVIDENCE))
+        self.checks.append({**context, "cost": float(pose.cost),
+                            "turned_cost": float(turned.cost) if turned is not None else float("nan"),
+                            "evidence": round(self.evidence, 4)})
+        if not ok or len(self.checks) < self.votes_needed or self.evidence >= np.log(self.cost_ratio):
+            return None
+        log.warning("edge solves keep fitting better turned by pi (evidence %.3f over %d checks): "
+                    "re-seeding the object pose turned", self.evidence, len(self.checks))
+        return turned

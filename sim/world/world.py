@@ -1,0 +1,263 @@
+"""The record-producing synthetic world (DESIGN §7): an object on a table, a hand that approaches it with
+wrist play, two hand cameras and a GelSight.
+
+``SimWorld`` turns the motion's clock ticks into the records every source produces (DESIGN §2):
+``RobotState`` (forward kinematics only), ``CameraFrame``, ``GelSightFrame`` and, because this is a sim,
+``GroundTruth`` (the true hand pose, with play) and ``GelSightTruth``. The servo loop drives it with
+``advance(to_waypoint)``, ``replan(goal, from_waypoint)`` and ``touch()``; ``records()`` is the whole
+open-loop run as a stream.
+
+Everything that can be wrong with a scenario, a rig or an object is checked in the constructor, before
+any scene is built or frame rendered.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Iterator
+
+import numpy as np
+import trimesh
+
+from vtloc.frontends.core.errors import ConfigError
+from vtloc.frontends.core.poses import inverse, make_pose
+from vtloc.frontends.core.records import CameraFrame, GroundTruth, Record, RobotState
+from vtloc.frontends.core.rig import RigConfig
+from vtloc.frontends.core.typed_config import to_dict
+from vtloc.sim.world.cameras import CameraSynth
+from vtloc.sim.world.motion import ApproachMotion, Tick
+from vtloc.sim.world.scenario import ScenarioConfig, draw_goal_error
+from vtloc.sim.world.scene import table_texture
+
+log = logging.getLogger(__name__)
+
+TABLE_SLAB_M = 0.02        # thickness of the table slab the GelSight can press into
+
+
+def resolve_object(obj):
+    """An object model from a name or path (via the object library), or the given model as it is."""
+    if isinstance(obj, str):
+        from vtloc.sim.objects.library import load_object
+
+        return load_object(obj)
+    for attr in ("config", "mesh", "visual_mesh"):
+        if not hasattr(obj, attr):
+            raise ConfigError(f"object model {obj!r} lacks .{attr}")
+    return obj
+
+
+def placement_pose(mesh: trimesh.Trimesh, x_m: float, y_m: float, yaw_deg: float, table_z_m: float):
+    """``world_T_obj`` resting on the table: yaw about world z, lowest vertex on the table top."""
+    c, s = np.cos(np.deg2rad(yaw_deg)), np.sin(np.deg2rad(yaw_deg))
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    z = table_z_m - float(np.asarray(mesh.vertices)[:, 2].min())
+    return make_pose(R, (x_m, y_m, z))
+
+
+class SimWorld:
+    """One seeded synthetic approach. Call ``close()`` (or use ``with``) to free the renderers."""
+
+    def __init__(self, scenario: ScenarioConfig, rig: RigConfig, obj, seed: int = 0,
+                 placement_index: int = 0, render_cameras: bool = True, gelsight=None):
+        self.scenario = scenario
+        self.rig = rig
+        self.seed = int(seed)
+        self.object = resolve_object(obj)
+        placements = scenario.all_placements
+        if not 0 <= placement_index < len(placements):
+            raise ConfigError(f"placement_index {placement_index}: scenario {scenario.name} has "
+                              f"{len(placements)} placements")
+        self.placement_index = placement_index
+        p = placements[placement_index]
+        table = scenario.table
+        self.world_T_obj = placement_pose(self.object.mesh, p.x_m, p.y_m, p.yaw_deg, table.z_m)
+        contact = np.asarray(self.object.config.contact_point_m, dtype=np.float64)
+        self.contact_world = (self.world_T_obj @ np.append(contact, 1.0))[:3]
+        # Independent streams, so that changing the goal error leaves the play sequence as it was.
+        goal_rng, play_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(self.seed).spawn(2))
+        self.goal_error_xy = draw_goal_error(scenario.goal_error, goal_rng)
+        self.initial_goal = self.contact_world + np.append(self.goal_error_xy, 0.0)
+        self._check_on_table()
+        self.motion = ApproachMotion(scenario, rig, self.initial_goal, play_rng)
+        self.hand_T_cam = {c.name: c.hand_T_cam.matrix() for c in rig.cameras}
+        self.hand_T_gel = rig.gelsight.hand_T_gel.matrix()
+        self.in_contact = False
+        self.contact_fk_z: float | None = None
+        self._cameras: dict[str, CameraSynth] = {}
+        if render_cameras:
+            texture = table_texture(table.texture_seed, table.texture_px)
+            for i, cam in enumerate(rig.cameras):
+                self._cameras[cam.name] = CameraSynth(cam, i, scenario.camera_noise, self.seed,
+                                                      self.object.visual_mesh, self.world_T_obj, table, texture)
+        self._gelsight = gelsight
+        self._touch_mesh = None
+
+    def _check_on_table(self) -> None:
+        table = self.scenario.table
+        name = self.scenario.name
+        for what, xyz in (("the object's contact point", self.contact_world), ("the planned goal", self.initial_goal)):
+            if not table.contains(xyz[0], xyz[1]):
+                raise ConfigError(
+                    f"scenario {name}: {what} ({xyz[0]:.3f}, {xyz[1]:.3f}) m lies off the table "
+                    f"(centre {list(table.center_m)}, size {list(table.size_m)})"
+                )
+        corners = trimesh.transform_points(trimesh.bounds.corners(self.object.mesh.bounds), self.world_T_obj)
+        for x, y, _ in corners:
+            if not table.contains(x, y):
+                raise ConfigError(f"scenario {name}: the object's footprint reaches ({x:.3f}, {y:.3f}) m, "
+                                  f"off the table (centre {list(table.center_m)}, size {list(table.size_m)})")
+
+    # --- poses ----------------------------------------------------------------------------------------
+    def camera_pose(self, camera: str, world_T_hand: np.ndarray) -> np.ndarray:
+        """``world_T_cam`` of a rig camera for a hand pose (true or FK)."""
+        return np.asarray(world_T_hand) @ self.hand_T_cam[camera]
+
+    @property
+    def waypoint(self) -> int:
+        return self.motion.waypoint
+
+    @property
+    def goal(self) -> np.ndarray:
+        """The goal the current plan aims at (world, m)."""
+        return self.motion.goal.copy()
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.motion.stamp_ns
+
+    # --- driving --------------------------------------------------------------------------------------
+    def advance(self, to_waypoint: int) -> list[Record]:
+        """Move along the plan to ``to_waypoint`` and return the records on the way, in stamp order."""
+        return self._records(self.motion.advance(to_waypoint))
+
+    def replan(self, goal_world_xyz, from_waypoint: int | None = None) -> None:
+        """Aim the waypoints after ``from_waypoint`` (default: the current one) at a new goal."""
+        self.motion.replan(goal_world_xyz, from_waypoint)
+
+    def touch(self) -> list[Record]:
+        """Descend until the gel meets a surface, press ``touch.press_depth_mm`` in, and hold.
+
+        The wrist play is frozen for the touch (the wrist is loaded). The descent is straight down in
+        world, computed from the true gel pose so the press depth is the true one.
+        """
+        cfg = self.scenario.touch
+        if self.contact_fk_z is not None:
+            raise ConfigError("touch: this world has already touched; build a new SimWorld for another run")
+        self.motion.play.frozen = True
+        gap_m, cos_tilt = self._gap_to_surface()
+        if gap_m is None:
+            log.warning("touch: nothing under the gel within %.3f m; descending without contact", cfg.max_travel_m)
+            end = self.motion.position - np.array([0.0, 0.0, cfg.max_travel_m])
+            return self._records(self.motion.move_to(end, cfg.speed_mps, gelsight=True))
+        down = np.array([0.0, 0.0, 1.0]) / cos_tilt
+        self.contact_fk_z = float(self.motion.position[2] - gap_m / cos_tilt)
+        ticks = []
+        fast_m = gap_m - cfg.standoff_mm / 1000.0
+        if fast_m > 0:   # a goal off the contact point can leave a long way down: cover it at hand speed
+            ticks += self.motion.move_to(self.motion.position - fast_m * down, self.scenario.hand_speed_mps,
+                                         gelsight=True)
+            gap_m -= fast_m
+        ticks += self.motion.move_to(self.motion.position - gap_m * down, cfg.speed_mps, gelsight=True)
+        ticks += self.motion.move_to(self.motion.position - cfg.press_depth_mm / 1000.0 * down, cfg.speed_mps,
+                                     gelsight=True)
+        ticks += self.motion.hold(cfg.hold_s, gelsight=True)
+        return self._records(ticks)
+
+    def records(self) -> Iterator[Record]:
+        """The whole open-loop run: the approach, waypoint by waypoint, then the touch."""
+        for k in range(self.motion.waypoint + 1, self.scenario.waypoints + 1):
+            yield from self.advance(k)
+        yield from self.touch()
+
+    # --- touch geometry ------------------------------------------------------------------------------
+    def touch_mesh(self) -> trimesh.Trimesh:
+        """The object's full-relief mesh plus the table slab under it, in the object frame."""
+        if self._touch_mesh is None:
+            t = self.scenario.table
+            slab = trimesh.creation.box((t.size_m[0], t.size_m[1], TABLE_SLAB_M))
+            slab.apply_translation((t.center_m[0], t.center_m[1], t.z_m - TABLE_SLAB_M / 2))
+            slab.apply_transform(inverse(self.world_T_obj))
+            self._touch_mesh = trimesh.util.concatenate([self.object.mesh, slab])
+        return self._touch_mesh
+
+    def gel_T_obj(self, world_T_hand_true: np.ndarray) -> np.ndarray:
+        return inverse(np.asarray(world_T_hand_true) @ self.hand_T_gel) @ self.world_T_obj
+
+    def _gap_to_surface(self) -> tuple[float | None, float]:
+        """Distance the gel plane must travel along its axis to first meet a surface, and the tilt cosine."""
+        from vtloc.frontends.gelsight.view import render_gel_geometry
+
+        true = self.motion.current_true
+        geom = render_gel_geometry(self.touch_mesh(), self.gel_T_obj(true), self.rig.gelsight)
+        if not geom.hit.any():
+            return None, 1.0
+        gap_m = (float(np.nanmin(geom.z_mm)) - self.rig.gelsight.gel_distance_mm) / 1000.0
+        gel_z_world = (true @ self.hand_T_gel)[:3, 2]
+        cos_tilt = float(-gel_z_world[2])          # the gel looks down: its z axis is close to world -z
+        return gap_m, cos_tilt
+
+    def _gelsight_sim(self):
+        if self._gelsight is None:
+            from vtloc.sim.world.gelsight import GelSightSimulator
+
+            self._gelsight = GelSightSimulator(self.rig.gelsight, seed=self.seed,
+                                               noise_std=self.scenario.touch.gelsight_noise_dn / 255.0)
+        return self._gelsight
+
+    # --- records -------------------------------------------------------------------------------------
+    def _records(self, ticks: list[Tick]) -> list[Record]:
+        out: list[Record] = []
+        for tick in ticks:
+            in_contact = self.contact_fk_z is not None and tick.world_T_hand_fk[2, 3] < self.contact_fk_z - 1e-9
+            if tick.robot:
+                out.append(RobotState(tick.stamp_ns, tick.world_T_hand_fk))
+            if tick.cameras or tick.gelsight:
+                out.append(GroundTruth(tick.stamp_ns, self.world_T_obj, tick.world_T_hand_true, in_contact))
+            for name in tick.cameras:
+                if name in self._cameras:
+                    out.append(self._camera_frame(name, tick))
+            if tick.gelsight:
+                out += self._gelsight_records(tick, in_contact)
+        return out
+
+    def _camera_frame(self, name: str, tick: Tick) -> CameraFrame:
+        return self._cameras[name].render(self.camera_pose(name, tick.world_T_hand_true), tick.stamp_ns)
+
+    def _gelsight_records(self, tick: Tick, in_contact: bool) -> list[Record]:
+        sim = self._gelsight_sim()
+        if not in_contact:
+            return [sim.background(tick.stamp_ns)]
+        frame, truth = sim.render(self.touch_mesh(), self.gel_T_obj(tick.world_T_hand_true), tick.stamp_ns)
+        return [frame, truth]
+
+    # --- metadata and lifetime -----------------------------------------------------------------------
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """What a log of this run needs to be reproduced (no wall-clock values: the log stays deterministic)."""
+        cfg = self.object.config
+        return {
+            "sim": {
+                "scenario": self.scenario.name,
+                "scenario_config": json.dumps(to_dict(self.scenario), sort_keys=True),
+                "seed": str(self.seed),
+                "placement_index": str(self.placement_index),
+                "object": cfg.name,
+                "object_config": json.dumps(to_dict(cfg), sort_keys=True),
+                "world_T_obj": json.dumps(self.world_T_obj.tolist()),
+                "goal_error_xy_m": json.dumps(self.goal_error_xy.tolist()),
+                "initial_goal_world_m": json.dumps(self.initial_goal.tolist()),
+                "contact_point_world_m": json.dumps(self.contact_world.tolist()),
+            }
+        }
+
+    def close(self) -> None:
+        for cam in self._cameras.values():
+            cam.close()
+        self._cameras.clear()
+
+    def __enter__(self) -> SimWorld:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
