@@ -14,7 +14,8 @@ import numpy as np
 
 from vtloc.factors.custom import guarded_custom_factor
 from vtloc.factors.noise import gaussian_from_covariance
-from vtloc.frontends.core.poses import adjoint, inverse, to_pose3
+from vtloc.factors.pose3 import to_pose3
+from vtloc.frontends.core.poses import adjoint, inverse
 
 
 def camera_frame_to_right_covariance(cov_cam_frame: np.ndarray, cam_T_obj: np.ndarray) -> np.ndarray:

@@ -43,7 +43,7 @@ def max_relative_jacobian_error(factor: gtsam.NoiseModelFactor, values: gtsam.Va
 
 def pose_values(*poses, rng: np.random.Generator | None = None, scale: float = 0.0) -> gtsam.Values:
     """Values with keys 0..n-1 holding 4×4 ``poses``; with ``rng``, each retracted by N(0, scale²) noise."""
-    from vtloc.frontends.core.poses import to_pose3
+    from vtloc.factors.pose3 import to_pose3
 
     values = gtsam.Values()
     for key, pose in enumerate(poses):

@@ -11,7 +11,8 @@ import gtsam
 import numpy as np
 
 from vtloc.factors.noise import gaussian_from_covariance, pivot_rotation_covariance
-from vtloc.frontends.core.poses import inverse, to_pose3
+from vtloc.factors.pose3 import to_pose3
+from vtloc.frontends.core.poses import inverse
 
 
 def play_noise(play_rad: float, trans_sigma_m: float, pivot_hand_m) -> gtsam.noiseModel.Base:

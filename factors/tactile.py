@@ -16,7 +16,7 @@ import numpy as np
 from vtloc.factors.camera_pose import between_error
 from vtloc.factors.custom import guarded_custom_factor
 from vtloc.factors.noise import RobustKind, rank_aware_sqrt_information, robust
-from vtloc.frontends.core.poses import to_pose3
+from vtloc.factors.pose3 import to_pose3
 
 
 @dataclass

@@ -12,9 +12,9 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from vtloc.frontends.core.object_model import ObjectConfig
 from vtloc.frontends.core.poses import inverse, look_at
 from vtloc.frontends.core.rig import RigConfig, load_rig
+from vtloc.frontends.objects.model import ObjectConfig
 
 
 @pytest.fixture(scope="session")

@@ -1,9 +1,9 @@
 """Pose conventions in one place (DESIGN §3).
 
-Poses are 4×4 homogeneous float64 arrays named ``a_T_b`` (the pose of frame b in frame a), or
-``gtsam.Pose3`` in the factor and fusion layers. Every conversion between representations lives here:
-ur-rtde's ``[x, y, z, rx, ry, rz]`` axis-angle vectors, ``wxyz`` quaternions and Pose3. gtsam is imported
-lazily so that frontends stay free of it at import time.
+Poses are 4×4 homogeneous float64 arrays named ``a_T_b`` (the pose of frame b in frame a). Every
+conversion between representations lives here: ur-rtde's ``[x, y, z, rx, ry, rz]`` axis-angle vectors and
+``wxyz`` quaternions. The factor layer's ``gtsam.Pose3`` conversions are in ``vtloc.factors.pose3``, since
+frontends never import GTSAM.
 """
 
 from __future__ import annotations
@@ -104,18 +104,6 @@ def to_quat_wxyz(T) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
-def to_pose3(T):
-    """4×4 → ``gtsam.Pose3``."""
-    import gtsam
-
-    return gtsam.Pose3(check_matrix4(T, "pose for Pose3"))
-
-
-def from_pose3(P) -> np.ndarray:
-    """``gtsam.Pose3`` → 4×4."""
-    return np.asarray(P.matrix(), dtype=np.float64)
-
-
 def pose_error(a_T_b, a_T_c) -> tuple[float, float]:
     """(translation distance in m, rotation angle in rad) between two poses of the same frame."""
     A = np.asarray(a_T_b, dtype=np.float64)
@@ -153,3 +141,12 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return make_pose(np.column_stack([x, y, z]), eye)
+
+
+# Approach orientation: the hand's z axis (the approach direction) points down, x along world x.
+WORLD_R_HAND_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def vertical_hand_pose(position) -> np.ndarray:
+    """The FK ``world_T_hand`` for a TCP position on the vertical approach (the gel facing down)."""
+    return make_pose(WORLD_R_HAND_DOWN, position)

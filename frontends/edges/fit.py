@@ -15,14 +15,10 @@ object's z axis to the table normal.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from vtloc.frontends.edges.projection import linearize, project, projected_line_angle, se3_exp
-
-if TYPE_CHECKING:
-    from vtloc.frontends.edges.improved import ImprovedSettings
+from vtloc.frontends.edges.settings import ImprovedSettings
 
 
 def huber_weights(r: np.ndarray, k: float) -> np.ndarray:

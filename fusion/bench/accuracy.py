@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _plan(args) -> list[tuple[str, int, int]]:
-    from vtloc.sim.objects.library import list_objects
+    from vtloc.frontends.objects.library import list_objects
 
     objects = args.objects or (list_objects() if args.full else ["box_cutter"])
     placements = args.placements or (3 if args.full else 1)
@@ -132,24 +132,22 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.eval.report import markdown_table, write_json
-    from vtloc.fusion.session.fused import (
-        DEMO_ESTIMATOR_OVERRIDES,
-        DEMO_SCENARIO_OVERRIDES,
-        DEMO_SETTINGS,
-        run_fused_session,
-    )
-    from vtloc.sim.objects.library import load_object
+    from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
+    from vtloc.fusion.session.profile import load_session_profile
 
+    profile = load_session_profile("demo")
+    options = FusedOptions.from_profile(profile)
     rng = random.Random(args.seed)
     trials = []
     for obj, placement, seed in tqdm(_plan(args), desc="accuracy", unit="trial"):
         config = load_object(obj).config
         contact = rng.choice(config.contacts) if (args.random_contacts and config.contacts) else None
         try:
-            r = run_fused_session(obj, args.scenario, seed, placement, scenario_overrides=DEMO_SCENARIO_OVERRIDES,
-                                  estimator_overrides=DEMO_ESTIMATOR_OVERRIDES, settings=DEMO_SETTINGS,
-                                  contact_name=contact.name if contact else None)
+            trial = SimTrial(obj, args.scenario, seed, placement, dict(profile.scenario_overrides),
+                             contact_name=contact.name if contact else None)
+            r = run_fused_session(trial, options)
         except Exception as exc:   # one failed trial is reported, not fatal to the bench
             log.error("trial %s/%d/%d failed: %s", obj, placement, seed, exc)
             trials.append({"object": obj, "placement": placement, "seed": seed, "error": str(exc), "scores": {},

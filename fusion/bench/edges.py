@@ -123,7 +123,7 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
     from vtloc.frontends.edges import paper as edges_paper
     from vtloc.frontends.edges.images import color_edges
     from vtloc.frontends.edges.model import EdgeModel
-    from vtloc.sim.objects.library import load_object
+    from vtloc.frontends.objects.library import load_object
 
     camera = load_rig().camera("rgbd")
     rng = np.random.default_rng(seed)

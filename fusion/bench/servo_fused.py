@@ -21,13 +21,13 @@ def run_fused_trial(scenario: str, seed: int, *, obj: str | None = None, modes=(
                     scenario_overrides: dict | None = None, estimator_overrides: dict | None = None,
                     hook_replans: tuple[int, ...] | None = None) -> dict:
     """One seeded closed-loop fused approach; returns the trial's figures (mm) and the goal choices."""
-    from vtloc.fusion.session.fused import run_fused_session
+    from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
     from vtloc.sim.world.scenario import load_scenario
 
-    result = run_fused_session(obj or load_scenario(scenario).object, scenario, seed,
-                               scenario_overrides=scenario_overrides, estimator_overrides=estimator_overrides,
-                               servo=True, touch=False, modes=tuple(modes),
-                               hook_replans=None if hook_replans is None else tuple(hook_replans))
+    trial = SimTrial(obj or load_scenario(scenario).object, scenario, seed, scenario_overrides=scenario_overrides)
+    options = FusedOptions(estimator_overrides=estimator_overrides, modes=tuple(modes), servo=True, touch=False,
+                           hook_replans=None if hook_replans is None else tuple(hook_replans))
+    result = run_fused_session(trial, options)
     contact_obj = result.pipeline.obj.config.contact_point_m
     return trial_summary(result.servo, seed, result.wall_s, result.final.get("fused"), result.truth_world_T_obj,
                          contact_obj)

@@ -58,11 +58,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _replay_modes(text: str) -> tuple[str, ...]:
-    from vtloc.fusion.cli.replay import (
-        parse_modes,  # replay's own check, so the bench takes exactly what replay does
-    )
+    from vtloc.fusion.estimator.estimator import parse_modes  # replay's own check
 
-    return parse_modes(text)
+    try:
+        return parse_modes(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 class Clock:
@@ -180,11 +181,11 @@ def write_sim_log(path: Path, object_name: str, scenario: str, seed: int, start_
 
 
 # what replay imports lazily; imported before the clock starts (a one-time cost, reported as import_s)
-REPLAY_MODULES = ("vtloc.fusion.cli.replay", "vtloc.fusion.pipeline.pipeline", "vtloc.fusion.session.fused",
+REPLAY_MODULES = ("vtloc.fusion.session.replay", "vtloc.fusion.pipeline.pipeline",
                   "vtloc.fusion.log.reader", "vtloc.fusion.log.writer", "vtloc.fusion.eval.metrics",
                   "vtloc.frontends.poe.improved", "vtloc.frontends.edges.improved", "vtloc.frontends.tactile.align",
                   "vtloc.frontends.tactile.paper", "vtloc.frontends.gelsight.reconstruct",
-                  "vtloc.frontends.gelsight.calibration", "vtloc.sim.objects.library")
+                  "vtloc.frontends.gelsight.calibration", "vtloc.frontends.objects.library")
 # "tactile" holds align, align_paper and paper_vision
 DISJOINT_STAGES = ("poe", "edge_images", "edges", "tactile", "update")
 
@@ -220,7 +221,7 @@ def bench_replay(args) -> dict:
     with Clock() as imports:
         for name in REPLAY_MODULES:
             importlib.import_module(name)
-    from vtloc.fusion.cli.replay import replay_log
+    from vtloc.fusion.session.replay import replay_log
 
     with tempfile.TemporaryDirectory(prefix="vtloc_speed_") as tmp:
         log_path, sim = args.log, None
@@ -230,7 +231,7 @@ def bench_replay(args) -> dict:
                                 args.sim_start_height_m, args.sim_waypoints)
         t0, c0 = time.perf_counter(), time.process_time()
         summary = replay_log(log_path, Path(tmp) / "replay.mcap", batch=args.batch, progress=True, modes=args.modes,
-                             object_name=args.object)
+                             object_name=args.object).to_json()
         wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     out = replay_figures(summary, wall_s, cpu_s)
     out.update(log=str(args.log) if args.log else None, batch=bool(args.batch), import_s=imports.wall_ms / 1e3,

@@ -39,9 +39,10 @@ from vtloc.factors.camera_pose import camera_pose_factor
 from vtloc.factors.heading import heading_factor
 from vtloc.factors.kinematics import kinematics_odometry, kinematics_prior, play_noise
 from vtloc.factors.noise import diagonal_sigmas, gaussian_from_covariance, robust
+from vtloc.factors.pose3 import from_pose3, to_pose3
 from vtloc.frontends.core.errors import EstimatorError, MeasurementError
 from vtloc.frontends.core.measurements import CamPose, Heading, Tactile, check_matrix
-from vtloc.frontends.core.poses import check_matrix4, from_pose3, to_pose3
+from vtloc.frontends.core.poses import check_matrix4
 from vtloc.frontends.core.records import RobotState
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.fusion.estimator.config import EstimatorConfig
@@ -55,6 +56,14 @@ log = logging.getLogger(__name__)
 
 Mode = Literal["fused", "vision", "sequential"]
 MODES = ("fused", "vision", "sequential")
+
+
+def parse_modes(text: str) -> tuple[str, ...]:
+    """A comma list of estimator modes that includes ``fused`` (``--modes``); ValueError names a bad one."""
+    modes = tuple(m for m in text.split(",") if m)
+    if not modes or set(modes) - set(MODES) or "fused" not in modes:
+        raise ValueError(f"expected a comma list from {','.join(MODES)} including fused, got {text!r}")
+    return modes
 
 
 @dataclass

@@ -108,9 +108,9 @@ def as_logged(frame: CameraFrame, color_encoding: str, jpeg_quality: int) -> Cam
 
 
 def _hand_down(position) -> np.ndarray:
-    from vtloc.sim.world.motion import hand_pose
+    from vtloc.frontends.core.poses import vertical_hand_pose
 
-    return hand_pose(np.asarray(position, dtype=np.float64))
+    return vertical_hand_pose(np.asarray(position, dtype=np.float64))
 
 
 class OnlineSession:

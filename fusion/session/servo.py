@@ -105,13 +105,13 @@ class OracleTarget:
     """A perfect target detector: the camera's touch-time position seen through its true pose.
 
     The cameras sit beside the GelSight, so the hand is on course when each camera heads for where it
-    will be at contact, ``hand_pose(target) · hand_T_cam``, not for the target itself.
+    will be at contact, ``vertical_hand_pose(target) · hand_T_cam``, not for the target itself.
     """
 
     def __init__(self, target_world_xyz, pixel_noise_px: float = 0.0, seed: int = 0):
-        from vtloc.sim.world.motion import hand_pose
+        from vtloc.frontends.core.poses import vertical_hand_pose
 
-        self.contact_hand = hand_pose(np.asarray(target_world_xyz, dtype=np.float64))
+        self.contact_hand = vertical_hand_pose(np.asarray(target_world_xyz, dtype=np.float64))
         self.pixel_noise_px = float(pixel_noise_px)
         self.rng = np.random.default_rng(seed)
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vtloc.frontends.core.errors import ConfigError
-from vtloc.frontends.core.poses import make_pose, rotvec_to_matrix
+from vtloc.frontends.core.poses import make_pose, rotvec_to_matrix, vertical_hand_pose
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.sim.world.scenario import ScenarioConfig
 
@@ -26,10 +26,6 @@ log = logging.getLogger(__name__)
 
 SIM_EPOCH_NS = 1_767_225_600 * 1_000_000_000   # 2026-01-01T00:00:00Z: sim time zero, fixed for determinism
 NS = 1_000_000_000
-
-# Approach orientation: the hand's z axis (the approach direction) points down, x along world x.
-WORLD_R_HAND_DOWN = np.diag([1.0, -1.0, -1.0])
-
 
 @dataclass
 class Tick:
@@ -42,11 +38,6 @@ class Tick:
     cameras: tuple[str, ...] = ()        # these cameras take a frame
     gelsight: bool = False               # the GelSight takes a frame
     play_rotvec: np.ndarray | None = None  # the wrist play (hand frame, rad) in world_T_hand_true
-
-
-def hand_pose(position) -> np.ndarray:
-    """The FK hand pose for a TCP position on the vertical approach."""
-    return make_pose(WORLD_R_HAND_DOWN, position)
 
 
 class WristPlay:
@@ -110,7 +101,7 @@ class ApproachMotion:
         self.goal = goal
         self.position = self.start.copy()
         play0 = self.play.draw(0.0)
-        self.current_fk = hand_pose(self.position)
+        self.current_fk = vertical_hand_pose(self.position)
         self.current_true = self.play.apply(self.current_fk, play0)
 
     # --- planning -------------------------------------------------------------------------------------
@@ -191,7 +182,7 @@ class ApproachMotion:
             names = events[t]
             frac = (t - t0) / duration_ns if duration_ns > 0 else 1.0
             position = p_from + frac * (p_to - p_from)
-            fk = hand_pose(position)
+            fk = vertical_hand_pose(position)
             cams = tuple(n for n in self._cam_periods if f"cam:{n}" in names)
             if cams:   # the play changes from camera frame to camera frame
                 travel = self._travel_m + frac * length
@@ -203,6 +194,6 @@ class ApproachMotion:
         self._t_ns = t1
         self._travel_m += length
         self.position = p_to.copy()
-        self.current_fk = hand_pose(self.position)
+        self.current_fk = vertical_hand_pose(self.position)
         self.current_true = self.play.apply(self.current_fk, self.play.current)
         return ticks

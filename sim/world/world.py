@@ -38,7 +38,7 @@ TABLE_SLAB_M = 0.02        # thickness of the table slab the GelSight can press 
 def resolve_object(obj):
     """An object model from a name or path (via the object library), or the given model as it is."""
     if isinstance(obj, str):
-        from vtloc.sim.objects.library import load_object
+        from vtloc.frontends.objects.library import load_object
 
         return load_object(obj)
     for attr in ("config", "mesh", "visual_mesh"):

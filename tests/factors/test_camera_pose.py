@@ -11,7 +11,8 @@ from vtloc.factors.camera_pose import (
     camera_pose_noise,
 )
 from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
-from vtloc.frontends.core.poses import adjoint, inverse, make_pose, to_pose3
+from vtloc.factors.pose3 import to_pose3
+from vtloc.frontends.core.poses import adjoint, inverse, make_pose
 from vtloc.frontends.core.rig import load_rig
 
 

@@ -7,8 +7,9 @@ from scipy.spatial.transform import Rotation
 
 from vtloc.factors.heading import bearing_from_pixel, heading_factor
 from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
+from vtloc.factors.pose3 import to_pose3
 from vtloc.frontends.core.errors import MeasurementError
-from vtloc.frontends.core.poses import inverse, make_pose, to_pose3
+from vtloc.frontends.core.poses import inverse, make_pose
 from vtloc.frontends.core.rig import load_rig
 
 RIG = load_rig()

@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
 from vtloc.factors.kinematics import kinematics_odometry, kinematics_prior, play_noise
 from vtloc.factors.noise import pivot_rotation_covariance
-from vtloc.frontends.core.poses import make_pose, to_pose3
+from vtloc.factors.pose3 import to_pose3
+from vtloc.frontends.core.poses import make_pose
 
 PIVOT = np.array([0.0, 0.0, -0.12])
 

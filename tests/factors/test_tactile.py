@@ -7,9 +7,10 @@ from scipy.spatial.transform import Rotation
 
 from vtloc.factors.jacobian_check import max_relative_jacobian_error, pose_values, whitened_error
 from vtloc.factors.noise import diagonal_sigmas, gaussian_from_covariance, robust
+from vtloc.factors.pose3 import to_pose3
 from vtloc.factors.tactile import tactile_factor, tactile_whitening
 from vtloc.frontends.core.errors import MeasurementError
-from vtloc.frontends.core.poses import inverse, make_pose, to_pose3
+from vtloc.frontends.core.poses import inverse, make_pose
 from vtloc.frontends.core.rig import load_rig
 
 HAND_T_GEL = load_rig().gelsight.hand_T_gel.matrix()

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from vtloc.factors.pose3 import from_pose3, to_pose3
 from vtloc.frontends.core import poses
 
 RNG = np.random.default_rng(1234)
@@ -48,8 +49,8 @@ def test_pose3_round_trip_and_gtsam_quaternion_order():
     gtsam = pytest.importorskip("gtsam")
     for _ in range(20):
         T = _random_pose()
-        P = poses.to_pose3(T)
-        assert np.abs(poses.from_pose3(P) - T).max() < 1e-12
+        P = to_pose3(T)
+        assert np.abs(from_pose3(P) - T).max() < 1e-12
         w, x, y, z = poses.to_quat_wxyz(T)
         # gtsam's Rot3.Quaternion takes w first (DESIGN §6.5)
         R = gtsam.Rot3.Quaternion(w, x, y, z)
@@ -60,7 +61,7 @@ def test_adjoint_matches_gtsam():
     pytest.importorskip("gtsam")
     for _ in range(5):
         T = _random_pose()
-        assert np.abs(poses.adjoint(T) - poses.to_pose3(T).AdjointMap()).max() < 1e-12
+        assert np.abs(poses.adjoint(T) - to_pose3(T).AdjointMap()).max() < 1e-12
 
 
 def test_inverse_and_error():

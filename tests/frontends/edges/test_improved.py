@@ -89,8 +89,8 @@ def test_failures_are_reported_not_bogus(edge_scene):
 
 def test_a_procedural_object_from_the_library():
     from vtloc.frontends.core.rig import load_rig
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.bench.edges import make_trial, pose_errors
-    from vtloc.sim.objects.library import load_object
 
     cam = load_rig().camera("rgbd")
     obj = load_object("glue_gun", relief=False)

@@ -81,11 +81,9 @@ def test_replay_section_on_a_small_log(tmp_path):
 
 
 def test_replay_modes_option_needs_fused():
-    import argparse
-
-    from vtloc.fusion.cli.replay import parse_modes
+    from vtloc.fusion.estimator.estimator import parse_modes
 
     assert parse_modes("vision,fused") == ("vision", "fused")
     for bad in ("vision", "fused,paper", ""):
-        with pytest.raises(argparse.ArgumentTypeError):
+        with pytest.raises(ValueError, match="including fused"):
             parse_modes(bad)

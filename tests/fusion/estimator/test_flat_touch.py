@@ -5,7 +5,8 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
-from vtloc.frontends.core.poses import inverse, pose_error, to_pose3
+from vtloc.factors.pose3 import to_pose3
+from vtloc.frontends.core.poses import inverse, pose_error
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.sim.standins.measurements import TouchSpec, feed, make_descent, make_touch

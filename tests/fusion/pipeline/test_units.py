@@ -215,9 +215,9 @@ def test_despeckle_removes_isolated_returns_and_keeps_holes():
 
 def test_touch_uses_the_deepest_press_not_the_lift_off():
     from vtloc.frontends.core.records import GelSightFrame
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
     from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
-    from vtloc.sim.objects.library import load_object
 
     pipe = Pipeline(load_rig(), load_object("box_cutter"), load_estimator_config(),
                     settings=PipelineSettings(poe=False, edges=False))
@@ -242,9 +242,9 @@ def test_a_calibration_that_does_not_fit_the_gelsight_fails_at_start():
     GelSight is not the calibration's size is refused before any record, naming both sizes."""
     import dataclasses
 
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
     from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
-    from vtloc.sim.objects.library import load_object
 
     rig = load_rig()
     small = dataclasses.replace(rig, gelsight=dataclasses.replace(rig.gelsight, width=320, height=240))
@@ -278,9 +278,9 @@ def test_every_mode_is_scored_at_the_press():
 def test_a_frame_that_fails_to_decode_skips_its_edge_pose_and_is_counted():
     """A replayed color frame is decoded at its first use; one that cannot be is counted and skipped."""
     from vtloc.frontends.core.records import CameraFrame, EncodedRGB
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
     from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
-    from vtloc.sim.objects.library import load_object
 
     rig = load_rig()
     cam = rig.cameras[0]
@@ -299,9 +299,9 @@ def test_an_undecodable_frame_is_counted_once_whichever_frontend_reads_it(edges)
     """The heading reads the frame first (and comes back invalid); with edges on, the edge pose then fails
     on the same frame, which still counts once."""
     from vtloc.frontends.core.records import CameraFrame, EncodedRGB
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
     from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
-    from vtloc.sim.objects.library import load_object
 
     rig = load_rig()
     cam = rig.cameras[0]
@@ -321,8 +321,8 @@ def test_an_undecodable_frame_is_counted_once_whichever_frontend_reads_it(edges)
 def test_a_turned_solve_that_runs_off_neither_replaces_nor_votes():
     """Turned retries are held to the screen: once one ran off to 196 m (tiny cost, nothing compared) and
     replaced the agreed pose at first trust."""
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.pipeline.turns import TurnCheck, screened
-    from vtloc.sim.objects.library import load_object
 
     world_T_cam = make_pose(np.diag([1.0, -1.0, -1.0]), [0.5, 0.0, 0.4])   # 40 cm above, looking down
     agreed = CamPose(1, "rgbd", make_pose(np.eye(3), [0.0, 0.0, 0.4]), np.eye(6) * 1e-6, 1.0, 0.9, True, "improved")

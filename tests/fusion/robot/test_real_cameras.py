@@ -13,11 +13,10 @@ import sys
 import numpy as np
 import pytest
 
-from vtloc.frontends.core.poses import to_rtde
+from vtloc.frontends.core.poses import to_rtde, vertical_hand_pose
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.log.reader import LogReader
 from vtloc.sim.ur.controller import ControllerSim
-from vtloc.sim.world.motion import hand_pose
 from vtloc.sim.world.scenario import load_scenario
 from vtloc.sim.world.world import SimWorld
 
@@ -46,7 +45,7 @@ def videos(tmp_path_factory):
     with SimWorld(load_scenario("paper"), load_rig(), "box_cutter", seed=0) as world:
         goal = np.array(world.initial_goal, dtype=np.float64)
         goal[2] = 0.004   # the touch descent then meets the table clearance after a few steps
-        start = hand_pose(goal + np.array([0.0, 0.0, APPROACH_M]))
+        start = vertical_hand_pose(goal + np.array([0.0, 0.0, APPROACH_M]))
         paths = {}
         for name, synth in world._cameras.items():
             paths[name] = d / f"{name}.avi"
@@ -96,7 +95,7 @@ def test_usb_video_sources_are_synced_logged_and_estimated(videos, tmp_path):
 
 def test_camera_specs_are_checked_against_the_rig():
     from vtloc.frontends.core.errors import ConfigError
-    from vtloc.fusion.cli.run import open_cameras
+    from vtloc.fusion.robot.sources import open_cameras
 
     rig = load_rig()
     with pytest.raises(ConfigError, match=r"no \['nope'\] in rig"):

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from vtloc.frontends.core.poses import make_pose
-from vtloc.fusion.cli.replay import replay_log
 from vtloc.fusion.eval.metrics import pose_error
-from vtloc.fusion.session.fused import DEMO_ESTIMATOR_OVERRIDES, DEMO_SETTINGS, run_fused_session
+from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
+from vtloc.fusion.session.profile import load_session_profile
+from vtloc.fusion.session.replay import replay_log, settings_from
 
 SHORT = {"start_height_m": 0.3, "waypoints": 10, "hand_speed_mps": 0.2}
 
@@ -14,9 +15,8 @@ SHORT = {"start_height_m": 0.3, "waypoints": 10, "hand_speed_mps": 0.2}
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
     path = tmp_path_factory.mktemp("pipeline") / "short.mcap"
-    result = run_fused_session("box_cutter", "ideal", seed=0, out=path, scenario_overrides=SHORT,
-                               estimator_overrides=DEMO_ESTIMATOR_OVERRIDES, settings=DEMO_SETTINGS,
-                               servo=False, touch=False, color_encoding="raw")
+    options = FusedOptions.from_profile(load_session_profile("demo"), servo=False, touch=False, color_encoding="raw")
+    result = run_fused_session(SimTrial("box_cutter", "ideal", seed=0, scenario_overrides=SHORT), options, out=path)
     return result, path
 
 
@@ -38,7 +38,7 @@ def test_short_run_gives_a_constrained_accurate_estimate(live):
 
 def test_replay_matches_the_live_run_and_reports_missing_gelsight(live, tmp_path):
     result, path = live
-    summary = replay_log(path, tmp_path / "out.mcap")
+    summary = replay_log(path, tmp_path / "out.mcap").to_json()
     live_T = result.final["fused"].world_T_obj
     err = pose_error(np.asarray(summary["world_T_obj"]), live_T)
     assert err.trans_mm < 0.5 and err.rot_deg < 0.3, err
@@ -68,9 +68,9 @@ def test_under_constrained_run_is_reported_as_such():
     # no frontends at all: the estimate must not claim a pose
     from vtloc.frontends.core.records import RobotState
     from vtloc.frontends.core.rig import load_rig
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import EstimatorConfig
     from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
-    from vtloc.sim.objects.library import load_object
 
     p = Pipeline(load_rig(), load_object("box_cutter"), EstimatorConfig(),
                  settings=PipelineSettings(poe=False, edges=False, touch=False))
@@ -100,7 +100,8 @@ def test_replay_of_a_log_with_dropped_frames_reports_the_gap(live, tmp_path):
             writer.write(rec)
     from dataclasses import replace
 
-    summary = replay_log(damaged, tmp_path / "out.mcap", settings=replace(DEMO_SETTINGS, poe=False))  # edges suffice
+    edges_only = replace(load_session_profile("demo").pipeline, poe=False)   # edges suffice
+    summary = replay_log(damaged, tmp_path / "out.mcap", settings=edges_only).to_json()
     gaps = summary["diagnostics"]["streams"]["gaps"]
     assert gaps["camera/wide"]["count"] == 1 and gaps["camera/wide"]["missing_records"] == 6, gaps
     assert any("camera/wide" in line and "gap" in line for line in summary["diagnostics"]["missing"])
@@ -110,17 +111,16 @@ def test_replay_of_a_log_with_dropped_frames_reports_the_gap(live, tmp_path):
 def test_headings_computed_ahead_give_the_inline_estimate(live, tmp_path):
     """The replay schedules and computes POE headings on other threads (three here, finishing out of
     order); the estimate is the same as the pipeline's own, inline, on the same log."""
-    from vtloc.fusion.cli.replay import _settings_from
+    from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.log.reader import LogReader
     from vtloc.fusion.pipeline.pipeline import Pipeline
-    from vtloc.sim.objects.library import load_object
 
     _, path = live
-    summary = replay_log(path, tmp_path / "out.mcap", heading_workers=3, compression="zstd")
+    summary = replay_log(path, tmp_path / "out.mcap", heading_workers=3, compression="zstd").to_json()
     ahead = summary["headings_ahead"]
     assert ahead["computed"] > 0 and ahead["missed"] == 0 and ahead["workers"] == 3, ahead
     with LogReader(path) as reader:
-        est_cfg, settings = _settings_from(reader.metadata)
+        est_cfg, settings = settings_from(reader.metadata)
         inline = Pipeline(reader.rig, load_object("box_cutter"), est_cfg, settings=settings)
         for record in reader.records():
             inline.consume(record)

@@ -10,11 +10,10 @@ import time
 import numpy as np
 import pytest
 
-from vtloc.frontends.core.poses import pose_error, to_rtde
+from vtloc.frontends.core.poses import pose_error, to_rtde, vertical_hand_pose
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.log.reader import LogReader
 from vtloc.sim.ur.controller import ControllerSim
-from vtloc.sim.world.motion import hand_pose
 from vtloc.sim.world.scenario import load_scenario
 from vtloc.sim.world.world import SimWorld
 
@@ -27,7 +26,7 @@ E2E_APPROACH_M, E2E_WAYPOINTS = 0.5, 12   # the acceptance run: enough views for
 
 def _start_pose(approach_m: float = APPROACH_M):
     world = SimWorld(load_scenario("paper"), load_rig(), "box_cutter", seed=0, render_cameras=False)
-    return to_rtde(hand_pose(world.initial_goal + np.array([0.0, 0.0, approach_m])))
+    return to_rtde(vertical_hand_pose(world.initial_goal + np.array([0.0, 0.0, approach_m])))
 
 
 def _run_args(address, out, *extra, approach_m: float = APPROACH_M, waypoints: int = 6):

@@ -14,10 +14,9 @@ import trimesh
 from matplotlib.path import Path
 from scipy.spatial import ConvexHull
 
-from vtloc.frontends.core.poses import inverse
+from vtloc.frontends.core.poses import inverse, vertical_hand_pose
 from vtloc.frontends.core.rig import load_rig
 from vtloc.sim.world import scene as scene_mod
-from vtloc.sim.world.motion import hand_pose
 from vtloc.sim.world.scenario import load_scenario
 from vtloc.sim.world.world import SimWorld
 
@@ -69,7 +68,7 @@ def test_box_silhouette_matches_projected_outline(uniform_box_world, camera):
     world = uniform_box_world
     cam = world.rig.camera(camera)
     # A view from 40 cm with the box off-centre, so distortion and perspective both matter.
-    world_T_hand = hand_pose(world.contact_world + np.array([0.05, -0.03, 0.36]))
+    world_T_hand = vertical_hand_pose(world.contact_world + np.array([0.05, -0.03, 0.36]))
     world_T_cam = world.camera_pose(camera, world_T_hand)
     frame = world._cameras[camera].render(world_T_cam, stamp_ns=1)
     # Faces are all one shade here, so the middle of the object/table contrast marks the edge, also
@@ -180,7 +179,7 @@ def test_depth_is_exact_in_ideal_and_invalid_when_close(box_world):
     cam = world.rig.camera("rgbd")
     top_z = world.contact_world[2]
     for height in (0.45, 0.15):
-        world_T_cam = world.camera_pose("rgbd", hand_pose(world.contact_world + np.array([-0.06, 0.0, height])))
+        world_T_cam = world.camera_pose("rgbd", vertical_hand_pose(world.contact_world + np.array([-0.06, 0.0, height])))
         frame = world._cameras["rgbd"].render(world_T_cam, stamp_ns=2)
         d = frame.depth_mm
         centre = d[int(cam.cy) - 2:int(cam.cy) + 3, int(cam.cx) - 2:int(cam.cx) + 3]
@@ -196,7 +195,7 @@ def test_paper_noise_blur_and_depth_noise(box_object):
     scen = quick("paper", placement__yaw_deg=0.0)
     with SimWorld(scen, load_rig(), box_object(), seed=1) as world:
         rgbd = world._cameras["rgbd"]
-        far = world.camera_pose("rgbd", hand_pose(world.contact_world + np.array([0.0, 0.1, 0.46])))
+        far = world.camera_pose("rgbd", vertical_hand_pose(world.contact_world + np.array([0.0, 0.1, 0.46])))
         a = rgbd.render(far, stamp_ns=10)
         b = rgbd.render(far, stamp_ns=10)
         c = rgbd.render(far, stamp_ns=11)
@@ -209,7 +208,7 @@ def test_paper_noise_blur_and_depth_noise(box_object):
         assert np.std(dd[valid]) / np.sqrt(2) == pytest.approx(depth_sigma_mm, rel=0.15)
         # Closer than the usable colour range, the image is defocused: much less fine detail.
         # 8 cm above the box, looking at its long edge.
-        near = world.camera_pose("rgbd", hand_pose(world.contact_world + np.array([-0.06, 0.02, 0.04])))
+        near = world.camera_pose("rgbd", vertical_hand_pose(world.contact_world + np.array([-0.06, 0.02, 0.04])))
         blurred = rgbd.render(near, stamp_ns=12).rgb
         assert rgbd.blur_sigma_px(np.full((4, 4), 0.08)) > 2.0
         assert rgbd.blur_sigma_px(np.full((4, 4), 0.30)) == 0.0

@@ -7,9 +7,9 @@ import pytest
 import yaml
 
 from vtloc.frontends.core.errors import ConfigError, VtlocError
-from vtloc.frontends.core.object_model import ObjectConfig
 from vtloc.frontends.core.rig import load_rig
 from vtloc.frontends.core.typed_config import from_dict
+from vtloc.frontends.objects.model import ObjectConfig
 from vtloc.sim.world import world as world_mod
 from vtloc.sim.world.scenario import ScenarioConfig, draw_goal_error, load_scenario
 from vtloc.sim.world.world import SimWorld

@@ -7,8 +7,8 @@ import pytest
 import trimesh
 
 from vtloc.frontends.core.errors import ConfigError, MeshError
-from vtloc.frontends.core.mesh_io import load_mesh
-from vtloc.sim.objects.library import list_objects, load_object, surface_hit
+from vtloc.frontends.objects.library import list_objects, load_object, surface_hit
+from vtloc.frontends.objects.mesh_io import load_mesh
 
 
 def _box_file(tmp_path, extents, suffix=".stl", name="box"):

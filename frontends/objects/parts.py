@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from vtloc.sim.objects.relief import (
+from vtloc.frontends.objects.relief import (
     MM,
     axis_samples,
     box_mask,

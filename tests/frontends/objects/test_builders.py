@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vtloc.sim.objects.relief import (
+from vtloc.frontends.objects.relief import (
     axis_samples,
     heightfield_solid,
     revolved_solid,

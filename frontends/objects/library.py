@@ -26,11 +26,11 @@ import trimesh
 
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.errors import ConfigError
-from vtloc.frontends.core.mesh_io import MESH_SUFFIXES, check_extents, file_sha256, load_mesh
-from vtloc.frontends.core.object_model import ObjectConfig, load_object_config
-from vtloc.sim.objects import parts as objects_parts
-from vtloc.sim.objects import tools as objects_tools
-from vtloc.sim.objects.relief import random_texture, smoothstep
+from vtloc.frontends.objects import parts as objects_parts
+from vtloc.frontends.objects import tools as objects_tools
+from vtloc.frontends.objects.mesh_io import MESH_SUFFIXES, check_extents, file_sha256, load_mesh
+from vtloc.frontends.objects.model import ObjectConfig, load_object_config
+from vtloc.frontends.objects.relief import random_texture, smoothstep
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vtloc.frontends.core.poses import inverse, look_at
-from vtloc.sim.objects.library import BUILDERS, list_objects, load_object, surface_hit
+from vtloc.frontends.objects.library import BUILDERS, list_objects, load_object, surface_hit
 
 PROCEDURAL = sorted(BUILDERS)
 

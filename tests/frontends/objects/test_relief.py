@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vtloc.frontends.core.poses import inverse, look_at
-from vtloc.sim.objects.library import BUILDERS, add_contact_relief, load_object
+from vtloc.frontends.objects.library import BUILDERS, add_contact_relief, load_object
 
 WINDOW_MM = 6.0   # half-size of the patch examined: about the GelSight's half field (18.9 x 14.2 mm)
 PIXMM = 0.05

@@ -1,0 +1,218 @@
+"""Replay: the pipeline on a recorded log, with the estimates written into a copy of it.
+
+``replay_log(log, out)`` reads the log once on a background thread; each message is copied into ``out``
+as it is read and decoded into a record for the pipeline (``log.prefetch``), and the POE headings are
+scheduled on that thread and computed ahead on workers (``pipeline.headings``). The estimates (object
+pose and covariance per update, POE overlays, the mesh at the final estimate) are written beside the
+inputs, for Foxglove. The estimator and pipeline settings come from the log's ``vtloc_session``
+metadata when a fused session wrote it (so a replay reproduces the live run), else from the ``replay``
+session profile (``configs/session/replay.yaml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from vtloc.frontends.core.rig import load_rig
+from vtloc.frontends.objects.library import load_object
+from vtloc.fusion.estimator.estimator import MODES, Estimate
+from vtloc.fusion.eval.metrics import score_estimates
+from vtloc.fusion.log.prefetch import Prefetch
+from vtloc.fusion.log.reader import LogReader
+from vtloc.fusion.log.writer import LogWriter
+from vtloc.fusion.pipeline.headings import HeadingsAhead
+from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+from vtloc.fusion.session.profile import load_session_profile
+from vtloc.fusion.session.recording import RecordingSink, estimate_json
+
+log = logging.getLogger(__name__)
+
+# The output copies every input message, so its compression is a large share of the replay's CPU: on the
+# 10.9 s bench log (338 MB of messages) zstd took 1.17 s for 164 MB, lz4 0.43 s for 205 MB.
+COMPRESSIONS = ("lz4", "zstd", "none")
+DEFAULT_COMPRESSION = "lz4"
+PREFETCH_RECORDS = 256    # records read ahead of the pipeline: 13.4 s on the 10.9 s bench log, 14.4 s at 64 (RSS 585 vs 510 MB)
+
+
+@dataclass
+class ReplayResult:
+    """What a replay produced: the final estimate per mode, the errors where the log holds truth, and
+    what the run saw (``diagnostics``) and spent (seconds)."""
+
+    log: str
+    out: str
+    object: str
+    batch: bool
+    final: dict[str, Estimate]
+    diagnostics: dict
+    scores: dict | None
+    wall_s: float
+    copy_inputs_s: float
+    wait_inputs_s: float
+    headings_ahead: dict | None
+    log_duration_s: float | None
+
+    @property
+    def fused(self) -> Estimate:
+        return self.final["fused"]
+
+    def to_json(self) -> dict:
+        """The ``--json`` content: the fused estimate, every mode's, the diagnostics and the errors."""
+        out = {"log": self.log, "out": self.out, "object": self.object, "batch": self.batch,
+               **estimate_json(self.fused), "modes": {m: estimate_json(e) for m, e in self.final.items()},
+               "diagnostics": self.diagnostics, "wall_s": self.wall_s, "copy_inputs_s": self.copy_inputs_s,
+               "wait_inputs_s": self.wait_inputs_s, "headings_ahead": self.headings_ahead,
+               "log_duration_s": self.log_duration_s}
+        if self.scores:
+            fw = self.scores["modes"]["fused"]["world"]
+            out.update(trans_mm=fw["trans_mm"], rot_deg=fw["rot_deg"], scores=self.scores)
+        return out
+
+
+def settings_from(metadata: dict):
+    """(EstimatorConfig, PipelineSettings) of a log: those it records, else the ``replay`` profile's."""
+    session = metadata.get("vtloc_session", {})
+    profile = load_session_profile("replay")
+    base = profile.estimator_config()
+    if "estimator_config" in session:
+        est = dataclasses.replace(base, **_tuples(json.loads(session["estimator_config"])))
+    else:
+        est = base
+        scen = json.loads(metadata.get("sim", {}).get("scenario_config", "{}") or "{}")
+        if scen.get("play", {}).get("play_deg"):
+            est = dataclasses.replace(est, play_deg=float(scen["play"]["play_deg"]))
+    settings = (PipelineSettings(**_tuples(json.loads(session["pipeline_settings"])))
+                if "pipeline_settings" in session else profile.pipeline)
+    return est, settings
+
+
+def _tuples(d: dict) -> dict:
+    """JSON lists back to the tuples the frozen configs hold."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def _object_name(metadata: dict, override: str | None) -> str:
+    if override:
+        return override
+    return (metadata.get("object", {}).get("path") or metadata.get("object", {}).get("name")
+            or metadata.get("sim", {}).get("object") or "box_cutter")
+
+
+def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
+               progress: bool = False, settings: PipelineSettings | None = None,
+               modes: tuple[str, ...] | None = None, heading_workers: int | None = None,
+               compression: str = DEFAULT_COMPRESSION) -> ReplayResult:
+    """Replay a log through the pipeline into ``out``.
+
+    ``settings`` overrides the pipeline settings the log's metadata names; ``modes`` (default: all, and it
+    must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
+    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks.
+    """
+    t0 = time.perf_counter()
+    with LogReader(log_path) as reader:
+        metadata = reader.metadata
+        rig = reader.rig or load_rig()
+        model = load_object(_object_name(metadata, object_name))
+        est_cfg, logged = settings_from(metadata)
+        settings = settings or logged
+        ahead = HeadingsAhead(rig, settings.heading_every_m, heading_workers) if settings.poe else None
+        pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
+                            headings_ahead=ahead)
+        first = last = None
+        with LogWriter(out, rig=rig, compression=compression) as writer:
+            # One pass over the input, on a background thread: each message is copied into the output as
+            # it is read, and decoded into a record for the pipeline (see ``prefetch``).
+            copy = writer.copier(reader)
+            sink = RecordingSink(pipeline, None)
+            sink.writer = _EstimateOnly(writer)
+            # The headings are scheduled on that thread too and computed on a worker (``headings``).
+            source = reader.records(tee=copy)
+            waited = _Waited(Prefetch(ahead.watch(source) if ahead else source, PREFETCH_RECORDS,
+                                      name="vtloc-replay-read"))
+            try:
+                with waited.source:
+                    for record in _progress(waited, progress):
+                        first = record.stamp_ns if first is None else first
+                        last = record.stamp_ns
+                        sink(record)
+            finally:
+                if ahead is not None:
+                    ahead.close()
+            final = pipeline.finish()
+            if pipeline.steps:
+                sink.on_step(pipeline.steps[-1])
+                stamp = pipeline.steps[-1].stamp_ns + 1
+                fused = final.get("fused")
+                writer.write_estimate(stamp, fused.world_T_obj, fused.cov, {"final": True, "batch": batch})
+                writer.write_mesh(stamp, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
+        skipped = dict(getattr(reader, "skipped", {}) or {})
+    wall = time.perf_counter() - t0
+    scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
+                             model.config.symmetry, gel_distance_m=1e-3 * rig.gelsight.gel_distance_mm)
+    diagnostics = pipeline.diagnostics()
+    diagnostics["reader_skipped"] = skipped
+    diagnostics["missing"] = missing_inputs(diagnostics)
+    ahead_info = None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
+                                             "workers": ahead.workers,
+                                             "worker_ms_total": float(sum(ahead.worker_ms))}
+    return ReplayResult(str(log_path), str(out), model.config.name, batch, final, diagnostics, scores or None,
+                        wall, copy.seconds, waited.seconds, ahead_info,
+                        None if first is None else (last - first) / 1e9)
+
+
+def missing_inputs(diag: dict) -> list[str]:
+    """Plain sentences on what the log lacked."""
+    out = []
+    streams = diag["streams"]
+    for s in streams["missing"]:
+        out.append(f"no {s} stream in the log" + (" (no touch: vision only)" if s == "gelsight" else ""))
+    for s, g in streams["gaps"].items():
+        out.append(f"{s}: {g['count']} gap(s), about {g['missing_records']} records dropped (longest {g['longest_s']:.3f} s)")
+    for s, n in streams["out_of_order_dropped"].items():
+        out.append(f"{s}: {n} out-of-order record(s) dropped")
+    if diag["counts"].get("undecodable_frames"):
+        out.append(f"{diag['counts']['undecodable_frames']} color frame(s) could not be decoded (skipped)")
+    return out
+
+
+class _EstimateOnly:
+    """The sink's writer during replay: inputs are already copied, so only estimates and POEs go out."""
+
+    def __init__(self, writer):
+        self._w = writer
+
+    def write(self, record) -> None:
+        pass
+
+    def __getattr__(self, name):
+        return getattr(self._w, name)
+
+
+class _Waited:
+    """Iterates ``source`` and sums the seconds spent waiting for its items (the reader behind)."""
+
+    def __init__(self, source):
+        self.source, self.seconds = source, 0.0
+
+    def __iter__(self):
+        it = iter(self.source)
+        while True:
+            t0 = time.perf_counter()
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            finally:
+                self.seconds += time.perf_counter() - t0
+            yield item
+
+
+def _progress(it, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(it, desc="replay", unit="rec", disable=not enabled, leave=False)
