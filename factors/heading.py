@@ -57,22 +57,22 @@ def heading_error(
     """Residual Bᵀ·normalize(p) with p = camera-a-frame travel to camera b, and Jacobians wrt X_a, X_b."""
     Ta, Tb = X_a.matrix(), X_b.matrix()   # one conversion each: this runs per linearization
     Ra, Rb = Ta[:3, :3], Tb[:3, :3]
-    RMa, tMa = hand_T_cam_a[:3, :3], hand_T_cam_a[:3, 3]
-    tMb = hand_T_cam_b[:3, 3]
+    hand_R_cam_a, hand_t_cam_a = hand_T_cam_a[:3, :3], hand_T_cam_a[:3, 3]
+    hand_t_cam_b = hand_T_cam_b[:3, 3]
     # q: camera b's origin in hand frame a; p: the same in camera frame a.
-    q = Ra.T @ (Tb[:3, 3] + Rb @ tMb - Ta[:3, 3])
-    p = RMa.T @ (q - tMa)
+    q = Ra.T @ (Tb[:3, 3] + Rb @ hand_t_cam_b - Ta[:3, 3])
+    p = hand_R_cam_a.T @ (q - hand_t_cam_a)
     norm = np.sqrt(p @ p + _MIN_TRAVEL_M**2)
     n = p / norm
     e = B.T @ n
     if not want_jacobians:
         return e, None
-    dr_dq = (B.T - np.outer(e, n)) @ RMa.T / norm  # 2×3: d(Bᵀ·p/|p|)/dq
+    dr_dq = (B.T - np.outer(e, n)) @ hand_R_cam_a.T / norm  # 2×3: d(Bᵀ·p/|p|)/dq
     H = np.empty((2, 12))
     H[:, 0:3] = dr_dq @ skew(q)              # dq/dω_a = [q]×
     H[:, 3:6] = -dr_dq                       # dq/dv_a = −I
     H[:, 9:12] = dr_dq @ (Ra.T @ Rb)         # dq/dv_b = Raᵀ Rb
-    H[:, 6:9] = -H[:, 9:12] @ skew(tMb)      # dq/dω_b = −Raᵀ Rb [t_Mb]×
+    H[:, 6:9] = -H[:, 9:12] @ skew(hand_t_cam_b)   # dq/dω_b = −Raᵀ Rb [hand_t_cam_b]×
     return e, [H[:, :6], H[:, 6:]]
 
 
@@ -101,10 +101,10 @@ def heading_factor(
     noise = gaussian_from_covariance(cov_t, "heading tangent covariance")
     if robust_wrap is not None:
         noise = robust_wrap(noise)
-    Ma = np.asarray(hand_T_cam_a, dtype=np.float64)
-    Mb = np.asarray(hand_T_cam_b, dtype=np.float64)
+    hand_T_cam_a = np.asarray(hand_T_cam_a, dtype=np.float64)
+    hand_T_cam_b = np.asarray(hand_T_cam_b, dtype=np.float64)
 
     def error_fn(poses, want_jacobians):
-        return heading_error(poses[0], poses[1], Ma, Mb, B, want_jacobians)
+        return heading_error(poses[0], poses[1], hand_T_cam_a, hand_T_cam_b, B, want_jacobians)
 
     return guarded_custom_factor("heading", noise, [key_a, key_b], error_fn)

@@ -120,6 +120,11 @@ class GelSightConfig:
     def field_mm(self) -> tuple[float, float]:
         return self.width * self.pixmm, self.height * self.pixmm
 
+    @property
+    def gel_distance_m(self) -> float:
+        """The gel surface's distance from the GelSight camera, in m."""
+        return 1e-3 * self.gel_distance_mm
+
 
 @dataclass(frozen=True)
 class SafetyConfig:
@@ -157,6 +162,14 @@ class RigConfig:
             if cam.name == name:
                 return cam
         raise KeyError(f"no camera {name!r} in rig {self.name!r} (has {[c.name for c in self.cameras]})")
+
+    def hand_T_cam_matrix(self, name: str) -> np.ndarray:
+        """``hand_T_cam`` of the named camera as a 4×4 array."""
+        return self.camera(name).hand_T_cam.matrix()
+
+    def hand_T_gel_matrix(self) -> np.ndarray:
+        """``hand_T_gel`` as a 4×4 array."""
+        return self.gelsight.hand_T_gel.matrix()
 
 
 def load_rig(name_or_path: str | Path = "ur5e_collocated") -> RigConfig:

@@ -40,6 +40,7 @@ from vtloc.factors.heading import heading_factor
 from vtloc.factors.kinematics import kinematics_odometry, kinematics_prior, play_noise
 from vtloc.factors.noise import diagonal_sigmas, gaussian_from_covariance, robust
 from vtloc.factors.pose3 import from_pose3, to_pose3
+from vtloc.factors.tactile import tactile_whitening
 from vtloc.frontends.core.errors import EstimatorError, MeasurementError
 from vtloc.frontends.core.measurements import CamPose, Heading, Tactile, check_matrix
 from vtloc.frontends.core.poses import check_matrix4
@@ -49,8 +50,8 @@ from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.contact_point import predicted_contact_obj
 from vtloc.fusion.estimator.gating import GateDecision
 from vtloc.fusion.estimator.keyframes import OBJ_KEY, Keyframe, KeyframeTrack, Placement
-from vtloc.fusion.estimator.solver import SolverUpkeep
-from vtloc.fusion.estimator.touch import TouchGating
+from vtloc.fusion.estimator.solver import Solver
+from vtloc.fusion.estimator.touch import SequentialTouch, TouchGate
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +81,7 @@ class Estimate:
     diagnostics: dict = field(default_factory=dict)
 
 
-class Estimator(TouchGating, SolverUpkeep):
+class Estimator:
     def __init__(
         self,
         rig: RigConfig,
@@ -95,27 +96,17 @@ class Estimator(TouchGating, SolverUpkeep):
         self.config = config or EstimatorConfig()
         self.mode = mode
         self.mesh = mesh
-        self._hand_T_gel = rig.gelsight.hand_T_gel.matrix()
+        self._hand_T_gel = rig.hand_T_gel_matrix()
         c = self.config
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(c.relinearize_threshold)
-        params.relinearizeSkip = c.relinearize_skip
-        self._isam_params = params
-        self._isam = gtsam.ISAM2(params)
+        self._solver = Solver(c)
         self._prior_noise = play_noise(np.radians(c.play_deg), c.fk_translation_sigma_m, c.play_pivot_hand_m)
         self._odometry_noise = diagonal_sigmas(
             [np.radians(c.odometry_rotation_sigma_deg)] * 3 + [c.odometry_translation_sigma_m] * 3, "odometry sigmas"
         )
         self._track = KeyframeTrack(c.keyframe_travel_m, c.keyframe_rotation_deg, c.stamp_tolerance_ns,
                                     c.robot_state_buffer, c.max_state_gap_ns, c.max_extrapolation_ns)
-        # every factor the estimator owns, by slot (rejected touches never enter; trials run on copies)
-        self._factors: dict[int, gtsam.NonlinearFactor] = {}
-        # what iSAM2 holds: the factors of live keyframes, plus linear marginals of the marginalized ones
-        self._live: dict[int, gtsam.NonlinearFactor] = {}
-        self._pending: list[int] = []
-        self._pending_values = gtsam.Values()
-        self._initial = gtsam.Values()       # first guesses, the batch solver's starting point
-        self._next_slot = 0
+        self._gate = TouchGate(self._solver, c)
+        self._sequential = SequentialTouch(np.asarray(self._prior_noise.covariance()))
         self._obj_initialized = False
         self._object_prior = None
         if object_prior is not None:
@@ -130,7 +121,6 @@ class Estimator(TouchGating, SolverUpkeep):
         self._update_ms: list[float] = []     # iSAM2 update alone, wall clock
         self._update_cpu_ms: list[float] = []  # the same in process CPU time (robust to a busy machine)
         self._estimate_ms: list[float] = []   # marginal covariance and contact prediction after it
-        self._sequential: tuple[np.ndarray, np.ndarray, Keyframe] | None = None
 
     # ----------------------------------------------------------------------------------- inputs
 
@@ -157,16 +147,16 @@ class Estimator(TouchGating, SolverUpkeep):
             cov = check_matrix("CamPose.cov", meas.cov, (6, 6), psd=True, allow_singular=False)
             noise = robust(gaussian_from_covariance(cov, "CamPose.cov"), self.config.camera_robust,
                            self.config.camera_huber_k)
-            hand_T_cam = self.rig.camera(meas.camera_id).hand_T_cam.matrix()
+            hand_T_cam = self.rig.hand_T_cam_matrix(meas.camera_id)
         except (ValueError, KeyError) as exc:
             return self._skip("cam_pose", meas.stamp_ns, str(exc))
         place = self._place(meas.stamp_ns)
         if isinstance(place, str):
             return self._skip("cam_pose", meas.stamp_ns, place)
-        hand_T_cam = place.hand_kf_T_hand @ hand_T_cam
+        hand_kf_T_cam = place.hand_kf_T_hand @ hand_T_cam   # the camera seen from the keyframe's hand
         if not self._obj_initialized:
-            self._init_object(place.keyframe.world_T_hand_fk @ hand_T_cam @ cam_T_obj, None)
-        self._add_factor(camera_pose_factor(place.keyframe.key, OBJ_KEY, hand_T_cam, cam_T_obj, noise))
+            self._init_object(place.keyframe.world_T_hand_fk @ hand_kf_T_cam @ cam_T_obj, None)
+        self._solver.add(camera_pose_factor(place.keyframe.key, OBJ_KEY, hand_kf_T_cam, cam_T_obj, noise))
         self._counts["cam_pose"] += 1
         return True
 
@@ -186,20 +176,22 @@ class Estimator(TouchGating, SolverUpkeep):
                 return self._skip("heading", meas.stamp0_ns, place)
         if place_a.keyframe.index == place_b.keyframe.index:
             return self._skip("heading", meas.stamp0_ns, f"both frames fall on keyframe {place_a.keyframe.index}")
-        M = cam.hand_T_cam.matrix()
-        Ma, Mb = place_a.hand_kf_T_hand @ M, place_b.hand_kf_T_hand @ M
-        baseline = np.linalg.norm((place_b.keyframe.world_T_hand_fk @ Mb)[:3, 3]
-                                  - (place_a.keyframe.world_T_hand_fk @ Ma)[:3, 3])
+        hand_T_cam = cam.hand_T_cam.matrix()
+        # each frame's camera seen from its keyframe's hand
+        hand_kf_T_cam0, hand_kf_T_cam1 = place_a.hand_kf_T_hand @ hand_T_cam, place_b.hand_kf_T_hand @ hand_T_cam
+        baseline = np.linalg.norm((place_b.keyframe.world_T_hand_fk @ hand_kf_T_cam1)[:3, 3]
+                                  - (place_a.keyframe.world_T_hand_fk @ hand_kf_T_cam0)[:3, 3])
         if baseline < self.config.heading_min_baseline_m:
             return self._skip("heading", meas.stamp0_ns, f"camera baseline {baseline * 1e3:.2f} mm is too short")
         c = self.config
         try:
-            factor = heading_factor(place_a.keyframe.key, place_b.keyframe.key, cam.K, Ma, Mb, poe, cov,
+            factor = heading_factor(place_a.keyframe.key, place_b.keyframe.key, cam.K, hand_kf_T_cam0, hand_kf_T_cam1,
+                                    poe, cov,
                                     robust_wrap=lambda n: robust(n, c.heading_robust, c.heading_huber_k),
                                     min_sigma_rad=c.heading_min_sigma_rad)
         except MeasurementError as exc:
             return self._skip("heading", meas.stamp0_ns, str(exc))
-        self._add_factor(factor)
+        self._solver.add(factor)
         self._counts["heading"] += 1
         return True
 
@@ -213,6 +205,41 @@ class Estimator(TouchGating, SolverUpkeep):
         self._decisions.append(decision)
         return decision
 
+    def _tactile(self, meas: Tactile, prior_cov: np.ndarray | None) -> GateDecision:
+        stamp = int(meas.stamp_ns)
+        if self.mode == "vision":
+            self._counts["tactile_ignored"] += 1
+            return GateDecision(stamp, False, "vision mode ignores touch")
+        if not meas.valid:
+            self._skip("tactile", stamp, f"no contact: {meas.reason or 'no reason given'}")
+            return GateDecision(stamp, False, f"no contact: {meas.reason or 'no reason given'}")
+        try:
+            if prior_cov is not None:
+                prior_cov = check_matrix("sequential prior covariance", prior_cov, (6, 6), psd=True)
+            poses = [c.gel_T_obj for c in meas.candidates] or [meas.gel_T_obj]
+            poses = [check_matrix4(p, f"Tactile candidate {i}") for i, p in enumerate(poses)]
+            costs = [c.cost for c in meas.candidates] or [meas.residual]
+            info = check_matrix("Tactile.information", meas.information, (6, 6), psd=True)
+            whitening = tactile_whitening(info, self.config.tactile_rel_eig_tol, self.config.tactile_max_information)
+        except ValueError as exc:
+            self._skip("tactile", stamp, str(exc))
+            return GateDecision(stamp, False, f"invalid: {exc}")
+        place = self._place(stamp)
+        if isinstance(place, str):
+            self._skip("tactile", stamp, place)
+            return GateDecision(stamp, False, place)
+        hand_kf_T_gel = place.hand_kf_T_hand @ self._hand_T_gel
+        if self.mode == "sequential":
+            decision = self._sequential.replace(stamp, place.keyframe, hand_kf_T_gel, poses, costs, whitening,
+                                                lambda: self.update().cov if prior_cov is None else prior_cov)
+            self._counts["tactile_accepted"] += 1
+            return decision
+        if not self._obj_initialized:
+            self._init_object(place.keyframe.world_T_hand_fk @ hand_kf_T_gel @ poses[0], None)
+        decision = self._gate.gate(stamp, place.keyframe, hand_kf_T_gel, poses, costs, whitening)
+        self._counts["tactile_accepted" if decision.accepted else "tactile_rejected"] += 1
+        return decision
+
     # ----------------------------------------------------------------------------------- solving
 
     def update(self, relinearize_all: bool = False) -> Estimate:
@@ -222,21 +249,23 @@ class Estimator(TouchGating, SolverUpkeep):
         after a touch; use it for a final estimate that must match ``batch()`` closely.
         """
         t0, c0 = time.perf_counter(), time.process_time()
-        self._push()
+        self._solver.push()
         if relinearize_all:
-            self._relinearize_all()
-        self._marginalize_old_keyframes()
+            self._solver.relinearize_all()
+        folded = self._solver.marginalize_old_keyframes(self._track)
+        if folded:
+            self._counts["marginalized_keyframes"] += folded
         t1, c1 = time.perf_counter(), time.process_time()
         self._update_ms.append(1e3 * (t1 - t0))
         self._update_cpu_ms.append(1e3 * (c1 - c0))
-        estimate = self._estimate("isam2", self._isam_pose, self._isam_marginal)
+        estimate = self._estimate("isam2", self._solver.pose, self._solver.marginal)
         self._estimate_ms.append(1e3 * (time.perf_counter() - t1))
         return estimate
 
     def batch(self) -> Estimate:
         """Levenberg-Marquardt over all active factors from the first guesses (offline replay)."""
         graph = gtsam.NonlinearFactorGraph()
-        for factor in self._factors.values():
+        for factor in self._solver.factors.values():
             graph.add(factor)
         if graph.size() == 0:
             return self._estimate("batch", lambda key: None, None)
@@ -244,7 +273,7 @@ class Estimator(TouchGating, SolverUpkeep):
         params.setMaxIterations(self.config.batch_max_iterations)
         params.setRelativeErrorTol(self.config.batch_relative_error_tol)
         params.setAbsoluteErrorTol(0.0)
-        result = gtsam.LevenbergMarquardtOptimizer(graph, self._initial, params).optimize()
+        result = gtsam.LevenbergMarquardtOptimizer(graph, self._solver.initial, params).optimize()
 
         def pose(key):
             return result.atPose3(key) if result.exists(key) else None
@@ -262,7 +291,7 @@ class Estimator(TouchGating, SolverUpkeep):
             "mode": self.mode,
             "keyframes": len(self._track),
             "factors": dict(self._counts),
-            "active_factors": len(self._factors),
+            "active_factors": len(self._solver.factors),
             "live_keyframes": self._track.live_count,
             "gating": [d.as_dict() for d in self._decisions],
             "skipped": list(self._skipped),
@@ -294,7 +323,7 @@ class Estimator(TouchGating, SolverUpkeep):
         if not self._track.keyframes:
             raise EstimatorError("no keyframes yet: add robot states first")
         kf = self._track.keyframes[index]
-        pose = self._isam_pose(kf.key)
+        pose = self._solver.pose(kf.key)
         return kf.world_T_hand_fk.copy() if pose is None else from_pose3(pose)
 
     # ----------------------------------------------------------------------------------- internals
@@ -308,26 +337,13 @@ class Estimator(TouchGating, SolverUpkeep):
         self._counts[f"skipped_{kind}"] += 1
         return False
 
-    def _add_factor(self, factor) -> int:
-        slot = self._next_slot
-        self._next_slot += 1
-        self._factors[slot] = factor
-        self._live[slot] = factor
-        self._pending.append(slot)
-        return slot
-
-    def _insert_value(self, key: int, pose: np.ndarray) -> None:
-        p = to_pose3(pose)
-        self._pending_values.insert(key, p)
-        self._initial.insert(key, p)
-
     def _new_keyframe(self, stamp_ns: int, fk: np.ndarray) -> Keyframe:
         prev = self._track.keyframes[-1] if self._track.keyframes else None
         kf = self._track.append(stamp_ns, fk)
-        self._insert_value(kf.key, fk)
-        self._add_factor(kinematics_prior(kf.key, fk, self._prior_noise))
+        self._solver.insert(kf.key, fk)
+        self._solver.add(kinematics_prior(kf.key, fk, self._prior_noise))
         if prev is not None and self.config.odometry:
-            self._add_factor(kinematics_odometry(prev.key, kf.key, prev.world_T_hand_fk, fk, self._odometry_noise))
+            self._solver.add(kinematics_odometry(prev.key, kf.key, prev.world_T_hand_fk, fk, self._odometry_noise))
         return kf
 
     def _init_object(self, guess: np.ndarray, noise) -> None:
@@ -336,8 +352,8 @@ class Estimator(TouchGating, SolverUpkeep):
         if noise is None:
             noise = diagonal_sigmas([c.weak_object_prior_rotation_sigma_rad] * 3
                                     + [c.weak_object_prior_translation_sigma_m] * 3, "weak object prior")
-        self._insert_value(OBJ_KEY, guess)
-        self._add_factor(gtsam.PriorFactorPose3(OBJ_KEY, to_pose3(guess), noise))
+        self._solver.insert(OBJ_KEY, guess)
+        self._solver.add(gtsam.PriorFactorPose3(OBJ_KEY, to_pose3(guess), noise))
         self._obj_initialized = True
 
     def _place(self, stamp_ns: int) -> Placement | str:
@@ -362,8 +378,8 @@ class Estimator(TouchGating, SolverUpkeep):
         last = self._track.keyframes[-1] if self._track.keyframes else None
         stamp = last.stamp_ns if last else None
         diagnostics = self.diagnostics
-        if self.mode == "sequential" and self._sequential is not None:
-            world_T_obj, cov, kf = self._sequential
+        if self.mode == "sequential" and self._sequential.result is not None:
+            world_T_obj, cov, kf = self._sequential.result
             return Estimate(world_T_obj, cov, True, self._contact(world_T_obj, kf.world_T_hand_fk),
                             self.mode, "sequential", stamp, diagnostics)
         huge = c.underconstrained_sigma**2 * np.eye(6)

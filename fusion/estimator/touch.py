@@ -1,111 +1,87 @@
-"""The estimator's touches (DESIGN §6.3): χ² gating of tactile factors with candidate selection, and the
-paper's sequential replacement.
+"""The estimator's touches: χ² gating of tactile factors with candidate selection (fused mode), and the
+paper's sequential replacement (sequential mode).
 
-``TouchGating`` is a part of ``Estimator`` (which inherits it) kept in its own module: it reads and
-replaces the estimator's live iSAM2 solver and factor slots, and uses its placement and bookkeeping.
-
-Fused mode: the solver is first converged and relinearized, so the cost before the touch is a minimum.
+``TouchGate``: the solver is first converged and relinearized, so the cost before the touch is a minimum.
 Each candidate pose is then tried on a deep copy of the solver; its χ² is twice the cost increase. The
 best passing candidate's copy becomes the live solver, so a rejected touch leaves no factor behind.
+
+``SequentialTouch``: the touch alone replaces the visual estimate (no gating, the frontend's best
+candidate); where the touch does not observe, the covariance is that of the visual estimate it started
+from.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import gtsam
 import numpy as np
 
-from vtloc.factors.tactile import TactileWhitening, tactile_factor, tactile_whitening
-from vtloc.frontends.core.measurements import Tactile, check_matrix
-from vtloc.frontends.core.poses import adjoint, check_matrix4, inverse
+from vtloc.factors.tactile import TactileWhitening, tactile_factor
+from vtloc.frontends.core.poses import adjoint, inverse
+from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.gating import GateDecision, gate_candidates
 from vtloc.fusion.estimator.keyframes import OBJ_KEY, Keyframe
+from vtloc.fusion.estimator.solver import Solver
 
 
-class TouchGating:
-    """Touch handling for ``Estimator``; not used on its own."""
+class TouchGate:
+    """Fused mode: a touch's candidates tried against the graph; the best passing one is kept."""
 
-    def _tactile(self, meas: Tactile, prior_cov: np.ndarray | None = None) -> GateDecision:
-        stamp = int(meas.stamp_ns)
-        if self.mode == "vision":
-            self._counts["tactile_ignored"] += 1
-            return GateDecision(stamp, False, "vision mode ignores touch")
-        if not meas.valid:
-            self._skip("tactile", stamp, f"no contact: {meas.reason or 'no reason given'}")
-            return GateDecision(stamp, False, f"no contact: {meas.reason or 'no reason given'}")
-        try:
-            if prior_cov is not None:
-                prior_cov = check_matrix("sequential prior covariance", prior_cov, (6, 6), psd=True)
-            poses = [c.gel_T_obj for c in meas.candidates] or [meas.gel_T_obj]
-            poses = [check_matrix4(p, f"Tactile candidate {i}") for i, p in enumerate(poses)]
-            costs = [c.cost for c in meas.candidates] or [meas.residual]
-            info = check_matrix("Tactile.information", meas.information, (6, 6), psd=True)
-            whitening = tactile_whitening(info, self.config.tactile_rel_eig_tol, self.config.tactile_max_information)
-        except ValueError as exc:
-            self._skip("tactile", stamp, str(exc))
-            return GateDecision(stamp, False, f"invalid: {exc}")
-        place = self._place(stamp)
-        if isinstance(place, str):
-            self._skip("tactile", stamp, place)
-            return GateDecision(stamp, False, place)
-        hand_T_gel = place.hand_kf_T_hand @ self._hand_T_gel
-        if self.mode == "sequential":
-            return self._sequential_touch(stamp, place.keyframe, hand_T_gel, poses, costs, whitening, prior_cov)
-        if not self._obj_initialized:
-            self._init_object(place.keyframe.world_T_hand_fk @ hand_T_gel @ poses[0], None)
+    def __init__(self, solver: Solver, config: EstimatorConfig):
+        self.solver = solver
+        self.config = config
+
+    def gate(self, stamp_ns: int, keyframe: Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
+             costs: list[float], whitening: TactileWhitening) -> GateDecision:
+        """Gate the candidates ``gel_T_obj`` (with their frontend costs) of a touch at ``keyframe``."""
+        c, solver = self.config, self.solver
 
         def make(i: int):
-            return tactile_factor(place.keyframe.key, OBJ_KEY, hand_T_gel, poses[i], whitening,
-                                  self.config.tactile_robust, self.config.tactile_huber_k)
+            return tactile_factor(keyframe.key, OBJ_KEY, hand_T_gel, poses[i], whitening, c.tactile_robust,
+                                  c.tactile_huber_k)
 
         # converge first (relinearized at the current estimate), so "before" is a minimum and χ² ≥ 0
-        self._push()
-        self._relinearize_all()
-        cost_before = self._total_cost(self._isam)
-
+        solver.push()
+        solver.relinearize_all()
+        cost_before = solver.total_cost(solver.isam)
         trials: dict[int, tuple[gtsam.ISAM2, gtsam.NonlinearFactor]] = {}
 
         def chi2_of(i: int) -> float:
-            trial = gtsam.ISAM2(self._isam)   # a deep copy: trials never touch the live solver
             factor = make(i)
-            graph = gtsam.NonlinearFactorGraph()
-            graph.add(factor)
-            trial.update(graph, gtsam.Values())
-            for _ in range(self.config.gate_extra_updates):
-                trial.update()
+            trial = solver.trial(factor)
             trials[i] = (trial, factor)
-            return 2.0 * (self._total_cost(trial) - cost_before)
+            return 2.0 * (solver.total_cost(trial) - cost_before)
 
-        decision = gate_candidates(stamp, whitening.rank, costs, chi2_of, self.config.gate_probability)
+        decision = gate_candidates(stamp_ns, whitening.rank, costs, chi2_of, c.gate_probability)
         if decision.accepted:
             # the kept candidate's trial was linearized at the converged estimate and already holds the
             # factor: it becomes the live solver; rejected trials are dropped, so their factors are removed
-            self._isam, factor = trials[decision.chosen]
-            self._factors[self._next_slot] = factor
-            self._live[self._next_slot] = factor
-            self._next_slot += 1
-            self._counts["tactile_accepted"] += 1
-        else:
-            self._counts["tactile_rejected"] += 1
+            solver.adopt(*trials[decision.chosen])
         return decision
 
-    def _sequential_touch(self, stamp: int, kf: Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
-                          costs: list[float], whitening: TactileWhitening,
-                          prior_cov: np.ndarray | None) -> GateDecision:
-        """The paper's pipeline: the touch alone replaces the visual estimate (no gating, frontend's best).
-        Where the touch does not observe, the covariance is the prior's: ``prior_cov`` (that of the visual
-        estimate the touch started from), else this estimator's own vision estimate's."""
+
+class SequentialTouch:
+    """Sequential mode: the latest touch's estimate, which replaces vision (``result``: None before)."""
+
+    def __init__(self, play_cov: np.ndarray):
+        self.play_cov = np.asarray(play_cov, dtype=np.float64)   # FK play, right tangent of world_T_hand
+        self.result: tuple[np.ndarray, np.ndarray, Keyframe] | None = None   # world_T_obj, cov, keyframe
+
+    def replace(self, stamp_ns: int, keyframe: Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
+                costs: list[float], whitening: TactileWhitening,
+                prior_cov: Callable[[], np.ndarray]) -> GateDecision:
+        """The frontend's best candidate replaces the visual estimate. ``prior_cov`` gives the covariance of
+        the visual estimate the touch started from, kept where the touch does not observe."""
         best = int(np.argmin(costs))
         hand_T_obj = hand_T_gel @ poses[best]
-        world_T_obj = kf.world_T_hand_fk @ hand_T_obj
+        world_T_obj = keyframe.world_T_hand_fk @ hand_T_obj
         # covariance: FK play moved to O, the touch where it observes, the vision estimate where it does not
         Ad = adjoint(inverse(hand_T_obj))
-        play_cov = np.asarray(self._prior_noise.covariance())
-        cov = Ad @ play_cov @ Ad.T + np.linalg.pinv(whitening.information, rcond=1e-12, hermitian=True)
+        cov = Ad @ self.play_cov @ Ad.T + np.linalg.pinv(whitening.information, rcond=1e-12, hermitian=True)
         if whitening.unobserved.size:
-            vision_cov = self.update().cov if prior_cov is None else prior_cov
             U = whitening.unobserved
-            cov = cov + U @ (U.T @ vision_cov @ U) @ U.T
-        self._sequential = (world_T_obj, 0.5 * (cov + cov.T), kf)
-        self._counts["tactile_accepted"] += 1
-        return GateDecision(stamp, True, f"sequential: touch candidate {best} replaces vision", whitening.rank,
+            cov = cov + U @ (U.T @ prior_cov() @ U) @ U.T
+        self.result = (world_T_obj, 0.5 * (cov + cov.T), keyframe)
+        return GateDecision(stamp_ns, True, f"sequential: touch candidate {best} replaces vision", whitening.rank,
                             chosen=best)

@@ -209,6 +209,6 @@ def encode_calibration(camera: CameraConfig, stamp_ns: int) -> Encoded:
 
 def encode_static_transforms(rig: RigConfig, stamp_ns: int) -> Encoded:
     transforms = [_transform(stamp_ns, HAND_FRAME, cam.name, cam.hand_T_cam.matrix()) for cam in rig.cameras]
-    transforms.append(_transform(stamp_ns, HAND_FRAME, GEL_FRAME, rig.gelsight.hand_T_gel.matrix()))
+    transforms.append(_transform(stamp_ns, HAND_FRAME, GEL_FRAME, rig.hand_T_gel_matrix()))
     msg = FrameTransforms(transforms=transforms)
     return Encoded(topics.TF_STATIC, proto_schema(FrameTransforms), msg.SerializeToString())

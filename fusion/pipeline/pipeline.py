@@ -87,7 +87,7 @@ class Step:
     estimates: dict[str, Estimate]
 
 
-class Pipeline(TouchFrontend):
+class Pipeline:
     def __init__(self, rig: RigConfig, obj, est_config: EstimatorConfig, *, modes=MODES,
                  settings: PipelineSettings = PipelineSettings(), calibration=None, batch: bool = False,
                  headings_ahead: HeadingsAhead | None = None):
@@ -106,14 +106,11 @@ class Pipeline(TouchFrontend):
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
         self.turns = TurnCheck(obj.mesh, FLIP_COST_RATIO, settings.flip_votes)
-        self._calibration = calibration
+        self.touch = TouchFrontend(rig, obj.mesh, settings, calibration)
         self._fk: np.ndarray | None = None
         self._headings = HeadingSchedule(settings.heading_every_m)
         self.headings_ahead = headings_ahead
         self._edge_at: dict[str, np.ndarray] = {}
-        self._gel_background: GelSightFrame | None = None
-        self._touch_frame: GelSightFrame | None = None
-        self._touch_departure = 0.0
         self._keyframes_since_update = 0
         self._dirty = False
         self.steps: list[Step] = []
@@ -126,7 +123,7 @@ class Pipeline(TouchFrontend):
                        "undecodable_frames": 0}
         self._undecodable: set[tuple[str, int]] = set()   # (camera, stamp): each frame counted once
         if settings.touch:
-            self.prepare_touch()
+            self.touch.prepare()
 
     def _new_estimators(self) -> dict[str, Estimator]:
         return {m: Estimator(self.rig, self._est_config, mode=m, mesh=self.obj.mesh) for m in self._modes}
@@ -154,9 +151,9 @@ class Pipeline(TouchFrontend):
 
     def finish(self) -> dict[str, Estimate]:
         """Process a touch still pending, run a final full update (or batch), return the estimates by mode."""
-        if self._touch_frame is not None:
-            self._process_touch(self._touch_frame)
-            self._touch_frame = None
+        pressed = self.touch.take_pending()
+        if pressed is not None:
+            self._process_touch(pressed)
         final = {}
         for m, est in self.estimators.items():
             final[m] = est.batch() if self.batch and m != "sequential" else est.update(relinearize_all=True)
@@ -226,7 +223,7 @@ class Pipeline(TouchFrontend):
     def _world_T_cam(self, camera_id: str) -> np.ndarray | None:
         if self._fk is None:
             return None
-        return self._fk @ self.rig.camera(camera_id).hand_T_cam.matrix()
+        return self._fk @ self.rig.hand_T_cam_matrix(camera_id)
 
     def _camera_frame(self, frame: CameraFrame) -> None:
         try:
@@ -270,6 +267,43 @@ class Pipeline(TouchFrontend):
         """Count a frame whose colour image failed to decode, once, whichever frontend read it first."""
         self._undecodable.add((frame.camera_id, int(frame.stamp_ns)))
         self.counts["undecodable_frames"] = len(self._undecodable)
+
+    def _gelsight_frame(self, frame: GelSightFrame) -> None:
+        if not self.settings.touch:
+            return
+        pressed = self.touch.offer(frame)
+        if pressed is not None:
+            self._process_touch(pressed)
+
+    def _process_touch(self, frame: GelSightFrame) -> None:
+        """Measure a touch from the freshest estimate and give it to every estimator."""
+        if self.steps:
+            self.update(self.steps[-1].stamp_ns)   # the touch aligns from the freshest visual estimate
+        prior = self.object_estimate("fused")
+        sequential = self._sequential_prior if "sequential" in self.estimators else None
+        result, seq_prior_cov = self.touch.measure(frame, self._fk, prior, sequential, self.timings_ms)
+        for mode, est in self.estimators.items():
+            if mode == "sequential" and result.paper is not None:
+                result.decisions[mode] = est.add_tactile(result.paper, prior_cov=seq_prior_cov)
+            else:
+                result.decisions[mode] = est.add_tactile(result.improved)
+        self.touches.append(result)
+        self._dirty = True
+
+    def _sequential_prior(self):
+        """(``world_T_obj``, its covariance or None) the paper's aligner starts from: the paper's own last
+        visual estimate (``paper_vision``), or vtloc's vision estimate (covariance None: the sequential
+        estimator's own) when so configured or when the paper's edge pose failed (logged, and in
+        ``diagnostics()["paper_vision"]``)."""
+        if self.paper_vision is not None:
+            t0 = time.perf_counter()
+            paper = self.paper_vision.estimate()
+            self.timings_ms["paper_vision"].append(1e3 * (time.perf_counter() - t0))
+            if paper.world_T_obj is not None:
+                return paper.world_T_obj, paper.cov
+            log.warning("sequential: the paper's edge pose failed (%s); its touch aligns from vtloc's vision",
+                        paper.reason)
+        return (self.object_estimate("vision") if "vision" in self.estimators else self.object_estimate()), None
 
     def _expected_range_m(self, world_T_cam: np.ndarray) -> float:
         """Distance along the optical axis to the object: from the estimate, else to the table plane."""

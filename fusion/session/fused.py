@@ -247,8 +247,8 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
         finally:
             if writer is not None:
                 writer.close()
-        scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
-                                 model.config.symmetry, gel_distance_m=1e-3 * rig.gelsight.gel_distance_mm)
+        scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
+                                 model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
         paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
         if scores and paper is not None and paper.world_T_obj is not None:
             # the sequential touch's prior, scored like a mode: the paper's vision alone (it reported ±1.5 cm)

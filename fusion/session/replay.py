@@ -152,8 +152,8 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                 writer.write_mesh(stamp, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
         skipped = dict(getattr(reader, "skipped", {}) or {})
     wall = time.perf_counter() - t0
-    scores = score_estimates(final, pipeline.estimators, sink.truth, rig.gelsight.hand_T_gel.matrix(),
-                             model.config.symmetry, gel_distance_m=1e-3 * rig.gelsight.gel_distance_mm)
+    scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
+                             model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
     diagnostics = pipeline.diagnostics()
     diagnostics["reader_skipped"] = skipped
     diagnostics["missing"] = missing_inputs(diagnostics)

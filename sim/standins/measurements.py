@@ -116,14 +116,14 @@ def make_descent(
         cams, heads = [], []
         for name in cameras:
             cam = rig.camera(name)
-            M = cam.hand_T_cam.matrix()
-            cam_T_obj = inverse(true @ M) @ world_T_obj
+            hand_T_cam = cam.hand_T_cam.matrix()
+            cam_T_obj = inverse(true @ hand_T_cam) @ world_T_obj
             if cam_T_obj[2, 3] >= cam.color_min_range_m:  # closer, blur and cropping ruin the edges
                 cams.append(_cam_pose(rng, stamp, name, cam_T_obj, cam_rot_sigma_deg, cam_lateral_sigma_m,
                                       cam_depth_sigma_m))
             if i > 0:
-                prev = truths[i - 1] @ M
-                p = inverse(prev)[:3, :3] @ ((true @ M)[:3, 3] - prev[:3, 3])
+                world_T_cam0 = truths[i - 1] @ hand_T_cam
+                p = inverse(world_T_cam0)[:3, :3] @ ((true @ hand_T_cam)[:3, 3] - world_T_cam0[:3, 3])
                 uvw = cam.K @ p
                 poe = uvw[:2] / max(uvw[2], 1e-12) + rng.normal(scale=poe_sigma_px, size=2)
                 # like the frontends, no POE when the play pushes it out of the image (DESIGN §5.1)
@@ -150,7 +150,7 @@ def _cam_pose(rng, stamp, name, cam_T_obj, rot_sigma_deg, lateral_sigma_m, depth
 def make_touch(rig: RigConfig, true_world_T_hand: np.ndarray, world_T_obj: np.ndarray, stamp_ns: int,
                spec: TouchSpec, rng: np.random.Generator) -> tuple[Tactile, np.ndarray]:
     """A Tactile with noise in its observed directions; a flat touch also drifts in the unobserved ones."""
-    true_gel_T_obj = inverse(true_world_T_hand @ rig.gelsight.hand_T_gel.matrix()) @ world_T_obj
+    true_gel_T_obj = inverse(true_world_T_hand @ rig.hand_T_gel_matrix()) @ world_T_obj
     info, observed = _touch_information(spec, true_gel_T_obj)
     sig = np.array([np.radians(spec.sigma_rot_deg)] * 3 + [spec.sigma_trans_m] * 3)
     xi = np.where(observed, rng.normal(size=6) * sig, 0.0)

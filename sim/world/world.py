@@ -81,7 +81,7 @@ class SimWorld:
         self._check_on_table()
         self.motion = ApproachMotion(scenario, rig, self.initial_goal, play_rng)
         self.hand_T_cam = {c.name: c.hand_T_cam.matrix() for c in rig.cameras}
-        self.hand_T_gel = rig.gelsight.hand_T_gel.matrix()
+        self.hand_T_gel = rig.hand_T_gel_matrix()
         self.in_contact = False
         self.contact_fk_z: float | None = None
         self._cameras: dict[str, CameraSynth] = {}

@@ -35,8 +35,8 @@ def test_paper_rig_loads_with_the_papers_numbers():
     assert abs(rig.camera("wide").hfov_deg - 100.0) < 0.1
     assert rig.camera("rgbd").has_depth and not rig.camera("wide").has_depth
     # the cameras sit 6 cm to either side of the GelSight
-    assert abs(rig.camera("rgbd").hand_T_cam.matrix()[0, 3] - 0.06) < 1e-12
-    assert abs(rig.camera("wide").hand_T_cam.matrix()[0, 3] + 0.06) < 1e-12
+    assert abs(rig.hand_T_cam_matrix("rgbd")[0, 3] - 0.06) < 1e-12
+    assert abs(rig.hand_T_cam_matrix("wide")[0, 3] + 0.06) < 1e-12
     assert rig.gelsight.pixmm == pytest.approx(0.0295)
     w_mm, h_mm = rig.gelsight.field_mm
     assert w_mm == pytest.approx(18.9, abs=0.05) and h_mm == pytest.approx(14.2, abs=0.05)

@@ -129,7 +129,7 @@ def _touch_xy_error_mm(path: str, summary) -> float:
     """How far (xy, mm) the GelSight's true pose at the last contact lies from the planned contact point."""
     reader = LogReader(path)
     last = [r for r in reader.records() if isinstance(r, GroundTruth) and r.in_contact][-1]
-    gel_xy = (last.world_T_hand @ reader.rig.gelsight.hand_T_gel.matrix())[:2, 3]
+    gel_xy = (last.world_T_hand @ reader.rig.hand_T_gel_matrix())[:2, 3]
     return 1e3 * float(np.linalg.norm(gel_xy - np.asarray(summary.contact_point_world_m)[:2]))
 
 
