@@ -104,7 +104,7 @@ def to_quat_wxyz(T) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
-def pose_error(a_T_b, a_T_c) -> tuple[float, float]:
+def pose_distance_m_rad(a_T_b, a_T_c) -> tuple[float, float]:
     """(translation distance in m, rotation angle in rad) between two poses of the same frame."""
     A = np.asarray(a_T_b, dtype=np.float64)
     B = np.asarray(a_T_c, dtype=np.float64)

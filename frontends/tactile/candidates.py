@@ -18,6 +18,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter
 from scipy.signal import fftconvolve
 
+from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.tactile.heightmap import HeightModel
 from vtloc.frontends.tactile.inputs import TouchMaps
 
@@ -121,8 +122,6 @@ def rank_candidates(poses: list[np.ndarray], costs: list[float], prior: np.ndarr
     """Distinct minima, the best first. Minima within ``tie_ratio`` of the best cost, or ``tie_abs`` above
     it (fits at the noise floor differ by noise alone), are equally good fits (repetitive texture); among
     those the one nearest the prior leads. Worse minima are dropped."""
-    from vtloc.frontends.core.poses import pose_error
-
     items = sorted(zip(poses, costs), key=lambda pc: pc[1])
     if not items:
         return []
@@ -130,17 +129,17 @@ def rank_candidates(poses: list[np.ndarray], costs: list[float], prior: np.ndarr
     ties = [pc for pc in items if pc[1] <= max(tie_ratio * best, best + tie_abs)]
     distinct: list[tuple[np.ndarray, float]] = []
     for T, c in ties:
-        if all(not _same(T, U, same_mm, same_deg, pose_error) for U, _ in distinct):
+        if all(not _same(T, U, same_mm, same_deg) for U, _ in distinct):
             distinct.append((T, c))
 
     def prior_distance(pc):
-        dt, dr = pose_error(prior, pc[0])
+        dt, dr = pose_distance_m_rad(prior, pc[0])
         return dt * 1000.0 + np.degrees(dr)
 
     distinct.sort(key=prior_distance)
     return distinct[:max_candidates]
 
 
-def _same(A, B, same_mm, same_deg, pose_error) -> bool:
-    dt, dr = pose_error(A, B)
+def _same(A, B, same_mm, same_deg) -> bool:
+    dt, dr = pose_distance_m_rad(A, B)
     return dt * 1000.0 < same_mm and np.degrees(dr) < same_deg

@@ -33,7 +33,7 @@ def run_size(n_keyframes: int, seed: int, spacing_m: float | None = None) -> dic
 
     import numpy as np
 
-    from vtloc.frontends.core.poses import pose_error
+    from vtloc.frontends.core.poses import pose_distance_m_rad
     from vtloc.frontends.core.rig import load_rig
     from vtloc.fusion.estimator.config import load_estimator_config
     from vtloc.fusion.estimator.estimator import Estimator
@@ -56,8 +56,8 @@ def run_size(n_keyframes: int, seed: int, spacing_m: float | None = None) -> dic
     t0 = time.perf_counter()
     offline = est.batch()
     batch_s = time.perf_counter() - t0
-    d_t, d_r = pose_error(online.world_T_obj, offline.world_T_obj)
-    e_t, e_r = pose_error(sc.world_T_obj, online.world_T_obj)
+    d_t, d_r = pose_distance_m_rad(online.world_T_obj, offline.world_T_obj)
+    e_t, e_r = pose_distance_m_rad(sc.world_T_obj, online.world_T_obj)
     return {
         "keyframes": online.diagnostics["keyframes"],
         "median_update_ms": float(np.median(ms)),

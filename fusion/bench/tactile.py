@@ -83,7 +83,7 @@ def split_error(T_true: np.ndarray, T: np.ndarray) -> dict[str, float]:
 
 def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args, chain=None) -> dict:
     """One touch; ``chain`` = (GelSightSimulator, calibration) renders and reconstructs it (``--source gelsight``)."""
-    from vtloc.frontends.core.poses import pose_error
+    from vtloc.frontends.core.poses import pose_distance_m_rad
     from vtloc.sim.standins.tactile_patches import TEETH_PERIOD_MM, gelsight_touch, touch, touching_pose
 
     T_true = touching_pose(mesh, gel_cfg, press_mm=rng.uniform(0.4, 0.8), rotvec_deg=rng.uniform(-5, 5, 3),
@@ -101,7 +101,7 @@ def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args
     out = {"ms": ms, "cpu_ms": (time.process_time() - c0) * 1000.0, "valid": meas.valid, "rank": meas.rank, "quality": meas.quality, "reason": meas.reason}
     if not meas.valid:
         return out
-    dt, dr = pose_error(T_true, meas.gel_T_obj)
+    dt, dr = pose_distance_m_rad(T_true, meas.gel_T_obj)
     out.update(trans_mm=dt * 1000.0, rot_deg=float(np.degrees(dr)), est=split_error(T_true, meas.gel_T_obj),
                prior=split_error(T_true, prior))
     # How honest the information is: the error's Mahalanobis norm (≈ rank on average if calibrated).
@@ -109,7 +109,7 @@ def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args
 
     e = local(T_true, meas.gel_T_obj)
     out["chi2"] = float(e @ meas.information @ e)
-    hits = [pose_error(T_true, c.gel_T_obj) for c in meas.candidates]
+    hits = [pose_distance_m_rad(T_true, c.gel_T_obj) for c in meas.candidates]
     out["truth_in_candidates"] = any(t * 1000.0 < SUCCESS_MM and np.degrees(r) < SUCCESS_DEG for t, r in hits)
     out["n_candidates"] = len(meas.candidates)
     return out

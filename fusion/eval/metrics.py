@@ -69,11 +69,11 @@ def symmetric_rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray, symmetry
     return float(np.degrees(np.arccos(np.clip(a_est @ a_true, -1.0, 1.0))))
 
 
-def pose_error(T_est: np.ndarray, T_true: np.ndarray, symmetry: str = "none") -> PoseError:
+def pose_error_mm_deg(T_est: np.ndarray, T_true: np.ndarray, symmetry: str = "none") -> PoseError:
     """Error of ``T_est`` against ``T_true`` (same reference frame). Translation is of the object origin."""
     T_est, T_true = np.asarray(T_est, dtype=np.float64), np.asarray(T_true, dtype=np.float64)
     if T_est.shape != (4, 4) or T_true.shape != (4, 4) or not (np.isfinite(T_est).all() and np.isfinite(T_true).all()):
-        raise InputError(f"pose_error: need finite 4x4 poses, got {T_est.shape} and {T_true.shape}")
+        raise InputError(f"pose_error_mm_deg: need finite 4x4 poses, got {T_est.shape} and {T_true.shape}")
     d = 1e3 * (T_est[:3, 3] - T_true[:3, 3])
     return PoseError(float(np.linalg.norm(d)), symmetric_rotation_error_deg(T_est[:3, :3], T_true[:3, :3], symmetry),
                      tuple(float(x) for x in d))
@@ -84,7 +84,7 @@ def contact_frame_error(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarra
     """Error of ``gel_T_obj`` at contact: the object seen from the GelSight, estimated vs true."""
     est = inverse(world_T_hand_est @ hand_T_gel) @ world_T_obj_est
     true = inverse(world_T_hand_true @ hand_T_gel) @ world_T_obj_true
-    return pose_error(est, true, symmetry)
+    return pose_error_mm_deg(est, true, symmetry)
 
 
 def touch_point_error_mm(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarray, world_T_obj_true: np.ndarray,
@@ -112,7 +112,7 @@ def touch_point_error_mm(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarr
 
 def play_floor(world_T_hand_fk: np.ndarray, world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray) -> PoseError:
     """The GelSight's displacement and rotation caused by the play at contact (true vs FK pose)."""
-    return pose_error(world_T_hand_true @ hand_T_gel, world_T_hand_fk @ hand_T_gel)
+    return pose_error_mm_deg(world_T_hand_true @ hand_T_gel, world_T_hand_fk @ hand_T_gel)
 
 
 def summarize(values, prefix: str = "") -> dict:
@@ -192,7 +192,7 @@ def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_g
     fk_contact = truth.fk_near(at_contact.stamp_ns)
     for mode, est in final.items():
         gt, _ = truth.at(est.stamp_ns)
-        world = pose_error(est.world_T_obj, gt.world_T_obj, symmetry)
+        world = pose_error_mm_deg(est.world_T_obj, gt.world_T_obj, symmetry)
         entry = {"constrained": bool(est.constrained), "world": world.as_dict(), "contact": None}
         hand = hand_at_contact(estimators[mode], fk_contact)
         if hand is not None:

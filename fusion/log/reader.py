@@ -35,7 +35,7 @@ from vtloc.fusion.log import topics
 from vtloc.fusion.log.codec import BadMessageError, SchemaDef
 from vtloc.fusion.log.decode import ImagePart
 from vtloc.fusion.log.estimates import decode_estimate
-from vtloc.fusion.log.stream import iter_events
+from vtloc.fusion.log.stream import EventKind, iter_events
 from vtloc.fusion.log.summary import read_summary
 
 log = logging.getLogger(__name__)
@@ -98,16 +98,16 @@ class LogReader:
     def _scan(self) -> None:
         undeclared = 0
         for ev in iter_events(self.path):
-            if ev.kind == "schema":
+            if ev.kind is EventKind.SCHEMA:
                 self._schemas.setdefault(ev.record.id, ev.record)
-            elif ev.kind == "channel":
+            elif ev.kind is EventKind.CHANNEL:
                 self._channels.setdefault(ev.record.id, ev.record)
-            elif ev.kind == "metadata":
+            elif ev.kind is EventKind.METADATA:
                 self.metadata[ev.record.name] = dict(ev.record.metadata)
-            elif ev.kind == "unit":
+            elif ev.kind is EventKind.UNIT:
                 if ev.unit == len(self._unit_starts):
                     self._unit_starts.append(min(ev.start_ns, (1 << 63) - 1))
-            elif ev.kind == "message":
+            elif ev.kind is EventKind.MESSAGE:
                 msg = ev.record
                 info = self._topic_info_for(msg.channel_id)
                 if info is None:
@@ -116,9 +116,9 @@ class LogReader:
                 info.messages += 1
                 info.first_ns = msg.log_time if info.first_ns is None else min(info.first_ns, msg.log_time)
                 info.last_ns = msg.log_time if info.last_ns is None else max(info.last_ns, msg.log_time)
-            elif ev.kind == "problem":
+            elif ev.kind is EventKind.PROBLEM:
                 self.problems.append(ev.text)
-            elif ev.kind == "end":
+            elif ev.kind is EventKind.END:
                 self.complete = ev.complete
                 if not ev.complete:
                     self.problems.append(f"incomplete: {ev.text}")
@@ -222,20 +222,20 @@ class LogReader:
         buffered = 0
         warned_order = False
         for ev in iter_events(self.path):
-            if ev.kind in ("problem", "end") and not self._scanned:
+            if ev.kind in (EventKind.PROBLEM, EventKind.END) and not self._scanned:
                 # opened from the summary: damage inside the data shows up only now
-                if ev.kind == "problem" or not ev.complete:
-                    text = ev.text if ev.kind == "problem" else f"incomplete: {ev.text}"
+                if ev.kind is EventKind.PROBLEM or not ev.complete:
+                    text = ev.text if ev.kind is EventKind.PROBLEM else f"incomplete: {ev.text}"
                     if text not in self.problems:
                         self.problems.append(text)
                         log.warning("%s: %s; reading what is intact", self.path, text)
-            elif ev.kind == "unit":
+            elif ev.kind is EventKind.UNIT:
                 bound = int(later_min[ev.unit]) if ev.unit < later_min.size else ev.start_ns
                 while heap and heap[0][0] < bound:
                     item = heapq.heappop(heap)
                     buffered -= len(item[2].data)
                     yield item[2]
-            elif ev.kind == "message":
+            elif ev.kind is EventKind.MESSAGE:
                 msg = ev.record
                 channel = self._channels.get(msg.channel_id)
                 if channel is None or (wanted is not None and channel.topic not in wanted):

@@ -11,6 +11,7 @@ file that is not MCAP at all (``LogError``).
 
 from __future__ import annotations
 
+import enum
 import io
 import struct
 import zlib
@@ -30,19 +31,30 @@ MAX_CHUNK_BYTES = 1 << 30                # a decompressed chunk larger than this
 _PIECE = 1 << 20
 
 
+class EventKind(enum.Enum):
+    """What an ``Event`` is: a record (``SCHEMA``, ``CHANNEL``, ``METADATA``, ``MESSAGE``), the start of a
+    chunk or loose message (``UNIT``), a skipped record or chunk (``PROBLEM``), or the end (``END``)."""
+
+    SCHEMA = "schema"
+    CHANNEL = "channel"
+    METADATA = "metadata"
+    MESSAGE = "message"
+    UNIT = "unit"
+    PROBLEM = "problem"
+    END = "end"
+
+
 @dataclass
 class Event:
     """One thing found in the stream.
 
-    kind is ``schema``, ``channel``, ``metadata`` or ``message`` (``record`` holds the mcap record; a
-    message's ``data`` is a memoryview into its chunk;
-    ``unit`` numbers the chunk, or the loose message, that it came from, in file order), ``unit`` (a
-    chunk or a loose message starts: ``start_ns``/``end_ns``), ``problem`` (a skipped record or chunk,
-    described in ``text``), or ``end`` (``complete`` says whether the footer and closing magic were
-    found; ``text`` says why not).
+    For a record, ``record`` holds the mcap record (a message's ``data`` is a memoryview into its chunk)
+    and ``unit`` numbers the chunk, or the loose message, that it came from, in file order. A ``UNIT``
+    carries ``start_ns``/``end_ns``; a ``PROBLEM`` is described in ``text``; at the ``END``, ``complete``
+    says whether the footer and closing magic were found, and ``text`` why not.
     """
 
-    kind: str
+    kind: EventKind
     record: object = None
     unit: int = -1
     start_ns: int = 0
@@ -137,13 +149,14 @@ def _parse(opcode: int, body):
     return None
 
 
-_KINDS = {Schema: "schema", Channel: "channel", Metadata: "metadata", Message: "message"}
+_KINDS = {Schema: EventKind.SCHEMA, Channel: EventKind.CHANNEL, Metadata: EventKind.METADATA,
+          Message: EventKind.MESSAGE}
 _PARSED = {Opcode.CHANNEL, Opcode.SCHEMA, Opcode.METADATA, Opcode.CHUNK, Opcode.FOOTER}
 
 
 def _chunk_events(chunk: Chunk, unit: int, offset: int) -> list[Event]:
     # the unit event comes first even for a damaged chunk, so units keep their file-order numbers
-    events = [Event("unit", unit=unit, start_ns=chunk.message_start_time, end_ns=chunk.message_end_time)]
+    events = [Event(EventKind.UNIT, unit=unit, start_ns=chunk.message_start_time, end_ns=chunk.message_end_time)]
     try:
         data = _decompress(chunk)
         for opcode, body in frames(data):
@@ -153,7 +166,7 @@ def _chunk_events(chunk: Chunk, unit: int, offset: int) -> list[Event]:
         return events
     except Exception as exc:  # any failure inside a chunk discards exactly that chunk
         why = f"it {exc}" if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
-        return [events[0], Event("problem", text=f"chunk at byte {offset} skipped: {why}")]
+        return [events[0], Event(EventKind.PROBLEM, text=f"chunk at byte {offset} skipped: {why}")]
 
 
 def iter_events(path: str | Path) -> Iterator[Event]:
@@ -175,33 +188,33 @@ def iter_events(path: str | Path) -> Iterator[Event]:
             offset = f.tell()
             head = f.read(9)
             if len(head) == 0:
-                yield Event("end", text=f"the file ends at byte {offset} without a footer")
+                yield Event(EventKind.END, text=f"the file ends at byte {offset} without a footer")
                 return
             if len(head) < 9:
-                yield Event("end", text=f"the file ends inside a record header at byte {offset}")
+                yield Event(EventKind.END, text=f"the file ends inside a record header at byte {offset}")
                 return
             opcode, length = struct.unpack("<BQ", head)
             if length > size - offset - 9:
-                yield Event("end", text=f"a record at byte {offset} claims {length} bytes, past the end "
+                yield Event(EventKind.END, text=f"a record at byte {offset} claims {length} bytes, past the end "
                                         f"of the file ({size} bytes): truncated or corrupt")
                 return
             body = f.read(length)
             try:
                 rec = _parse(opcode, body)
             except Exception as exc:  # a corrupt record body: framing is intact, so skip just this record
-                yield Event("problem", text=f"record (opcode {opcode:#x}) at byte {offset} skipped: "
+                yield Event(EventKind.PROBLEM, text=f"record (opcode {opcode:#x}) at byte {offset} skipped: "
                                             f"{type(exc).__name__}: {exc}")
                 continue
             if isinstance(rec, Chunk):
                 yield from _chunk_events(rec, unit, offset)
                 unit += 1
             elif isinstance(rec, Message):
-                yield Event("unit", unit=unit, start_ns=rec.log_time, end_ns=rec.log_time)
-                yield Event("message", rec, unit=unit)
+                yield Event(EventKind.UNIT, unit=unit, start_ns=rec.log_time, end_ns=rec.log_time)
+                yield Event(EventKind.MESSAGE, rec, unit=unit)
                 unit += 1
             elif isinstance(rec, Footer):
                 complete = f.read(8) == MAGIC
-                yield Event("end", complete=complete,
+                yield Event(EventKind.END, complete=complete,
                             text="" if complete else "the footer is not followed by the closing magic")
                 return
             elif rec is not None:

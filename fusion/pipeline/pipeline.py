@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vtloc.frontends.core.errors import InputError
+from vtloc.frontends.core.measurements import CamPose, Heading
 from vtloc.frontends.core.poses import inverse
 from vtloc.frontends.core.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.core.rig import RigConfig
@@ -97,7 +98,7 @@ class Pipeline:
         self.batch = batch
         self._est_config, self._modes = est_config, tuple(modes)
         self.estimators = self._new_estimators()
-        self._inputs: list[tuple[str, object]] = []   # what the estimators got, in order (for a re-seed)
+        self._inputs: list[RobotState | Heading | CamPose] = []   # what the estimators got, in order (a re-seed)
         self.reseeded = False
         self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
         paper_prior = settings.sequential_prior == "paper" and "sequential" in self._modes
@@ -186,7 +187,7 @@ class Pipeline:
     def _robot_state(self, state: RobotState) -> Step | None:
         self.counts["robot_states"] += 1
         self._fk = state.world_T_hand
-        self._inputs.append(("state", state))
+        self._inputs.append(state)
         made = [est.add_robot_state(state) for est in self.estimators.values()]
         if not any(made):
             return None
@@ -259,7 +260,7 @@ class Pipeline:
             if f.undecodable:
                 self._count_undecodable(f)
         self.headings.append(heading)
-        self._inputs.append(("heading", heading))
+        self._inputs.append(heading)
         for est in self.estimators.values():
             est.add_heading(heading)
 
@@ -354,7 +355,7 @@ class Pipeline:
                 return pose.converged
         admitted = [dataclasses.replace(p, cov=self.settings.edge_cov_inflation * p.cov) for p in admitted]
         for p in admitted:
-            self._inputs.append(("cam", p))
+            self._inputs.append(p)
             for e in self.estimators.values():
                 e.add_cam_pose(p)
         if admitted:
@@ -401,22 +402,22 @@ class Pipeline:
         self.reseeded = True
         self.estimators = self._new_estimators()
         inputs, self._inputs = self._inputs, []
-        for kind, item in inputs:
-            if kind == "state":
-                self._inputs.append((kind, item))
+        for item in inputs:
+            if isinstance(item, RobotState):
+                self._inputs.append(item)
                 for e in self.estimators.values():
                     e.add_robot_state(item)
-            elif kind == "heading":
-                self._inputs.append((kind, item))
+            elif isinstance(item, Heading):
+                self._inputs.append(item)
                 for e in self.estimators.values():
                     e.add_heading(item)
-            elif kind == "cam":
+            elif isinstance(item, CamPose):
                 turned = turn_cam_pose(item, self.turns.flip)
-                self._inputs.append((kind, turned))
+                self._inputs.append(turned)
                 for e in self.estimators.values():
                     e.add_cam_pose(turned)
         current = dataclasses.replace(current, cov=self.settings.edge_cov_inflation * current.cov)
-        self._inputs.append(("cam", current))
+        self._inputs.append(current)
         for e in self.estimators.values():
             e.add_cam_pose(current)
         self.screen.reference = None

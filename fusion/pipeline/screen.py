@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from vtloc.frontends.core.measurements import CamPose
-from vtloc.frontends.core.poses import adjoint, inverse, rotation_angle
+from vtloc.frontends.core.poses import adjoint, inverse, pose_distance_m_rad
 
 log = logging.getLogger(__name__)
 
@@ -35,12 +35,6 @@ def despeckle_depth(depth_m: np.ndarray | None, ksize: int) -> np.ndarray | None
     missing = ~np.isfinite(d) | (d <= 0)
     filtered = cv2.medianBlur(np.where(missing, 0.0, d).astype(np.float32), min(int(ksize) | 1, 5))
     return np.where(missing | (filtered <= 0), np.nan, filtered).astype(np.float64)
-
-
-def pose_gap(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """(translation m, rotation deg) between two 4×4 poses."""
-    dt = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
-    return dt, float(np.degrees(rotation_angle(a[:3, :3].T @ b[:3, :3])))
 
 
 def implausible(pose: CamPose, world_T_cam: np.ndarray, expected_range_m: float) -> str:
@@ -98,8 +92,7 @@ class EdgeScreen:
             self.admitted += 1
             return [pose]
         self._candidates.append((pose, world_T_obj))
-        agreeing = [(p, T) for p, T in self._candidates
-                    if all(v <= lim for v, lim in zip(pose_gap(T, world_T_obj), (self.agree_m, self.agree_deg)))]
+        agreeing = [(p, T) for p, T in self._candidates if self._agree(T, world_T_obj)]
         if len(agreeing) < self.min_consistent:
             return []
         self.trusted, self.reference = True, world_T_obj
@@ -111,6 +104,10 @@ class EdgeScreen:
         log.info("vision trusted after %d agreeing edge solves", len(agreeing))
         return [p for p, _ in agreeing]
 
+    def _agree(self, a_T: np.ndarray, b_T: np.ndarray) -> bool:
+        dt, dr = pose_distance_m_rad(a_T, b_T)
+        return dt <= self.agree_m and float(np.degrees(dr)) <= self.agree_deg
+
     def far_from(self, world_T_obj: np.ndarray, ref: np.ndarray, ref_cov: np.ndarray | None) -> bool:
         """Outside the gate: farther than ``gate_m``/``gate_deg`` and than 3σ of the estimate.
 
@@ -118,8 +115,8 @@ class EdgeScreen:
         knows: three small-object solves with a 5 cm depth σ fused 3 cm above the table (their strong
         rotation–depth correlations), and every later, sharper solve at the true height was then dropped.
         """
-        dt, dr = pose_gap(world_T_obj, ref)
-        if dt <= self.gate_m and dr <= self.gate_deg:
+        dt, dr = pose_distance_m_rad(world_T_obj, ref)
+        if dt <= self.gate_m and float(np.degrees(dr)) <= self.gate_deg:
             return False
         if ref_cov is None or not np.all(np.isfinite(ref_cov)):
             return True

@@ -20,7 +20,8 @@ from collections.abc import Callable
 import numpy as np
 
 from vtloc.frontends.core.measurements import CamPose
-from vtloc.fusion.pipeline.screen import implausible, pose_gap
+from vtloc.frontends.core.poses import pose_distance_m_rad
+from vtloc.fusion.pipeline.screen import implausible
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +55,8 @@ def screened(solve_from: SolveFrom, world_T_cam: np.ndarray, range_m: float, gat
             return pose
         why, kind = implausible(pose, world_T_cam, range_m), "turned solve implausible"
         if not why:
-            dt, dr = pose_gap(world_T_cam @ pose.cam_T_obj, world_T_cam @ start)
+            dt, dr = pose_distance_m_rad(world_T_cam @ pose.cam_T_obj, world_T_cam @ start)
+            dr = float(np.degrees(dr))
             if dt > gate_m or dr > gate_deg:
                 why, kind = f"moved {1e3 * dt:.0f} mm / {dr:.1f} deg from its start", "turned solve left its start"
         if not why:

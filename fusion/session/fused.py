@@ -25,7 +25,7 @@ from vtloc.frontends.core.errors import SafetyError
 from vtloc.frontends.core.poses import make_pose, skew
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.config import load_estimator_config
-from vtloc.fusion.eval.metrics import pose_error, score_estimates
+from vtloc.fusion.eval.metrics import pose_error_mm_deg, score_estimates
 from vtloc.fusion.log.writer import LogWriter, object_metadata
 from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
 from vtloc.fusion.robot.safety import check_target
@@ -252,7 +252,7 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
         paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
         if scores and paper is not None and paper.world_T_obj is not None:
             # the sequential touch's prior, scored like a mode: the paper's vision alone (it reported ±1.5 cm)
-            scores["paper_vision"] = pose_error(paper.world_T_obj, sink.truth.at(paper.stamp_ns)[0].world_T_obj,
+            scores["paper_vision"] = pose_error_mm_deg(paper.world_T_obj, sink.truth.at(paper.stamp_ns)[0].world_T_obj,
                                                 model.config.symmetry).as_dict()
         gt, _ = sink.truth.at(None)
         return FusedSessionResult(model.config.name, scen.name, int(trial.seed), trial.placement_index, final,

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vtloc.frontends.core.errors import ConfigError
-from vtloc.frontends.core.poses import pose_error
+from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.frontends.objects.library import ObjectModel
 from vtloc.fusion.log.writer import LogWriter, object_metadata
@@ -63,7 +63,7 @@ class OnlineReport:
                "goal_history": r.goal_history, "loop": r.loop, "diagnostics": self.diagnostics,
                "world_T_obj": fused.world_T_obj.tolist(), "cov": fused.cov.tolist(), "constrained": fused.constrained}
         if r.truth_world_T_obj is not None:
-            dt, da = pose_error(r.truth_world_T_obj, fused.world_T_obj)
+            dt, da = pose_distance_m_rad(r.truth_world_T_obj, fused.world_T_obj)
             out["error"] = {"trans_mm": 1e3 * dt, "rot_deg": float(np.degrees(da))}
         return out
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vtloc.frontends.core.poses import pose_error
+from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.core.rig import GelSightConfig
 from vtloc.frontends.tactile.align import align
 from vtloc.frontends.tactile.info import local, retract
@@ -33,7 +33,7 @@ def test_textured_patch_recovers_from_a_vision_level_prior(textured):
     prior = _pose_offset(T_true, (1.5, -1.0, 1.8), (3.0, -2.5, 1.0))   # ~4 mm and ~2.5° off
     meas = align(maps.depth_mm, maps.normals, maps.mask, mesh, prior, CFG, stamp_ns=7)
     assert meas.valid and meas.method == "improved" and meas.stamp_ns == 7
-    dt, dr = pose_error(T_true, meas.gel_T_obj)
+    dt, dr = pose_distance_m_rad(T_true, meas.gel_T_obj)
     assert dt * 1000 < 0.2 and np.degrees(dr) < 0.3
     assert meas.quality == "textured" and meas.rank == 6
     assert meas.contact_area_mm2 > 5.0 and meas.residual < 0.02
@@ -90,7 +90,7 @@ def test_repetitive_texture_keeps_the_truth_among_its_candidates(seed):
     prior = _pose_offset(T_true, (0.5, -0.8, 1.0), (shift, 0.3, 0.2))
     meas = align(maps.depth_mm, maps.normals, maps.mask, mesh, prior, CFG)
     assert meas.valid and len(meas.candidates) >= 2
-    errs = [pose_error(T_true, c.gel_T_obj) for c in meas.candidates]
+    errs = [pose_distance_m_rad(T_true, c.gel_T_obj) for c in meas.candidates]
     assert any(t * 1000 < 1.0 and np.degrees(r) < 1.0 for t, r in errs)
     # The alternatives are the texture's period apart, not arbitrary.
     offsets = sorted(t * 1000 for t, _ in errs)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from vtloc.frontends.core.poses import pose_error
+from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.core.rig import GelSightConfig
 from vtloc.frontends.gelsight.view import GelRenderer, GelView, crop_to_view
 from vtloc.frontends.tactile.info import retract
@@ -30,7 +30,7 @@ def test_paper_cost_is_lowest_at_the_truth_and_descent_reduces_it():
     meas = align_paper(maps.depth_mm, maps.normals, maps.mask, mesh, prior, CFG, settings=st)
     assert meas.method == "paper" and meas.valid
     assert meas.residual < paper_cost(renderer, prior, pyramid, CFG)
-    assert pose_error(T_true, meas.gel_T_obj)[0] < pose_error(T_true, prior)[0]
+    assert pose_distance_m_rad(T_true, meas.gel_T_obj)[0] < pose_distance_m_rad(T_true, prior)[0]
     # The paper states no uncertainty: its measurement claims all six directions.
     assert meas.rank == 6
 

@@ -6,7 +6,7 @@ import trimesh
 
 from vtloc.frontends.core.errors import ConfigError, EstimatorError
 from vtloc.frontends.core.measurements import CamPose, Heading, Tactile
-from vtloc.frontends.core.poses import inverse, pose_error
+from vtloc.frontends.core.poses import inverse, pose_distance_m_rad
 from vtloc.frontends.core.records import RobotState
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.config import EstimatorConfig, load_estimator_config
@@ -146,7 +146,7 @@ def test_measurements_between_keyframes_are_placed(scenario):
     assert est.add_cam_pose(exact(3))                           # newer than the last keyframe: promoted
     assert est.diagnostics["factors"]["promoted_keyframes"] == 1
     e = est.update()
-    assert e.constrained and pose_error(scenario.world_T_obj, e.world_T_obj)[0] < 2e-3  # play-limited
+    assert e.constrained and pose_distance_m_rad(scenario.world_T_obj, e.world_T_obj)[0] < 2e-3  # play-limited
 
 
 def test_measurement_between_robot_states_uses_interpolated_fk(scenario):

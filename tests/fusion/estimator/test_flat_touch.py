@@ -6,7 +6,7 @@ import gtsam
 import numpy as np
 
 from vtloc.factors.pose3 import to_pose3
-from vtloc.frontends.core.poses import inverse, pose_error
+from vtloc.frontends.core.poses import inverse, pose_distance_m_rad
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.sim.standins.measurements import TouchSpec, feed, make_descent, make_touch
@@ -35,7 +35,7 @@ def test_flat_touch_ignores_its_unobserved_directions():
     est_d, before, drifted, decision = _fused_with(sc, FLAT)
     _, _, clean, _ = _fused_with(sc, replace(FLAT, unobserved_drift=(0.0, 0.0, 0.0, 0.0)))
     assert decision.accepted and decision.rank == 3
-    dt, dr = pose_error(drifted.world_T_obj, clean.world_T_obj)
+    dt, dr = pose_distance_m_rad(drifted.world_T_obj, clean.world_T_obj)
     # only the SE(3) log's second-order coupling leaks (measured ~15 µm for this 25 mm / 10° drift)
     assert dt < 5e-5 and np.degrees(dr) < 0.01
     # in the contact frame, the blind directions (gel yaw, gel x/y) moved only through the vision
@@ -53,8 +53,8 @@ def test_sequential_flat_touch_repeats_the_papers_failure():
     seq = Estimator(RIG, mode="sequential")
     v = feed(vision, sc)[-1]
     s = feed(seq, sc)[-1]
-    err_v = pose_error(sc.world_T_obj, v.world_T_obj)[0]
-    err_s = pose_error(sc.world_T_obj, s.world_T_obj)[0]
+    err_v = pose_distance_m_rad(sc.world_T_obj, v.world_T_obj)[0]
+    err_s = pose_distance_m_rad(sc.world_T_obj, s.world_T_obj)[0]
     assert err_v < 3e-3 and err_s > 15e-3
     # its covariance at least admits the unobserved directions: they carry the vision uncertainty
     assert np.sqrt(np.max(np.linalg.eigvalsh(s.cov[3:, 3:]))) > 1e-4

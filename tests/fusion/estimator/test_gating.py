@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vtloc.frontends.core.measurements import Tactile, TactileCandidate
-from vtloc.frontends.core.poses import pose_error
+from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.fusion.estimator.gating import chi2_threshold
@@ -34,7 +34,7 @@ def test_chi2_thresholds():
 def _contact_frame_error(sc, est, estimate):
     """Error of hand_T_obj at the contact keyframe: where on the object the touch landed."""
     true = np.linalg.inv(sc.true_world_T_hand[-1]) @ sc.world_T_obj
-    return pose_error(true, np.linalg.inv(est.hand_estimate(-1)) @ estimate.world_T_obj)
+    return pose_distance_m_rad(true, np.linalg.inv(est.hand_estimate(-1)) @ estimate.world_T_obj)
 
 
 def test_correct_touch_accepted_and_sharpens_contact_frame():
@@ -61,9 +61,9 @@ def test_wrong_touch_rejected_and_removed():
     assert "rejected" in decision.reason
     # the rejected factor left no trace: same factors, and the estimate is the converged vision one
     assert after.diagnostics["active_factors"] == n_factors
-    dt, dr = pose_error(est.batch().world_T_obj, after.world_T_obj)
+    dt, dr = pose_distance_m_rad(est.batch().world_T_obj, after.world_T_obj)
     assert dt < 3e-5 and np.degrees(dr) < 3e-3
-    assert pose_error(before.world_T_obj, after.world_T_obj)[0] < 1e-4
+    assert pose_distance_m_rad(before.world_T_obj, after.world_T_obj)[0] < 1e-4
     assert after.diagnostics["factors"]["tactile_rejected"] == 1
     assert after.diagnostics["gating"][0]["trials"][0]["passed"] is False
 
@@ -85,8 +85,8 @@ def test_sequential_takes_the_wrong_touch_vision_ignores_it():
     assert seq.add_tactile(_touch(sc, wrong_spec)).accepted  # the paper's pipeline does not gate
     est_seq = seq.update()
     assert est_seq.solver == "sequential"
-    assert pose_error(sc.world_T_obj, est_seq.world_T_obj)[0] > 2e-3
+    assert pose_distance_m_rad(sc.world_T_obj, est_seq.world_T_obj)[0] > 2e-3
     _, vis, before = _vision_run(mode="vision")
     decision = vis.add_tactile(_touch(sc, wrong_spec))
     assert not decision.accepted and "vision mode" in decision.reason
-    assert pose_error(before.world_T_obj, vis.update().world_T_obj)[0] < 5e-5  # iSAM2 settling only
+    assert pose_distance_m_rad(before.world_T_obj, vis.update().world_T_obj)[0] < 5e-5  # iSAM2 settling only

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vtloc.frontends.core.poses import pose_error
+from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.sim.standins.measurements import feed, make_descent
@@ -18,7 +18,7 @@ def test_fused_isam2_matches_batch(seed):
     online = feed(est, sc)[-1]
     offline = est.batch()
     assert online.solver == "isam2" and offline.solver == "batch"
-    dt, dr = pose_error(online.world_T_obj, offline.world_T_obj)
+    dt, dr = pose_distance_m_rad(online.world_T_obj, offline.world_T_obj)
     assert dt < 1e-4 and np.degrees(dr) < 0.05  # the acceptance: 0.1 mm and 0.05°
     np.testing.assert_allclose(online.cov, offline.cov, rtol=0, atol=0.02 * np.abs(offline.cov).max())
     assert online.diagnostics["gating"][0]["accepted"]
@@ -30,10 +30,10 @@ def test_vision_final_relinearized_matches_batch_and_truth():
     feed(est, sc, touch=False)
     online = est.update(relinearize_all=True)
     offline = est.batch()
-    dt, dr = pose_error(online.world_T_obj, offline.world_T_obj)
+    dt, dr = pose_distance_m_rad(online.world_T_obj, offline.world_T_obj)
     assert dt < 1e-4 and np.degrees(dr) < 0.05
     # against truth: the synthetic camera noise is ~0.3 mm / 0.3° per frame, so a few sigma of the marginal
-    et, er = pose_error(sc.world_T_obj, online.world_T_obj)
+    et, er = pose_distance_m_rad(sc.world_T_obj, online.world_T_obj)
     sigma_t = np.sqrt(np.trace(online.cov[3:, 3:]))
     assert online.constrained
     assert et < 4 * sigma_t and et < 2e-3
@@ -68,7 +68,7 @@ def test_fixed_lag_marginalization_keeps_agreement_with_batch():
     assert diag["factors"]["marginalized_keyframes"] >= 25 and diag["live_keyframes"] <= 12
     assert diag["gating"][0]["accepted"]
     offline = est.batch()  # all original factors, none marginalized
-    dt, dr = pose_error(online.world_T_obj, offline.world_T_obj)
+    dt, dr = pose_distance_m_rad(online.world_T_obj, offline.world_T_obj)
     assert dt < 1e-4 and np.degrees(dr) < 0.05
     # a late measurement for a marginalized keyframe is refused with a reason, not attached wrongly
     assert not est.add_cam_pose(sc.cam_poses[0][0])

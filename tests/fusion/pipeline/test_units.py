@@ -5,17 +5,16 @@ import pytest
 
 from vtloc.frontends.core.errors import InputError
 from vtloc.frontends.core.measurements import CamPose
-from vtloc.frontends.core.poses import inverse, make_pose
+from vtloc.frontends.core.poses import inverse, make_pose, pose_distance_m_rad
 from vtloc.frontends.core.records import RobotState
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.eval.metrics import (
     TruthTracker,
     contact_frame_error,
     play_floor,
-    pose_error,
     symmetric_rotation_error_deg,
 )
-from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, pose_gap, turn_cam_pose
+from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_pose
 from vtloc.fusion.pipeline.streams import StreamCheck
 from vtloc.fusion.pipeline.turns import vertical_flip
 
@@ -86,7 +85,7 @@ def test_turned_cam_pose_is_the_half_turned_object():
     T = make_pose(_rz(rng.uniform(0, 360)), rng.normal(0, 0.1, 3) + np.array([0.0, 0.0, 0.4]))
     cov = np.diag(rng.uniform(1e-6, 1e-4, 6))
     turned = turn_cam_pose(_cam_pose(T), F)
-    assert pose_gap(turned.cam_T_obj, T @ F)[0] < 1e-12
+    assert pose_distance_m_rad(turned.cam_T_obj, T @ F)[0] < 1e-12
     assert np.allclose(turned.cov, turned.cov.T) and np.all(np.linalg.eigvalsh(turned.cov) > 0)
     # T·exp(ξ)·F = (T·F)·exp(Ad(F⁻¹)ξ): the same perturbation, expressed in the turned frame
     from scipy.linalg import expm
@@ -133,7 +132,7 @@ def test_turn_evidence_adds_up_over_checks_and_is_clipped():
 def test_pose_error_and_symmetry():
     T = make_pose(_rz(30), [0.5, 0.1, 0.0])
     E = make_pose(_rz(31), [0.501, 0.1, 0.002])
-    err = pose_error(E, T)
+    err = pose_distance_m_rad(E, T)
     assert err.trans_mm == pytest.approx(np.sqrt(5.0), abs=1e-9)
     assert err.rot_deg == pytest.approx(1.0, abs=1e-9)
     flipped = T @ make_pose(_rz(180), [0, 0, 0])
@@ -144,7 +143,7 @@ def test_pose_error_and_symmetry():
     with pytest.raises(InputError):
         symmetric_rotation_error_deg(T[:3, :3], T[:3, :3], "c3_q")
     with pytest.raises(InputError):
-        pose_error(np.full((4, 4), np.nan), T)
+        pose_distance_m_rad(np.full((4, 4), np.nan), T)
 
 
 def test_contact_frame_and_play_floor():
@@ -155,7 +154,7 @@ def test_contact_frame_and_play_floor():
     D = make_pose(_rz(2), [0.003, -0.001, 0.0])
     c = contact_frame_error(D @ obj, D @ hand_true, obj, hand_true, hand_T_gel)
     assert c.trans_mm < 1e-9 and c.rot_deg < 1e-6
-    assert pose_error(D @ obj, obj).trans_mm > 1.0
+    assert pose_distance_m_rad(D @ obj, obj).trans_mm > 1.0
     floor = play_floor(hand_true, hand_true, hand_T_gel)
     assert floor.trans_mm == 0.0 and floor.rot_deg == 0.0
 

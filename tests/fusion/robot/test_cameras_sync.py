@@ -62,7 +62,7 @@ def test_state_buffer_interpolates_and_refuses_gaps():
     assert buf.out_of_order == 1
     mid = buf.pose_at(150)
     assert mid[2, 3] == pytest.approx(0.95)
-    assert poses.pose_error(A, mid)[1] == pytest.approx(0.1)
+    assert poses.pose_distance_m_rad(A, mid)[1] == pytest.approx(0.1)
     assert buf.pose_at(50) is None and buf.pose_at(250) is None
     buf.add(RobotState(1000, A))
     assert buf.pose_at(500) is None  # a gap wider than max_gap_ns

@@ -42,7 +42,7 @@ def test_reads_kinematic_pose_and_not_the_play(controller):
         assert np.abs(state.world_T_hand - poses.from_rtde(START)).max() < 1e-9
         assert state.joints_rad.shape == (6,)
         true = controller.true_pose()
-        _, ang = poses.pose_error(true, state.world_T_hand)
+        _, ang = poses.pose_distance_m_rad(true, state.world_T_hand)
         assert 0 < np.rad2deg(ang) < 3.0  # play rotates the true pose only
 
 

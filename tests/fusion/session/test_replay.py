@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vtloc.frontends.core.poses import make_pose
-from vtloc.fusion.eval.metrics import pose_error
+from vtloc.fusion.eval.metrics import pose_error_mm_deg
 from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
 from vtloc.fusion.session.profile import load_session_profile
 from vtloc.fusion.session.replay import replay_log, settings_from
@@ -40,7 +40,7 @@ def test_replay_matches_the_live_run_and_reports_missing_gelsight(live, tmp_path
     result, path = live
     summary = replay_log(path, tmp_path / "out.mcap").to_json()
     live_T = result.final["fused"].world_T_obj
-    err = pose_error(np.asarray(summary["world_T_obj"]), live_T)
+    err = pose_error_mm_deg(np.asarray(summary["world_T_obj"]), live_T)
     assert err.trans_mm < 0.5 and err.rot_deg < 0.3, err
     assert summary["constrained"]
     assert np.asarray(summary["cov"]).shape == (6, 6)

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from vtloc.frontends.core.poses import pose_error, to_rtde, vertical_hand_pose
+from vtloc.frontends.core.poses import pose_distance_m_rad, to_rtde, vertical_hand_pose
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.log.reader import LogReader
 from vtloc.sim.ur.controller import ControllerSim
@@ -86,7 +86,7 @@ def test_end_to_end_approach_corrects_touches_and_replays_to_the_same_pose(tmp_p
     assert r.returncode == 0, r.stderr[-3000:]
     replay = json.loads(replay_json.read_text())
     assert replay["diagnostics"]["counts"] == run["diagnostics"]["counts"]   # the same records, all of them
-    dt, da = pose_error(np.asarray(run["world_T_obj"]), np.asarray(replay["world_T_obj"]))
+    dt, da = pose_distance_m_rad(np.asarray(run["world_T_obj"]), np.asarray(replay["world_T_obj"]))
     assert 1e3 * dt <= 0.5 and np.degrees(da) <= 0.3, (1e3 * dt, np.degrees(da))
 
 
