@@ -15,10 +15,37 @@ object's z axis to the table normal.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from vtloc.frontends.edges.projection import linearize, project, projected_line_angle, se3_exp
 from vtloc.frontends.edges.settings import ImprovedSettings
+
+
+@dataclass
+class FitRun:
+    """One LM run: the pose reached, the model samples visible there (points and edge directions in the
+    obj frame), whether it converged, the iterations it took, and why it stopped if it did not."""
+
+    cam_T_obj: np.ndarray
+    points: np.ndarray
+    directions: np.ndarray
+    converged: bool
+    iterations: int
+    reason: str
+
+
+@dataclass
+class FitFinish:
+    """The finishing stage: the refined pose, its residuals and Jacobian per sample, which samples found a
+    matching edge, and the iterations it took."""
+
+    cam_T_obj: np.ndarray
+    residuals: np.ndarray
+    jacobian: np.ndarray
+    found: np.ndarray
+    iterations: int
 
 
 def huber_weights(r: np.ndarray, k: float) -> np.ndarray:
@@ -84,7 +111,7 @@ class EdgeFit:
         return np.where(self._outline(T), 1.0, self.s.crease_weight)
 
     def run(self, T0: np.ndarray, max_iterations: int, occlusion: bool = True, lam: float = 1e-3):
-        """LM on the distance tensor from T0: (pose, samples, directions, converged, iterations, reason).
+        """LM on the distance tensor from T0 (a ``FitRun``: the pose, its visible samples, convergence).
 
         Without ``occlusion`` visibility is by facing only (no depth buffer): cheap enough to screen starts.
         ``lam`` is the starting damping; the last one is left in ``self.lam``, so that a run continued
@@ -98,13 +125,13 @@ class EdgeFit:
         P, D = self._visible(T, occlusion)
         T_seen = T
         if len(P) < s.min_samples:
-            return T, P, D, False, it, f"only {len(P)} model edge samples visible at the start pose"
+            return FitRun(T, P, D, False, it, f"only {len(P)} model edge samples visible at the start pose")
         for it in range(1, max_iterations + 1):
             if it > 1 and (it - 1) % s.refresh_every == 0 and _moved(T_seen, T, s.refresh_rad, s.refresh_m):
                 P, D = self._visible(T, occlusion)
                 T_seen = T
                 if len(P) < s.min_samples:
-                    return T, P, D, False, it, f"only {len(P)} model edge samples visible"
+                    return FitRun(T, P, D, False, it, f"only {len(P)} model edge samples visible")
             # The samples' image orientations are held fixed within a step.
             uv, J_uv, angles = linearize(P, D, T, self.K)
             r, grad = self.tensor.lookup(uv, angles)
@@ -144,8 +171,8 @@ class EdgeFit:
                 break
         self.lam = lam
         if not converged:
-            return T, P, D, False, it, f"no convergence within {max_iterations} iterations"
-        return T, P, D, True, it, ""
+            return FitRun(T, P, D, False, it, f"no convergence within {max_iterations} iterations")
+        return FitRun(T, P, D, True, it, "")
 
     def finish(self, T: np.ndarray, P: np.ndarray, D: np.ndarray):
         """Signed point-to-line refinement against the nearest same-orientation sub-pixel edge point.
@@ -189,7 +216,7 @@ class EdgeFit:
             r, J, found = self._point_to_line(T, P, D)
             if cost - cost_new < s.cost_tol * cost:
                 break
-        return T, r, J, found, it
+        return FitFinish(T, r, J, found, it)
 
     def _point_to_line(self, T, P, D, jacobian: bool = True):
         if jacobian:

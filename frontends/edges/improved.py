@@ -38,7 +38,7 @@ import numpy as np
 from vtloc.frontends.core.errors import InputError, MeasurementError
 from vtloc.frontends.core.measurements import CamPose
 from vtloc.frontends.edges.coarse import coarse_poses
-from vtloc.frontends.edges.fit import EdgeFit, huber_cost
+from vtloc.frontends.edges.fit import EdgeFit, FitRun, huber_cost
 from vtloc.frontends.edges.images import EdgeImage
 from vtloc.frontends.edges.model import EdgeModel
 from vtloc.frontends.edges.projection import project, projected_line_angle
@@ -48,6 +48,17 @@ from vtloc.frontends.edges.tensor import DistanceTensor
 log = logging.getLogger(__name__)
 
 DEFAULT_SETTINGS = ImprovedSettings()
+
+
+@dataclass
+class _Screened:
+    """A start after its screening run: the mean cost there, the run, and the fit's state to continue it
+    (the visibility index and the damping)."""
+
+    cost: float
+    run: FitRun
+    idx: object
+    lam: float
 
 
 @dataclass
@@ -139,41 +150,43 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
 
     iterations = 0
     costs = []
-    screened = []
+    screened: list[_Screened] = []
     multi = len(starts) > 1
     for T0 in starts:
-        T, P, D, ok, it, reason = fit.run(T0, settings.screen_iterations if multi else settings.max_iterations,
-                                          occlusion=not multi, lam=settings.initial_lambda)
-        iterations += it
-        if len(P) < settings.min_samples:
+        run = fit.run(T0, settings.screen_iterations if multi else settings.max_iterations,
+                      occlusion=not multi, lam=settings.initial_lambda)
+        iterations += run.iterations
+        if len(run.points) < settings.min_samples:
             costs.append(float("inf"))
             continue
-        c = mean_cost(T, P, D)
+        c = mean_cost(run.cam_T_obj, run.points, run.directions)
         costs.append(c)
-        screened.append((c, T, P, D, fit.idx, ok, reason, fit.lam))
-    screened.sort(key=lambda c: c[0])
+        screened.append(_Screened(c, run, fit.idx, fit.lam))
+    screened.sort(key=lambda sc: sc.cost)
     # Continue the best start; when the runner-up is close (a near-symmetric outline), continue it too
     # and keep whichever ends lower: a short screen cannot tell θ from θ + π there.
-    finalists = screened[:1] + [c for c in screened[1:2] if c[0] < settings.close_ratio * screened[0][0]]
-    best = None
-    for c, T, P, D, idx, ok, reason, lam in finalists:
+    finalists = screened[:1] + [sc for sc in screened[1:2] if sc.cost < settings.close_ratio * screened[0].cost]
+    best: _Screened | None = None
+    for sc in finalists:
         if multi:
-            T, P, D, ok, it, reason = fit.run(T, settings.max_iterations, lam=lam)
-            iterations += it
-            idx = fit.idx
-            if len(P) < settings.min_samples:
+            run = fit.run(sc.run.cam_T_obj, settings.max_iterations, lam=sc.lam)
+            iterations += run.iterations
+            if len(run.points) < settings.min_samples:
                 continue
-            c = mean_cost(T, P, D)
-        if best is None or c < best[0]:
-            best = (c, T, P, D, idx, ok, reason)
+            sc = _Screened(mean_cost(run.cam_T_obj, run.points, run.directions), run, fit.idx, fit.lam)
+        if best is None or sc.cost < best.cost:
+            best = sc
     if best is None:
         return done(_invalid(stamp_ns, camera_id, "no start pose left enough visible model edges"),
                     iterations, fit.renders, costs)
-    final_cost, T, P, D, fit.idx, ok, reason = best
+    final_cost, fit.idx = best.cost, best.idx
+    T, P, D, ok, reason = (best.run.cam_T_obj, best.run.points, best.run.directions, best.run.converged,
+                           best.run.reason)
     weights = np.zeros(len(P))
     if ok:
-        T, r, J, found, it = fit.finish(T, P, D)
-        iterations += it
+        finish = fit.finish(T, P, D)
+        T, r, J, found = finish.cam_T_obj, finish.residuals, finish.jacobian, finish.found
+        iterations += finish.iterations
         inliers = found & (np.abs(r) <= settings.inlier_px)
         weights = fit.sample_weights(T) * inliers
     else:

@@ -115,8 +115,9 @@ class EdgeScreen:
         knows: three small-object solves with a 5 cm depth σ fused 3 cm above the table (their strong
         rotation–depth correlations), and every later, sharper solve at the true height was then dropped.
         """
-        dt, dr = pose_distance_m_rad(world_T_obj, ref)
-        if dt <= self.gate_m and float(np.degrees(dr)) <= self.gate_deg:
+        dt, dr_rad = pose_distance_m_rad(world_T_obj, ref)
+        dr = float(np.degrees(dr_rad))
+        if dt <= self.gate_m and dr <= self.gate_deg:
             return False
         if ref_cov is None or not np.all(np.isfinite(ref_cov)):
             return True

@@ -12,6 +12,7 @@ from vtloc.fusion.eval.metrics import (
     TruthTracker,
     contact_frame_error,
     play_floor,
+    pose_error_mm_deg,
     symmetric_rotation_error_deg,
 )
 from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_pose
@@ -132,7 +133,7 @@ def test_turn_evidence_adds_up_over_checks_and_is_clipped():
 def test_pose_error_and_symmetry():
     T = make_pose(_rz(30), [0.5, 0.1, 0.0])
     E = make_pose(_rz(31), [0.501, 0.1, 0.002])
-    err = pose_distance_m_rad(E, T)
+    err = pose_error_mm_deg(E, T)
     assert err.trans_mm == pytest.approx(np.sqrt(5.0), abs=1e-9)
     assert err.rot_deg == pytest.approx(1.0, abs=1e-9)
     flipped = T @ make_pose(_rz(180), [0, 0, 0])
@@ -143,7 +144,7 @@ def test_pose_error_and_symmetry():
     with pytest.raises(InputError):
         symmetric_rotation_error_deg(T[:3, :3], T[:3, :3], "c3_q")
     with pytest.raises(InputError):
-        pose_distance_m_rad(np.full((4, 4), np.nan), T)
+        pose_error_mm_deg(np.full((4, 4), np.nan), T)
 
 
 def test_contact_frame_and_play_floor():
@@ -154,7 +155,7 @@ def test_contact_frame_and_play_floor():
     D = make_pose(_rz(2), [0.003, -0.001, 0.0])
     c = contact_frame_error(D @ obj, D @ hand_true, obj, hand_true, hand_T_gel)
     assert c.trans_mm < 1e-9 and c.rot_deg < 1e-6
-    assert pose_distance_m_rad(D @ obj, obj).trans_mm > 1.0
+    assert pose_error_mm_deg(D @ obj, obj).trans_mm > 1.0
     floor = play_floor(hand_true, hand_true, hand_T_gel)
     assert floor.trans_mm == 0.0 and floor.rot_deg == 0.0
 
