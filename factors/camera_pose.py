@@ -1,4 +1,4 @@
-"""Camera-pose factors: ``world_T_obj = X_k · hand_T_cam · cam_T_obj`` (DESIGN §6.2).
+"""Camera-pose factors: ``world_T_obj = X_k · hand_T_cam · cam_T_obj``.
 
 With a fixed extrinsic this is exactly ``BetweenFactorPose3(X_k, O, hand_T_cam · cam_T_obj_meas, Σ)``:
 a constant composed on the left does not change a right perturbation, so a covariance already in the right

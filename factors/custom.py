@@ -1,4 +1,4 @@
-"""A guarded ``gtsam.CustomFactor`` over Pose3 variables (DESIGN §6.5).
+"""A guarded ``gtsam.CustomFactor`` over Pose3 variables.
 
 GTSAM trusts a Python callback blindly: an unfilled Jacobian or a wrong row count segfaults, and a wrong
 column count is silently accepted and corrupts the solve. Every custom factor in vtloc is therefore built

@@ -1,4 +1,4 @@
-"""Heading factor: the point of expansion as a bearing constraint on two keyframes (DESIGN §6.2).
+"""Heading factor: the point of expansion as a bearing constraint on two keyframes.
 
 For a POE measured on camera c between keyframes a and b:
 - measured bearing d = normalize(K⁻¹ [u, v, 1]);

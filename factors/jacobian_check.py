@@ -1,4 +1,4 @@
-"""Check any Pose3 factor's Jacobians against ``gtsam.utils.numerical_derivative`` (DESIGN §6.5).
+"""Check any Pose3 factor's Jacobians against ``gtsam.utils.numerical_derivative``.
 
 Used by the tests of every factor, and handy when writing a new one: it compares the whitened Jacobians
 GTSAM actually receives (from ``linearize``) with central differences of the whitened error.

@@ -1,4 +1,4 @@
-"""Kinematics factors on the hand poses X_k = world_T_hand (DESIGN §6.2).
+"""Kinematics factors on the hand poses X_k = world_T_hand.
 
 Forward kinematics does not see the wrist play, so the prior on each X_k is centred on the FK pose with a
 rotation sigma equal to the play (about the wrist pivot), and consecutive keyframes are linked by the FK

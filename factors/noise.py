@@ -1,4 +1,4 @@
-"""Noise-model helpers: validated Gaussians, rank-aware whitening and the Huber wrapper (DESIGN §6.2).
+"""Noise-model helpers: validated Gaussians, rank-aware whitening and the Huber wrapper.
 
 GTSAM accepts some inputs without complaint that it then mishandles: ``Diagonal.Sigmas`` with a zero
 sigma becomes a hard constraint, and a Gaussian built from a singular non-diagonal matrix is garbage.

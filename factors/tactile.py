@@ -1,4 +1,4 @@
-"""Tactile factor: ``world_T_obj = X_contact · hand_T_gel · gel_T_obj_meas`` (DESIGN §6.2).
+"""Tactile factor: ``world_T_obj = X_contact · hand_T_gel · gel_T_obj_meas``.
 
 The frontend's information matrix Λ (right tangent of ``gel_T_obj``, [ω, v]) is often rank-deficient: a
 flat patch observes only distance and two tilts. The factor whitens only the observed directions,

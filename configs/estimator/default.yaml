@@ -1,4 +1,4 @@
-# vtloc's estimator (DESIGN §6). Every key is optional; the values here are the defaults.
+# vtloc's estimator. Every key is optional; the values here are the defaults.
 keyframe_travel_m: 0.003          # a keyframe every 3 mm of hand travel (about every camera frame at 0.1 m/s)
 keyframe_rotation_deg: 1.0
 stamp_tolerance_ns: 500000        # 0.5 ms: a measurement this close to a keyframe is taken at it

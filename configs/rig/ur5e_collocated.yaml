@@ -1,4 +1,4 @@
-# The paper's rig (Chaudhury et al., RA-L 2022; DESIGN §4).
+# The paper's rig (Chaudhury et al., RA-L 2022).
 # hand = the UR5e TCP, placed at the centre of the gel surface, z along the approach (toward the object).
 # Optical frames: x right, y down, z forward. Extrinsic rpy in degrees, translations in metres.
 name: ur5e_collocated

@@ -1,4 +1,4 @@
-# The paper's setting (Chaudhury et al., RA-L 2022; DESIGN §4, §5.2, §7).
+# The paper's setting (Chaudhury et al., RA-L 2022).
 # A 1 m, 100-waypoint approach to an object on a dark textured table, with the planned goal off by up to
 # ±10 cm and unmeasured wrist play that kinematics does not see.
 name: paper
@@ -15,7 +15,7 @@ hand_speed_mps: 0.1        # 30 Hz cameras: a frame every 3.3 mm of travel
 robot_rate_hz: 125.0
 goal_error: { fixed_m: [0.0, 0.0], random_max_m: 0.10 }
 play:
-  # Calibrated against the paper's POE table (DESIGN §4, §5.1) with `vtloc bench poe --full --methods paper`
+  # Calibrated against the paper's POE table with `vtloc bench poe --full --methods paper`
   # (sim world, box_cutter, rgbd camera, waypoints 0-75, 8 descents; Algorithm 1 on the pair of frames that
   # spans each window). Paper's-method spread std [x, y] px:
   #   window       1 cm        5 cm       7.5 cm     10 cm      15 cm      20 cm
@@ -24,7 +24,7 @@ play:
   #   0.25 deg  (168, 149) (47, 48)   (34, 34)   (26, 23)   (21, 18)   (55, 17)
   # 0.25 deg puts the 10 cm row within 1.5x of the paper's (x 1.35x, y 0.86x) and the 1 cm row within 2x
   # (0.59x, 1.52x); at 0.30 deg the 10 cm x std is 1.62x. The 20 cm row suffers from flow across a 1.3-1.8x
-  # scale change late in the descent (DESIGN §5.1: flow breaks beyond about 1.2x).
+  # scale change late in the descent (flow breaks beyond about 1.2x).
   play_deg: 0.25
   lever_m: 0.17            # wrist centre to TCP
   drift_deg: 0.0

@@ -1,4 +1,4 @@
-"""The typed measurements the frontends produce and the factors consume (DESIGN §5).
+"""The typed measurements the frontends produce and the factors consume.
 
 Every measurement is checked at construction: a non-finite value, a wrong shape, or an asymmetric or
 negative-definite covariance raises ``MeasurementError`` naming the field. An invalid measurement (no
@@ -47,7 +47,7 @@ def _check_pose(name: str, T) -> np.ndarray:
 
 @dataclass
 class Heading:
-    """Point of expansion between two frames of one camera (DESIGN §5.1)."""
+    """Point of expansion between two frames of one camera."""
 
     stamp0_ns: int
     stamp1_ns: int
@@ -75,7 +75,7 @@ class Heading:
 
 @dataclass
 class CamPose:
-    """Object pose in a camera's optical frame from edges (DESIGN §5.3)."""
+    """Object pose in a camera's optical frame from edges."""
 
     stamp_ns: int
     camera_id: str
@@ -114,7 +114,7 @@ class TactileCandidate:
 
 @dataclass
 class Tactile:
-    """Object pose in the GelSight frame from a touch (DESIGN §5.4).
+    """Object pose in the GelSight frame from a touch.
 
     ``information`` may be rank-deficient: it is zero along directions the patch does not observe.
     ``candidates`` holds alternative minima (repetitive texture), best first; ``gel_T_obj`` is the first.

@@ -1,4 +1,4 @@
-"""Pose conventions in one place (DESIGN §3).
+"""Pose conventions in one place.
 
 Poses are 4×4 homogeneous float64 arrays named ``a_T_b`` (the pose of frame b in frame a). Every
 conversion between representations lives here: ur-rtde's ``[x, y, z, rx, ry, rz]`` axis-angle vectors and

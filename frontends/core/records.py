@@ -1,4 +1,4 @@
-"""The one record set that every source (sim, MCAP replay, robot) produces (DESIGN §2).
+"""The one record set that every source (sim, MCAP replay, robot) produces.
 
 Images are RGB uint8. Depth is uint16 millimetres with 0 meaning invalid, exactly as it is logged, so a
 log round trip is lossless. Poses are 4×4 float64 arrays; stamps are integer nanoseconds.

@@ -1,4 +1,4 @@
-"""Headless pyrender access shared by the simulator and the model-based frontends (DESIGN §10).
+"""Headless pyrender access shared by the simulator and the model-based frontends.
 
 pyrender 0.1.45 needs two fixes here: EGL must be chosen before OpenGL is imported, and with numpy 2 it
 crashes in ``Mesh.bounds`` on the removed ``np.infty``. Both are applied once, in ``pyrender()``.

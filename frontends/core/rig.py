@@ -1,4 +1,4 @@
-"""The rig: cameras and GelSight on the hand, as typed configs (DESIGN §4).
+"""The rig: cameras and GelSight on the hand, as typed configs.
 
 Loaded from ``configs/rig/*.yaml``. Extrinsics are ``hand_T_<sensor>``; optical frames follow OpenCV
 (x right, y down, z forward).
@@ -128,7 +128,7 @@ class GelSightConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """Limits enforced before any robot command is sent (DESIGN §8.3)."""
+    """Limits enforced before any robot command is sent."""
 
     workspace_min_m: tuple[float, float, float] = (-0.8, -0.8, 0.0)
     workspace_max_m: tuple[float, float, float] = (0.8, 0.8, 1.4)

@@ -1,4 +1,4 @@
-"""The coarse initial pose from an edge image (DESIGN §5.3 step 1, the paper's initial guess).
+"""The coarse initial pose from an edge image (the paper's initial guess).
 
 The paper's guess is ω = [x, y, z, 0, 0, θ]: the object lies on the table, seen from above, turned by θ
 about its up axis. θ aligns the principal axis of the model's edges with that of the observed edge pixels;

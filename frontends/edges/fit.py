@@ -1,4 +1,4 @@
-"""Levenberg-Marquardt fits of model edge samples to an observed edge image (DESIGN §5.3, improved form).
+"""Levenberg-Marquardt fits of model edge samples to an observed edge image.
 
 ``EdgeFit`` holds one model, one distance tensor and the camera, and runs the improved solver's two
 stages from a start pose (``vtloc.frontends.edges.improved.solve`` chooses the starts and turns the result

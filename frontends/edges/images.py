@@ -1,4 +1,4 @@
-"""Observed edge images for the edge-based pose frontends (DESIGN §5.3, §4).
+"""Observed edge images for the edge-based pose frontends.
 
 Two sources, one result type:
 - colour edges: Canny on the grey image of a matte white object against the black background;

@@ -1,4 +1,4 @@
-"""Edge-based object pose, vtloc's improved form (DESIGN §5.3): model edges against a distance tensor.
+"""Edge-based object pose, vtloc's improved form: model edges against a distance tensor.
 
 Two stages, both Levenberg-Marquardt with step acceptance, over a right perturbation cam_T_obj·Exp(ξ),
 ξ = [ω, v]:

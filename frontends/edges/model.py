@@ -1,4 +1,4 @@
-"""Precomputed 3-D model edge samples and their visibility for a view (DESIGN §5.3, improved form).
+"""Precomputed 3-D model edge samples and their visibility for a view.
 
 Three kinds of mesh edge can show up as an image edge:
 - sharp edges, where the dihedral angle between the two faces exceeds about 30°;

@@ -1,4 +1,4 @@
-"""Edge-based object pose, the paper's method (DESIGN §5.3), as the reproduction baseline.
+"""Edge-based object pose, the paper's method, as the reproduction baseline.
 
 1. The initial guess ω = [x, y, z, 0, 0, θ] (``edge_coarse``), both θ and θ + π.
 2. The sparse cost γ·‖c_R − c_S‖/f_px + (1 − γ)(1 − |⟨a_R, a_S⟩|) between the centroids c and principal

@@ -1,4 +1,4 @@
-"""Pinhole projection of model edge samples and its derivatives, for the improved edge solver (DESIGN §5.3).
+"""Pinhole projection of model edge samples and its derivatives, for the improved edge solver.
 
 Poses are perturbed on the right, cam_T_obj·Exp(ξ) with ξ = [ω, v] (GTSAM's Pose3 tangent). For an
 object point p the camera point is R p + t and

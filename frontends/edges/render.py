@@ -1,6 +1,6 @@
 """Shaded renders of a matte white mesh on black, for edge tests, the edge bench and the paper's method.
 
-The paper painted its objects matte white on a black background (DESIGN §7.1). pyrender's lit pipeline
+The paper painted its objects matte white on a black background. pyrender's lit pipeline
 on this headless Mesa gives ambient light only, so vertices are shaded here in numpy (Lambert against a
 light fixed in the camera frame) and drawn with pyrender's unlit FLAT mode, which interpolates vertex
 colours. The mesh is first split at creases sharper than 30° (``trimesh.graph.smooth_shade``), so curved

@@ -1,4 +1,4 @@
-"""Orientation-binned, truncated, orientation-smoothed distance tensor (DESIGN §5.3, improved form).
+"""Orientation-binned, truncated, orientation-smoothed distance tensor.
 
 For observed edge pixels binned by line orientation over [0, π), each bin gets a distance transform. The
 bins are then smoothed across orientation, D_k = min_j (DT_j + λ·|k − j|) on the circle (the directional

@@ -1,4 +1,4 @@
-"""GelSight colour → surface slope calibration from ball presses: a small MLP and a lookup table (DESIGN §5.4).
+"""GelSight colour → surface slope calibration from ball presses: a small MLP and a lookup table.
 
 Both map per-pixel features to the gel's slope angles (atan gx, atan gy), where (gx, gy) are the slopes
 (mm/mm) of the indentation (height toward the camera) along image columns and rows:

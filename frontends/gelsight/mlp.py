@@ -1,4 +1,4 @@
-"""A small fully connected network in numpy, fitted with scipy's L-BFGS (DESIGN §5.4: no DL framework).
+"""A small fully connected network in numpy, fitted with scipy's L-BFGS (no DL framework).
 
 tanh hidden layers, linear output, mean squared error with a little weight decay. Inputs and outputs
 are standardized inside, so callers pass raw features and targets. Seeded: the same data and seed give

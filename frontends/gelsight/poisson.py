@@ -1,4 +1,4 @@
-"""Height from a gradient field by Poisson integration (DESIGN §5.4).
+"""Height from a gradient field by Poisson integration.
 
 Solves ∇²z = ∂gx/∂x + ∂gy/∂y on the pixel grid with the 5-point Laplacian, in closed form through the
 fast sine or cosine transform:

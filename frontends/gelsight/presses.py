@@ -1,4 +1,4 @@
-"""Ball-press calibration data: the images, their contact circles and the sphere's exact gradients (DESIGN §5.4).
+"""Ball-press calibration data: the images, their contact circles and the sphere's exact gradients.
 
 Two sources are read:
 - a dataPack-style npz (Taxim's format): ``f0`` (the no-contact frame), ``imgs`` (N×H×W×3), and

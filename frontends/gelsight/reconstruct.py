@@ -1,12 +1,12 @@
-"""GelSight reconstruction: raw image → ΔRGB → slopes → normals → height, with a contact mask (DESIGN §5.4).
+"""GelSight reconstruction: raw image → ΔRGB → slopes → normals → height, with a contact mask.
 
 Conventions (shared with ``gel_render`` and the aligners):
 - ``depth_mm`` is the gel's indentation, mm toward the camera (the gel-frame surface is at
   z = gel_distance_mm − depth_mm); ~0 where nothing presses.
 - ``gx``, ``gy`` are its slopes (mm/mm) along image columns (+x) and rows (+y).
 - ``normals`` are unit vectors in the gel frame pointing back toward the sensor (n_z < 0):
-  n ∝ (−gx, −gy, −1), i.e. DESIGN's (−gx, −gy, 1) with z flipped from "toward the camera" to the gel
-  frame's +z.
+  n ∝ (−gx, −gy, −1), i.e. the usual GelSight (−gx, −gy, 1) with z flipped from "toward the camera" to
+  the gel frame's +z.
 
 Bad input never gives a bogus map: a wrong frame size, a saturated image or an image with no contact
 returns ``valid=False`` with a ``reason`` (``no_contact: ...`` for the last), zero depth and an empty mask.

@@ -1,4 +1,4 @@
-"""The object seen through the GelSight viewport: an orthographic height map and its normals (DESIGN §5.4, §7.3).
+"""The object seen through the GelSight viewport: an orthographic height map and its normals.
 
 The gel frame is the GelSight camera's optical frame (x right, y down, z toward the object); the gel
 surface lies at z = gel_distance_mm. Pixel (u, v) of a ``GelView`` looks along +z from

@@ -1,4 +1,4 @@
-"""The object library: procedural objects, YCB scans and user meshes behind one loader (DESIGN §7.1).
+"""The object library: procedural objects, YCB scans and user meshes behind one loader.
 
 ``load_object(name_or_path)`` accepts
 - a procedural object's name (``list_objects()``), configured in ``configs/objects/<name>.yaml``;
@@ -26,8 +26,7 @@ import trimesh
 
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.errors import ConfigError
-from vtloc.frontends.objects import parts as objects_parts
-from vtloc.frontends.objects import tools as objects_tools
+from vtloc.frontends.objects import parts, tools
 from vtloc.frontends.objects.mesh_io import MESH_SUFFIXES, check_extents, file_sha256, load_mesh
 from vtloc.frontends.objects.model import ObjectConfig, load_object_config
 from vtloc.frontends.objects.relief import random_texture, smoothstep
@@ -36,12 +35,12 @@ log = logging.getLogger(__name__)
 
 # procedural kind → builder(relief, fine) returning a mesh in metres
 BUILDERS: dict[str, Callable[[bool, bool], trimesh.Trimesh]] = {
-    "box_cutter": objects_tools.build_box_cutter,
-    "folding_knife": objects_tools.build_folding_knife,
-    "glue_gun": objects_tools.build_glue_gun,
-    "circuit_board": objects_parts.build_circuit_board,
-    "metal_pin": objects_parts.build_metal_pin,
-    "m6_bolt": objects_parts.build_m6_bolt,
+    "box_cutter": tools.build_box_cutter,
+    "folding_knife": tools.build_folding_knife,
+    "glue_gun": tools.build_glue_gun,
+    "circuit_board": parts.build_circuit_board,
+    "metal_pin": parts.build_metal_pin,
+    "m6_bolt": parts.build_m6_bolt,
 }
 
 REAL_RELIEF_RADIUS_M = 5e-3     # the patch of bumps added around a real mesh's contact point

@@ -1,4 +1,4 @@
-"""Loading user meshes (STL, OBJ, PLY, GLB, ...) with checks that fail early and say why (DESIGN §7.1, §11).
+"""Loading user meshes (STL, OBJ, PLY, GLB, ...) with checks that fail early and say why.
 
 vtloc works in metres. The most common mistake with a mesh file is its unit: a CAD export in mm read
 as metres is 1000× too large, and a mesh converted twice is 1000× too small. Both are caught from the

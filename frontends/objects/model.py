@@ -1,4 +1,4 @@
-"""Object descriptions: the known mesh, its default contact point and its symmetry (DESIGN §5.3, §7.1).
+"""Object descriptions: the known mesh, its default contact point and its symmetry.
 
 An object config lives in ``configs/objects/<name>.yaml``. The mesh frame ``obj`` has z up when the
 object rests on the table in its default placement; units are metres.

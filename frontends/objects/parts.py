@@ -1,4 +1,4 @@
-"""Procedural small parts shaped after the paper's objects: circuit board, metal pin, M6×18 bolt (DESIGN §7.1).
+"""Procedural small parts shaped after the paper's objects: circuit board, metal pin, M6×18 bolt.
 
 Same contract as ``objects_tools``: ``relief`` adds the texture a GelSight resolves, ``fine`` samples
 finely where it touches; meshes are in metres, z up, z = 0 on the table, origin at the bounding box's

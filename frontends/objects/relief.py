@@ -1,4 +1,4 @@
-"""Boolean-free solid builders and relief patterns shared by the procedural objects (DESIGN §7.1).
+"""Boolean-free solid builders and relief patterns shared by the procedural objects.
 
 trimesh's booleans need a backend that is not installed, so every procedural object is built from two
 watertight primitives generated here:

@@ -1,4 +1,4 @@
-"""Procedural hand tools shaped after the paper's objects: box cutter, folding knife, glue gun (DESIGN §7.1).
+"""Procedural hand tools shaped after the paper's objects: box cutter, folding knife, glue gun.
 
 Every builder takes ``relief`` (add the sub-millimetre texture a GelSight resolves) and ``fine`` (sample
 finely where the sensor touches; coarse for the camera's visual mesh) and returns a mesh in metres, in

@@ -1,4 +1,4 @@
-"""Dense optical flow between two frames of one camera (DESIGN §5.1, §10).
+"""Dense optical flow between two frames of one camera.
 
 The paper used OpenCV's dense Lucas-Kanade, ``cv2.optflow.calcOpticalFlowSparseToDense``, which lives in
 opencv-contrib. Core OpenCV's DIS flow is the default here; the contrib function is used when asked for

@@ -1,4 +1,4 @@
-"""vtloc's point of expansion: derotate the flow, then intersect the flow lines robustly (DESIGN §5.1).
+"""vtloc's point of expansion: derotate the flow, then intersect the flow lines robustly.
 
 Rotation, not the fitting method, limits the POE: a 0.3° wrist jitter moves every pixel by ~2.4 px, more
 than the expansion flow of a few millimetres of travel. So the inter-frame rotation ``cam1_R_cam0`` is

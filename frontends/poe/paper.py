@@ -1,4 +1,4 @@
-"""The paper's point-of-expansion estimator, Algorithm 1 of Chaudhury et al. (DESIGN §5.1), faithfully.
+"""The paper's point-of-expansion estimator, Algorithm 1 of Chaudhury et al., faithfully.
 
 Per camera, on consecutive frames:
 1. dense flow (d_x, d_y) (``flow.paper_flow_config``: contrib sparse-to-dense LK when installed, else DIS);

@@ -1,4 +1,4 @@
-"""Trajectory correction from the POE-to-goal pixel error (DESIGN §5.2).
+"""Trajectory correction from the POE-to-goal pixel error.
 
 The hand is on course when the image of its goal and its POE coincide. With s the goal's normalized
 image point (x, y) = ((u − cx)/fx, (v − cy)/fy) at depth Z and s_poe the POE's, the error is
@@ -13,7 +13,7 @@ rotated into the world frame and its z is dropped (the table height is known). N
 this reduces to the small-angle form Δt ≈ Z·e/f.
 
 Where the paper differs: as typeset, its equation writes Z_W (a world-frame height) in one place and a
-stray y in another (DESIGN §5.2). The interaction matrix is a camera-frame quantity, so the scale here is
+stray y in another. The interaction matrix is a camera-frame quantity, so the scale here is
 Z, the goal's depth along the camera's optical axis (equal to the world height only for a camera looking
 straight down), and each row of L_t involves only its own image coordinate (u with x, v with y) and the
 axial term; the stray y has no place in it.

@@ -1,4 +1,4 @@
-"""POE over non-overlapping windows of hand travel (DESIGN §5.1).
+"""POE over non-overlapping windows of hand travel.
 
 The paper averages its per-pair POEs over each window (``paper_window`` via ``average_headings``). The
 improved form chains instead. Flow breaks beyond a scale change of about 1.2× between two frames, so each

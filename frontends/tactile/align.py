@@ -1,4 +1,4 @@
-"""Improved tactile alignment: contact-masked point-to-plane Gauss-Newton, coarse to fine (DESIGN §5.4).
+"""Improved tactile alignment: contact-masked point-to-plane Gauss-Newton, coarse to fine.
 
 The paper's residuals (depth and normal differences), but only over the contact mask, where the gel
 really touches; minimized by trust-region Gauss-Newton with analytic Jacobians (``tactile_heightmap``)

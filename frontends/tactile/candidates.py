@@ -1,11 +1,11 @@
-"""In-plane search for tactile alignment: where could the measured relief sit on the mesh? (DESIGN §5.4)
+"""In-plane search for tactile alignment: where could the measured relief sit on the mesh?
 
 Gauss-Newton on a height map has a basin of about a quarter of the relief's wavelength, smaller than
 the vision prior's few mm. So, at a coarse level, the measured surface slopes (from the normals; a tilt
 only offsets them) are matched against the rendered slopes of a window larger than the contact, by
 masked zero-mean normalized cross-correlation. Its peaks are in-plane shifts to refine. On repetitive texture they
 come one period apart; all of them are kept as candidates, and the estimator picks the one that agrees
-with vision (§6.3). On flat or ridge-like relief the correlation is flat along the unobserved directions;
+with vision. On flat or ridge-like relief the correlation is flat along the unobserved directions;
 the aligner removes that part of every shift afterwards.
 """
 

@@ -1,4 +1,4 @@
-"""Point-to-plane residuals of a touch against a rendered height map, with analytic Jacobians (DESIGN §5.4).
+"""Point-to-plane residuals of a touch against a rendered height map, with analytic Jacobians.
 
 Rendering costs tens of ms on a CPU rasterizer, so each Gauss-Newton level renders the mesh once, at a
 reference pose T0, into a height map (and normal map) a little larger than the contact. For a trial pose

@@ -1,4 +1,4 @@
-"""Honest information from a tactile alignment: rank-aware JᵀJ, its observed subspace and a verdict (DESIGN §5.4).
+"""Honest information from a tactile alignment: rank-aware JᵀJ, its observed subspace and a verdict.
 
 Tangent convention: GTSAM's right perturbation of ``gel_T_obj``, ξ = [ω (rad), v (m)], so
 ``gel_T_obj · Exp(ξ)`` (to first order R·exp(ω), t + R·v). To compare rotations with translations, the

@@ -1,4 +1,4 @@
-"""Checked tactile maps and their pyramid, shared by both alignment forms (DESIGN §5.4).
+"""Checked tactile maps and their pyramid, shared by both alignment forms.
 
 The aligners take what the reconstruction produces: indentation ``depth_mm`` (H×W), sensor-facing unit
 ``normals`` (H×W×3, gel frame, n_z < 0) and a contact ``mask``. ``check_touch`` turns bad input into a

@@ -1,4 +1,4 @@
-"""The paper's tactile alignment, faithfully (Chaudhury et al. 2022, Eq. 4; DESIGN §5.4): the baseline.
+"""The paper's tactile alignment, faithfully (Chaudhury et al. 2022, Eq. 4): the baseline.
 
 E_gs(ζ) = Σ_{i=1..5} [ mean|D_S^i − D_R^i(ζ)| + mean(1 − ⟨N_S^i, N_R^i(ζ)⟩) ]
 

@@ -1,4 +1,4 @@
-"""``vtloc bench accuracy``: vision, sequential and fused against the truth (DESIGN §9, issue 6).
+"""``vtloc bench accuracy``: vision, sequential and fused against the truth.
 
 The paper's protocol: each procedural object, 3 placements × 3 repeats, approaching from 1 m with the
 fused servo, touching a contact point (the default one; with ``--random-contacts`` one drawn among the

@@ -1,4 +1,4 @@
-"""``vtloc bench edges``: edge-based object pose, the paper's method against the improved one (DESIGN §5.3, §9).
+"""``vtloc bench edges``: edge-based object pose, the paper's method against the improved one.
 
 Seeded trials on the six procedural objects: the RGB-D camera looks down at the table from 20–40 cm,
 tilted up to 10°, at the object placed with a random yaw and offset. The image is a shaded white render on

@@ -1,4 +1,4 @@
-"""``vtloc bench isam``: the estimator's per-keyframe iSAM2 cost on synthetic measurements (DESIGN §6.4, §9).
+"""``vtloc bench isam``: the estimator's per-keyframe iSAM2 cost on synthetic measurements.
 
 A straight descent with one keyframe per robot state, two camera-pose factors and two heading factors per
 keyframe (the cameras stop measuring poses inside their minimum range), and a textured touch at the end.

@@ -1,4 +1,4 @@
-"""``vtloc bench poe``: POE spread against the window of hand travel, paper's method vs improved (DESIGN §5.1, §9).
+"""``vtloc bench poe``: POE spread against the window of hand travel, paper's method vs improved.
 
 Seeded open-loop descents of the ``paper`` scenario (1 m approach, wrist play, sensor noise): one camera's
 frames from the start down to ``--to-waypoint`` (75: the hand 25 cm above the goal) are cut into

@@ -1,4 +1,4 @@
-"""``vtloc bench servo``: final contact error of the closed-loop approach (DESIGN §5.2, §9).
+"""``vtloc bench servo``: final contact error of the closed-loop approach.
 
 Seeded trials of the ``paper`` scenario: the planned goal is off by a uniform draw in ±10 cm (x and y),
 the hand follows the paper's 100-waypoint schedule with corrections at 40 and 80, and the figure is the

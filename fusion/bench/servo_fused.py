@@ -1,4 +1,4 @@
-"""Fused-servo trials for ``vtloc bench servo --estimator fused`` (DESIGN §5.2, §6, §9).
+"""Fused-servo trials for ``vtloc bench servo --estimator fused``.
 
 One trial is one ``run_fused_session`` of the scenario with the trial's seed, so the initial goal error is
 the same draw as the POE bench's (``SimWorld`` draws it from the seed). The goal comes from the fused

@@ -1,4 +1,4 @@
-"""``vtloc bench speed``: per-stage cost and the replay real-time factor, paper vs improved (DESIGN §6.4, §9).
+"""``vtloc bench speed``: per-stage cost and the replay real-time factor, paper vs improved.
 
 One run measures, each on the same seeded inputs for both methods:
 

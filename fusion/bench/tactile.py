@@ -1,4 +1,4 @@
-"""``vtloc bench tactile``: tactile alignment on simulated touches, the paper's method vs improved (DESIGN §5.4, §9).
+"""``vtloc bench tactile``: tactile alignment on simulated touches, the paper's method vs improved.
 
 Seeded touches on four procedural patch classes (``vtloc.sim.standins.tactile_patches``): textured, ridge, flat
 and repetitive (a row of teeth with a 1.2 mm period). Each trial presses the patch 0.4–0.8 mm into the

@@ -1,4 +1,4 @@
-"""The ``vtloc`` command line: one entry point with subcommands (DESIGN §8.4).
+"""The ``vtloc`` command line: one entry point with subcommands.
 
 Commands and benches are registered lazily by module name, so ``vtloc --help`` stays fast and heavy
 imports happen only inside a command's ``run``. A command module defines

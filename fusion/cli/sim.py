@@ -1,4 +1,4 @@
-"""``vtloc sim``: simulate one approach and write it to an MCAP log (DESIGN §7, §8.4).
+"""``vtloc sim``: simulate one approach and write it to an MCAP log.
 
 The log holds both cameras, the robot states (forward kinematics), the GelSight frames at contact and the
 ground truth (true hand pose with play, object pose, GelSight contact geometry). Same seed, same log.

@@ -1,4 +1,4 @@
-"""Estimator settings (DESIGN §6.4), loaded strictly from ``configs/estimator/<name>.yaml``."""
+"""Estimator settings, loaded strictly from ``configs/estimator/<name>.yaml``."""
 
 from __future__ import annotations
 
@@ -38,11 +38,11 @@ class EstimatorConfig:
     camera_huber_k: float = 3.0
     heading_robust: RobustKind = "huber"
     heading_huber_k: float = 3.0
-    tactile_robust: RobustKind = "none"       # gating handles tactile outliers (DESIGN §6.2)
+    tactile_robust: RobustKind = "none"       # gating handles tactile outliers
     tactile_huber_k: float = 3.0
     tactile_rel_eig_tol: float = 1e-6         # information eigenvalues below this × the largest are unobserved
     tactile_max_information: float = 1e12     # cap: no direction is trusted beyond 1 µm / 1 µrad
-    # gating (DESIGN §6.3)
+    # gating
     gate_probability: float = 0.999
     gate_extra_updates: int = 2               # iSAM2 updates after adding/removing a tactile factor
     # iSAM2

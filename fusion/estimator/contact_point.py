@@ -1,4 +1,4 @@
-"""Where the GelSight's approach axis meets the object mesh at an estimate (DESIGN §6.4).
+"""Where the GelSight's approach axis meets the object mesh at an estimate.
 
 The approach axis is the gel camera's optical axis (z of the ``gel`` frame). The ray is cast in the
 object frame: a bounding-sphere test over every triangle keeps the few the ray can meet, and an exact

@@ -1,4 +1,4 @@
-"""The fused estimator: hand keyframes and the static object pose in one factor graph (DESIGN §6.1–6.4).
+"""The fused estimator: hand keyframes and the static object pose in one factor graph.
 
 Variables: X_k = ``world_T_hand`` at keyframes (robot states decimated by travel) and O = ``world_T_obj``.
 Factors: a kinematics prior per keyframe (play as rotation sigma) and FK odometry, camera-pose between

@@ -1,4 +1,4 @@
-"""Fixed-lag marginalization of old keyframes, keeping the object pose O alive (DESIGN §6.4).
+"""Fixed-lag marginalization of old keyframes, keeping the object pose O alive.
 
 O is linked to every keyframe, so each iSAM2 update re-sums the cached factors on O from the whole
 Bayes tree and its cost grows with the graph. Folding the oldest keyframes into a linear marginal on the

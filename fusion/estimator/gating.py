@@ -1,4 +1,4 @@
-"""χ² gating of tactile factors and candidate selection (DESIGN §6.3).
+"""χ² gating of tactile factors and candidate selection.
 
 A touch is tried against the current graph: χ² ≈ 2 × (total cost after adding its factor − cost before).
 It is accepted when χ² is below the χ² quantile for its rank (22.46 for 6 DoF at 0.999). With several

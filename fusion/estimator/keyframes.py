@@ -1,4 +1,4 @@
-"""Keyframes of the hand pose and where a measurement's stamp attaches to them (DESIGN §6.1).
+"""Keyframes of the hand pose and where a measurement's stamp attaches to them.
 
 Robot states arrive in time order. One becomes a keyframe after enough travel (or rotation) since the
 last; all are buffered (``sync.StateBuffer``), so the FK pose at any measurement stamp can be interpolated

@@ -1,4 +1,4 @@
-"""Synchronizing frames to robot states by timestamp (DESIGN §8.3).
+"""Synchronizing frames to robot states by timestamp.
 
 Frames and robot states are stamped on arrival with one host clock. A frame's hand pose is the robot
 pose interpolated at the frame's stamp (linear in translation, geodesic in rotation), and only when the

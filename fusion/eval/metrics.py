@@ -1,4 +1,4 @@
-"""Errors of an object-pose estimate against ground truth (DESIGN §9), symmetry-aware.
+"""Errors of an object-pose estimate against ground truth, symmetry-aware.
 
 Two frames:
 - world: ``world_T_obj`` estimated vs true;

@@ -1,4 +1,4 @@
-"""The PNG report of a fused run (DESIGN §8.4): error and covariance along the approach, final overlay.
+"""The PNG report of a fused run: error and covariance along the approach, final overlay.
 
 Left: per mode, the world-frame translation error against truth (solid) and the estimate's 1σ position
 uncertainty (dashed) against the hand's height. Right: the object outline seen from above at the true

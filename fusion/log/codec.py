@@ -1,4 +1,4 @@
-"""vtloc records → MCAP messages with the Foxglove protobuf schemas (DESIGN §8.2); the schemas, and the
+"""vtloc records → MCAP messages with the Foxglove protobuf schemas; the schemas, and the
 message types shared with decoding (``mcap_decode``).
 
 Encoding turns one record into one or more ``Encoded`` messages (topic, schema, bytes). Exact values

@@ -1,4 +1,4 @@
-"""MCAP messages → vtloc records (DESIGN §8.2), the reverse of ``mcap_codec``.
+"""MCAP messages → vtloc records, the reverse of ``mcap_codec``.
 
 Decoding turns one message back into a record, or into a *part* of one (a camera's color and depth travel
 on two topics; GelSight truth on three), which the reader assembles. Every failure is a

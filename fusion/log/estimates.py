@@ -1,5 +1,5 @@
 """Estimator output in a log: the object pose with its covariance and diagnostics, POE overlays and the
-mesh at the estimate (DESIGN §8.2). The pose travels twice: as a ``PoseInFrame`` for Foxglove, and
+mesh at the estimate. The pose travels twice: as a ``PoseInFrame`` for Foxglove, and
 exactly (JSON) with the covariance and diagnostics on ``/estimate/diagnostics``, which is what reads back.
 """
 

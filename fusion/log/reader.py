@@ -7,7 +7,7 @@ again and yields ``frontends.records`` objects in log-time order with bounded me
 
 - the scan knows every chunk's start time, so a message is released as soon as no later chunk can hold
   an earlier one; a reorder buffer cap (``max_reorder_bytes``) bounds memory on badly ordered files;
-- a truncated or damaged file is read up to its last intact chunk, with a warning (DESIGN §8.2, §11);
+- a truncated or damaged file is read up to its last intact chunk, with a warning;
 - bad frames (a size that does not fit the data or differs from the log's rig, undecodable JPEG, bad
   JSON) are skipped with a warning and counted in ``reader.skipped``; unknown topics are ignored;
 - a missing required topic raises ``MissingTopicError`` naming the topics the file has.
@@ -30,8 +30,7 @@ import yaml
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.errors import MissingTopicError
 from vtloc.frontends.core.rig import RigConfig
-from vtloc.fusion.log import decode as mcap_decode
-from vtloc.fusion.log import topics
+from vtloc.fusion.log import decode, topics
 from vtloc.fusion.log.codec import BadMessageError, SchemaDef
 from vtloc.fusion.log.decode import ImagePart
 from vtloc.fusion.log.estimates import decode_estimate
@@ -304,7 +303,7 @@ class LogReader:
                 if role == "estimate_diagnostics":
                     out = decode_estimate(raw.data)
                 else:
-                    out = mcap_decode.decode(role, sensor, raw.schema.name, raw.data, raw.log_time)
+                    out = decode.decode(role, sensor, raw.schema.name, raw.data, raw.log_time)
             except BadMessageError as exc:
                 self._skip(raw.topic, str(exc))
                 continue
@@ -353,9 +352,9 @@ class LogReader:
                 if group == "camera":
                     color = parts.get("camera_color", (None, None))[1]
                     depth = parts.get("camera_depth", (None, None))[1]
-                    yield mcap_decode.assemble_camera(color, depth)
+                    yield decode.assemble_camera(color, depth)
                 else:
-                    yield mcap_decode.assemble_gelsight_truth({r: p for r, (_t, p) in parts.items()}, stamp)
+                    yield decode.assemble_gelsight_truth({r: p for r, (_t, p) in parts.items()}, stamp)
             except BadMessageError as exc:
                 for topic, _part in parts.values():
                     self._skip(topic, str(exc))

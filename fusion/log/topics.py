@@ -1,4 +1,4 @@
-"""MCAP topic names of a vtloc log (DESIGN §8.2), and the parser that maps a topic back to its role.
+"""MCAP topic names of a vtloc log, and the parser that maps a topic back to its role.
 
 Per camera ``<id>`` (the rig's camera name): ``/cam/<id>/color``, ``/cam/<id>/depth`` and
 ``/cam/<id>/calibration``. The GelSight named ``gelsight`` logs on ``/gelsight/image``; any other

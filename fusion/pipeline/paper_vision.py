@@ -1,4 +1,4 @@
-"""The paper's last visual estimate, the prior of the ``sequential`` mode's touch (DESIGN §5.3, §9).
+"""The paper's last visual estimate, the prior of the ``sequential`` mode's touch.
 
 The paper ran its frontends in sequence: the edge-based pose (its own sparse-then-dense method, from the
 coarse step) gave the last visual estimate, and the tactile alignment refined it from there. Its vision

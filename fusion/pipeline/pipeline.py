@@ -1,4 +1,4 @@
-"""Records in, measurements out, estimators updated: the one path every source takes (DESIGN §2).
+"""Records in, measurements out, estimators updated: the one path every source takes.
 
 ``Pipeline.consume(record)`` takes records in time order from any source (sim, replay, robot) and runs
 the frontends on them: an improved-POE heading per camera every ``heading_every_m`` of camera travel,

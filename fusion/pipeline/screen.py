@@ -1,4 +1,4 @@
-"""Screening of edge-based camera poses before any estimator sees them (DESIGN §5.3, §6).
+"""Screening of edge-based camera poses before any estimator sees them.
 
 A converged edge solve can still be wrong: started from the coarse step, on speckled depth edges, it may
 settle on a local minimum far from the object. One such solve initialising the object pose once put the

@@ -1,4 +1,4 @@
-"""Per-stream order and gap bookkeeping for any record source (DESIGN §2, §8.2).
+"""Per-stream order and gap bookkeeping for any record source.
 
 The estimator needs records in time order. A record older than the newest one of its stream is dropped
 and counted; a gap longer than ``GAP_PERIODS`` nominal periods is counted as dropped frames; streams the

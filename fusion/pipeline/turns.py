@@ -1,4 +1,4 @@
-"""Half-turn ambiguity of edge poses about the object's vertical axis (DESIGN §5.3).
+"""Half-turn ambiguity of edge poses about the object's vertical axis.
 
 An outline can fit almost as well turned by π: a long, nearly symmetric one (the box cutter), or a
 square one (the circuit board). Agreeing edge solves can all pick the wrong half, and the estimate then

@@ -1,4 +1,4 @@
-"""Real camera sources for the online session (DESIGN §8.3).
+"""Real camera sources for the online session.
 
 - ``UvcSource``: OpenCV ``VideoCapture`` for USB cameras and the GelSight Mini (a UVC device); it also
   reads a video file, which the tests use.

@@ -1,4 +1,4 @@
-"""The UR driver: ur-rtde in, RobotState records out, safe motion commands (DESIGN §8.3).
+"""The UR driver: ur-rtde in, RobotState records out, safe motion commands.
 
 This is the only module that imports ``rtde_*``. Pose conversion goes through ``frontends.poses`` alone.
 ur-rtde keeps returning the last values after its receive thread dies, so the driver watches the

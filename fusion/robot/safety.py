@@ -1,4 +1,4 @@
-"""Safety limits and the stop guard for the online session (DESIGN §8.3, §11).
+"""Safety limits and the stop guard for the online session.
 
 Every command is checked here before anything is sent: a refused command raises ``SafetyError`` naming
 the value and the limit. ``StopGuard`` makes every way out of the online session (exception, Ctrl-C,

@@ -1,4 +1,4 @@
-"""The online session: drive the arm through ur-rtde, read the sensors, estimate, servo, record (DESIGN §8.1).
+"""The online session: drive the arm through ur-rtde, read the sensors, estimate, servo, record.
 
 ``OnlineSession.run()`` moves to the approach start above the goal, descends along a planned path of
 waypoints (``moveL`` per waypoint, checked by the safety limits before sending), corrects the goal at the

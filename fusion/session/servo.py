@@ -1,4 +1,4 @@
-"""The paper's closed-loop approach with POE trajectory correction (DESIGN §5.2).
+"""The paper's closed-loop approach with POE trajectory correction.
 
 The schedule over 100 waypoints: execute 1–20; track 21–40 and correct the goal at 40, replanning the
 remaining 60; execute 41–60; track 61–80 and correct at 80; finish at the goal. In a tracking window each
@@ -16,7 +16,7 @@ method: a plain mean).
 The goal's pixel comes from a ``TargetObserver``. ``OracleTarget`` stands in for a detector: it projects
 the point where the camera must be when the hand touches the target through the camera's *true* pose, so
 it sees what a perfect detector in that image would. The hook ``goal_hook(waypoint, poe_goal, cov_xy,
-window)`` lets a fused estimator supply a better goal later (DESIGN §5.2: the better by covariance).
+window)`` lets a fused estimator supply a better goal later (the better by covariance).
 
 The world is anything with ``advance(to_waypoint) -> records``, ``replan(goal_xyz, from_waypoint)``,
 ``waypoint``, ``n_waypoints`` and a ``tracking`` switch (the sim world, or ``PlanarServoWorld``).
@@ -50,8 +50,8 @@ from vtloc.frontends.poe.windows import WindowFrame, improved_line
 log = logging.getLogger(__name__)
 
 Method = Literal["paper", "improved"]
-PAPER_SPAN_M = 0.10      # the paper chose 10 cm windows (DESIGN §5.1)
-# Flow breaks beyond a scale change of about 1.2× between its two frames (DESIGN §5.1). Far out a 10 cm span
+PAPER_SPAN_M = 0.10      # the paper chose 10 cm windows
+# Flow breaks beyond a scale change of about 1.2× between its two frames. Far out a 10 cm span
 # stays under it; in the second window (40 → 20 cm) a 10 cm span is a 1.3–1.5× change, so spans there are
 # shortened to keep each within this ratio of camera-to-table range. 20 sim trials at 0.25° play: median
 # 5.48 → 5.03 mm, max 50.1 → 12.3 mm (the worst trial's second correction no longer jumps 50 mm); over

@@ -1,4 +1,4 @@
-"""The sim session's log half (DESIGN §8.1): run a synthetic approach and record it to MCAP.
+"""The sim session's log half: run a synthetic approach and record it to MCAP.
 
 ``record_sim_run`` builds a ``SimWorld`` for an object, a scenario and a seed, streams its open-loop run
 (the approach, waypoint by waypoint, then the touch) into a ``LogWriter``, and reports what it wrote.

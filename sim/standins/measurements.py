@@ -126,7 +126,7 @@ def make_descent(
                 p = inverse(world_T_cam0)[:3, :3] @ ((true @ hand_T_cam)[:3, 3] - world_T_cam0[:3, 3])
                 uvw = cam.K @ p
                 poe = uvw[:2] / max(uvw[2], 1e-12) + rng.normal(scale=poe_sigma_px, size=2)
-                # like the frontends, no POE when the play pushes it out of the image (DESIGN §5.1)
+                # like the frontends, no POE when the play pushes it out of the image
                 if p[2] > 0 and 0 <= poe[0] < cam.width and 0 <= poe[1] < cam.height:
                     heads.append(Heading(states[i - 1].stamp_ns, stamp, name, poe,
                                          np.eye(2) * poe_sigma_px**2, True, "synthetic"))
@@ -154,7 +154,7 @@ def make_touch(rig: RigConfig, true_world_T_hand: np.ndarray, world_T_obj: np.nd
     info, observed = _touch_information(spec, true_gel_T_obj)
     sig = np.array([np.radians(spec.sigma_rot_deg)] * 3 + [spec.sigma_trans_m] * 3)
     xi = np.where(observed, rng.normal(size=6) * sig, 0.0)
-    if spec.quality == "flat":   # what a full 6-DoF alignment does on a featureless patch (DESIGN §5.4)
+    if spec.quality == "flat":   # what a full 6-DoF alignment does on a featureless patch
         dx, dy, _, dyaw = spec.unobserved_drift
         xi = xi + np.array([0.0, 0.0, dyaw, dx, dy, 0.0])
     xi = xi + np.array([np.radians(spec.offset_rot_deg), 0.0, 0.0, *spec.offset_trans_m])

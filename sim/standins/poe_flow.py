@@ -2,7 +2,7 @@
 
 Each frame is the texture warped by the exact plane-to-image homography ``K [r1 r2 t]`` of the camera
 pose, so the true flow, the true inter-frame rotation and the true point of expansion are known in closed
-form. This is the test bed of DESIGN §5.1 (and a stand-in world for the servo bench until the full
+form. This is the POE frontends' test bed (and a stand-in world for the servo bench until the full
 simulator is used). The texture is band-limited multi-octave noise; a mip level is picked per frame so
 that a texel is never much smaller than an image pixel (no aliasing at 1 m, detail at 20 cm).
 """

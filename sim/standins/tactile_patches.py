@@ -1,4 +1,4 @@
-"""Procedural contact patches for tactile alignment tests and the tactile bench (DESIGN §5.4, §7.1).
+"""Procedural contact patches for tactile alignment tests and the tactile bench.
 
 Each patch is a height-field sheet in the obj frame (metres, z up) with relief in mm-scale features:
 - ``textured``: random smooth bumps (observes all six directions);

@@ -1,4 +1,4 @@
-"""A UR e-Series controller simulator that speaks the real protocols on loopback (DESIGN §7.4).
+"""A UR e-Series controller simulator that speaks the real protocols on loopback.
 
 It serves RTDE (30004), the dashboard (29999) and the script port (30003) well enough for ur-rtde
 1.6.5's ``RTDEReceiveInterface`` and ``RTDEControlInterface``, and executes their motion commands on a

@@ -1,4 +1,4 @@
-"""RTDE wire format for the UR controller simulator (DESIGN §7.4, reference/ur_rtde_protocol.md).
+"""RTDE wire format for the UR controller simulator (reference/ur_rtde_protocol.md).
 
 Every package is ``uint16 size`` (big-endian, header included), ``uint8 type``, then a big-endian payload.
 The variable type table follows Universal Robots' RTDE guide; ur-rtde decodes fields from its own copy of

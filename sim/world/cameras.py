@@ -1,4 +1,4 @@
-"""Camera image synthesis for the synthetic world (DESIGN §7.2).
+"""Camera image synthesis for the synthetic world.
 
 Each rig camera renders a pinhole image of the scene and then gets what a real camera adds:
 - lens distortion (the wide camera): the pinhole image is rendered wider and supersampled, pre-filtered

@@ -1,4 +1,4 @@
-"""GelSight image synthesis from geometry, with the real optical calibration shipped in ``taxim`` (DESIGN §7.3).
+"""GelSight image synthesis from geometry, with the real optical calibration shipped in ``taxim``.
 
 The pipeline, per frame:
 1. the object's nearest surface in the gel frame (``gel_render``, orthographic, pixmm);

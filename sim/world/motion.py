@@ -1,5 +1,4 @@
-"""The hand's motion in the synthetic world: the planned 100-waypoint approach, replanning, and wrist play
-(DESIGN §4, §5.2, §7.2).
+"""The hand's motion in the synthetic world: the planned 100-waypoint approach, replanning, and wrist play.
 
 Forward kinematics follows the plan exactly. The true hand pose is the FK pose composed with a small
 rotation about the wrist centre, ``lever_m`` behind the TCP along the hand z axis, redrawn at every

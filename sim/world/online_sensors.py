@@ -1,4 +1,4 @@
-"""Simulated cameras and GelSight for the online path (DESIGN §7.4, issue 7).
+"""Simulated cameras and GelSight for the online path.
 
 The online session drives a robot (the controller simulator, through the real ur-rtde client) and needs
 sensor frames of what the hand really sees. ``OnlineSensors`` renders a ``SimWorld``'s scene at a true

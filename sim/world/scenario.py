@@ -1,4 +1,4 @@
-"""Scenario configs for the synthetic world (DESIGN §4, §5.2, §7): where the object lies, how the hand
+"""Scenario configs for the synthetic world: where the object lies, how the hand
 approaches it, how much the wrist plays, and how noisy the sensors are.
 
 Loaded strictly from ``configs/scenarios/<name>.yaml``. Everything that can be checked without a mesh is
@@ -17,7 +17,7 @@ import numpy as np
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.errors import ConfigError
 
-MAX_GOAL_ERROR_M = 0.10  # DESIGN §4: the initial goal estimate is off by up to ±10 cm in x and y
+MAX_GOAL_ERROR_M = 0.10  # the paper's setting: the initial goal estimate is off by up to ±10 cm in x and y
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,7 @@ class GoalErrorConfig:
 
 @dataclass(frozen=True)
 class PlayConfig:
-    """Unmeasured wrist play (DESIGN §4): a rotation about the wrist centre that kinematics does not see.
+    """Unmeasured wrist play: a rotation about the wrist centre that kinematics does not see.
 
     Each camera frame draws a fresh rotation vector with ``play_deg`` std per axis (hand frame), about a
     centre ``lever_m`` behind the TCP along the hand's z axis. An optional slow drift adds an
@@ -103,7 +103,7 @@ class PlayConfig:
 
 @dataclass(frozen=True)
 class CameraNoiseConfig:
-    """Image synthesis effects applied to every rendered camera frame (DESIGN §7.2)."""
+    """Image synthesis effects applied to every rendered camera frame."""
 
     rgb_noise_dn: float = 2.0            # Gaussian sensor noise std, in 8-bit digital numbers
     depth_noise_scale: float = 1.0       # multiplies each camera's depth_noise_m from the rig
@@ -124,7 +124,7 @@ class CameraNoiseConfig:
 
 @dataclass(frozen=True)
 class TouchConfig:
-    """The final descent and press (DESIGN §7.3)."""
+    """The final descent and press."""
 
     standoff_mm: float = 2.0             # the approach stops this far above the planned goal
     press_depth_mm: float = 1.0          # indentation after first contact

@@ -1,5 +1,5 @@
 """The synthetic world's pyrender scene: a matte white object on a dark textured table, under fixed
-lights (DESIGN §7.1: the paper painted its objects matte white on a black background).
+lights (the paper painted its objects matte white on a black background).
 
 The table carries a seeded multi-scale blob texture so that optical flow has something to track at
 every distance of the approach.

@@ -1,7 +1,7 @@
-"""The record-producing synthetic world (DESIGN §7): an object on a table, a hand that approaches it with
+"""The record-producing synthetic world: an object on a table, a hand that approaches it with
 wrist play, two hand cameras and a GelSight.
 
-``SimWorld`` turns the motion's clock ticks into the records every source produces (DESIGN §2):
+``SimWorld`` turns the motion's clock ticks into the records every source produces:
 ``RobotState`` (forward kinematics only), ``CameraFrame``, ``GelSightFrame`` and, because this is a sim,
 ``GroundTruth`` (the true hand pose, with play) and ``GelSightTruth``. The servo loop drives it with
 ``advance(to_waypoint)``, ``replan(goal, from_waypoint)`` and ``touch()``; ``records()`` is the whole

@@ -76,5 +76,5 @@ def test_camera_frame_covariance_moves_with_adjoint_of_cam_T_obj():
 
     assert mismatch(good) < 0.15  # sampling error of 4000 draws in 6-D
     assert mismatch(wrong) > 3.0
-    # the in-plane translation sigma really changes several-fold (DESIGN §6.2's warning)
+    # the in-plane translation sigma really changes several-fold
     assert np.sqrt(good[3, 3]) / sigmas[3] > 2.0

@@ -1,4 +1,4 @@
-"""Pose helpers round-trip exactly and reject bad input with the bad value named (DESIGN §3)."""
+"""Pose helpers round-trip exactly and reject bad input with the bad value named."""
 
 import numpy as np
 import pytest
@@ -52,7 +52,7 @@ def test_pose3_round_trip_and_gtsam_quaternion_order():
         P = to_pose3(T)
         assert np.abs(from_pose3(P) - T).max() < 1e-12
         w, x, y, z = poses.to_quat_wxyz(T)
-        # gtsam's Rot3.Quaternion takes w first (DESIGN §6.5)
+        # gtsam's Rot3.Quaternion takes w first
         R = gtsam.Rot3.Quaternion(w, x, y, z)
         assert np.abs(R.matrix() - T[:3, :3]).max() < 1e-12
 

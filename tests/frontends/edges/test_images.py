@@ -1,4 +1,4 @@
-"""Observed edge images, the depth/colour hand-over and the distance tensor (DESIGN §5.3)."""
+"""Observed edge images, the depth/colour hand-over and the distance tensor."""
 
 import cv2
 import numpy as np

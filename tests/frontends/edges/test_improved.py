@@ -1,4 +1,4 @@
-"""The improved edge pose solver on synthetic renders (DESIGN §5.3): accuracy, covariance, failures."""
+"""The improved edge pose solver on synthetic renders: accuracy, covariance, failures."""
 
 from dataclasses import replace
 

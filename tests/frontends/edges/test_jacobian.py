@@ -1,4 +1,4 @@
-"""Analytic Jacobians of the improved edge solver against finite differences (DESIGN §5.3)."""
+"""Analytic Jacobians of the improved edge solver against finite differences."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Model edge samples, their visibility, and the coarse initial pose (DESIGN §5.3)."""
+"""Model edge samples, their visibility, and the coarse initial pose."""
 
 import numpy as np
 import pytest

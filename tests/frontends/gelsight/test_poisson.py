@@ -1,4 +1,4 @@
-"""Poisson integration: exact scale on an analytic sphere cap (DESIGN §5.4), both solvers."""
+"""Poisson integration: exact scale on an analytic sphere cap, both solvers."""
 
 import numpy as np
 import pytest

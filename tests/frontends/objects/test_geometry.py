@@ -78,7 +78,7 @@ def _side_on_profile(mesh, x_lo_mm: float, x_hi_mm: float, pixmm: float = 0.02):
 
 
 def test_bolt_thread_pitch_from_rendered_height_field():
-    """DESIGN §7.1 / issue 3: the M6 thread pitch measured from a side-on height field is 1.00 ± 0.02 mm."""
+    """The M6 bolt's thread pitch (the paper's Fig. 2) measured from a side-on height field is 1.00 ± 0.02 mm."""
     bolt = load_object("m6_bolt")
     x_mm, height_mm = _side_on_profile(bolt.mesh, -5.5, 9.5)   # clear of the head and the tip chamfer
     assert height_mm.min() > 7.3 and height_mm.max() < 8.05      # between the root and the crest

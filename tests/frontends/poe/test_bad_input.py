@@ -1,4 +1,4 @@
-"""Bad frames give an invalid Heading with a reason, never an exception (issue 4, DESIGN §11)."""
+"""Bad frames give an invalid Heading with a reason, never an exception."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""POE frontends on exact planar homography sequences with known R and t (DESIGN §5.1, issue 4)."""
+"""POE frontends on exact planar homography sequences with known R and t."""
 
 import numpy as np
 import pytest
@@ -55,7 +55,7 @@ def test_derotated_poe_within_one_px_of_truth(scene):
 
 
 def test_paper_estimator_within_its_expected_spread(scene):
-    """Without rotation, Algorithm 1 finds the POE to a few px; with 0.3° jitter it falls apart (DESIGN §5.1)."""
+    """Without rotation, Algorithm 1 finds the POE to a few px; with 0.3° jitter it falls apart."""
     rng = np.random.default_rng(1)
     cfg = PaperPOEConfig()
     clean, jittered = [], []

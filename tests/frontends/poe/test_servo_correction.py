@@ -1,4 +1,4 @@
-"""Interaction-matrix trajectory correction (DESIGN §5.2, issue 4)."""
+"""Interaction-matrix trajectory correction."""
 
 import numpy as np
 import pytest
@@ -41,7 +41,7 @@ def test_correction_scales_with_depth_and_moves_goal_image_onto_poe():
 
 
 def test_world_rotation_drops_z_and_cameras_combine_by_covariance():
-    world_R_cam = np.diag([1.0, -1.0, -1.0])            # a camera looking straight down (DESIGN §4 rig)
+    world_R_cam = np.diag([1.0, -1.0, -1.0])            # a camera looking straight down
     w = world_correction(np.array([0.01, 0.02, 0.03]), world_R_cam)
     assert np.allclose(w, [0.01, -0.02, 0.0])
     a = CameraCorrection("a", np.array([0.01, 0.0, 0.0]), np.eye(2) * 1e-6)

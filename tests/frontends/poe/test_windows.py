@@ -1,4 +1,4 @@
-"""POE windows: the paper's averaging and the improved chained line fit (DESIGN §5.1)."""
+"""POE windows: the paper's averaging and the improved chained line fit."""
 
 import itertools
 

@@ -1,4 +1,4 @@
-"""`bench edges` metrics: errors modulo declared symmetries, NEES, success (DESIGN §5.3, §9)."""
+"""`bench edges` metrics: errors modulo declared symmetries, NEES, success."""
 
 import numpy as np
 import pytest

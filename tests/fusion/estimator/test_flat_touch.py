@@ -1,4 +1,4 @@
-"""A rank-3 (flat) touch does not move the estimate in the directions it does not observe (DESIGN §5.4)."""
+"""A rank-3 (flat) touch does not move the estimate in the directions it does not observe."""
 
 from dataclasses import replace
 

@@ -1,4 +1,4 @@
-"""The real ur-rtde client against the controller simulator on loopback (DESIGN §7.4, §8.3)."""
+"""The real ur-rtde client against the controller simulator on loopback."""
 
 import os
 import signal

@@ -1,4 +1,4 @@
-"""`vtloc run` end to end through the real ur-rtde client against the controller simulator (issue 7)."""
+"""`vtloc run` end to end through the real ur-rtde client against the controller simulator."""
 
 import json
 import os

@@ -1,4 +1,4 @@
-"""The paper's 100-waypoint POE servo schedule, closed-loop on a small exact planar world (DESIGN §5.2)."""
+"""The paper's 100-waypoint POE servo schedule, closed-loop on a small exact planar world."""
 
 import dataclasses
 from itertools import pairwise
@@ -73,7 +73,7 @@ def test_paper_pairs_span_the_window_by_travel(setup):
 
 
 def test_paper_spans_shorten_where_a_10cm_span_would_break_the_flow(setup):
-    """Flow breaks beyond a 1.2× scale change (DESIGN §5.1): closer in, the window is cut into more
+    """Flow breaks beyond a 1.2× scale change: closer in, the window is cut into more
     spans, each within that ratio of camera-to-table range; far out the 10 cm spans stay."""
     rig, _ = setup
     cam = rig.cameras[0]

@@ -1,4 +1,4 @@
-"""GelSight simulator: the real-data check of the optical model (issue 3), noise, determinism, meshes."""
+"""GelSight simulator: the real-data check of the optical model, noise, determinism, meshes."""
 
 import numpy as np
 import pytest

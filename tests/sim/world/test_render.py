@@ -1,4 +1,4 @@
-"""Rendered camera images agree with the configured intrinsics, distortion and ground truth (DESIGN §7.2).
+"""Rendered camera images agree with the configured intrinsics, distortion and ground truth.
 
 The heavy image checks of the sim live here: the silhouette of a box lies within 0.5 px of its
 projected outline in both cameras, every frame of an ideal run down to 40 cm reproduces the projected
