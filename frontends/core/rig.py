@@ -97,7 +97,7 @@ class GelSightConfig:
     hand_T_gel: PoseConfig = field(default_factory=PoseConfig)
     calibration: str = "default"      # "default" (shipped, fitted on the real presses) or a path
     rate_hz: float = 30.0
-    # The reconstruction's systematic pose error, added to every touch's information (tactile_info):
+    # The reconstruction's systematic pose error, added to every touch's information (frontends.tactile.info):
     # calibration bias and Poisson drift do not average out over pixels. Measured through the whole
     # chain (image simulator -> reconstruction -> alignment) by `vtloc bench tactile --source gelsight`.
     systematic_rot_deg: float = 2.0

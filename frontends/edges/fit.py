@@ -4,7 +4,7 @@
 stages from a start pose (``vtloc.frontends.edges.improved.solve`` chooses the starts and turns the result
 into a measurement):
 1. ``run``, the basin stage: the distance-tensor residual of each visible sample under a Huber loss, with
-   the analytic Jacobian ∇D · ∂u/∂ξ (``edge_projection``), the samples' image orientations held fixed
+   the analytic Jacobian ∇D · ∂u/∂ξ (``projection``), the samples' image orientations held fixed
    within a step, and visibility refreshed every few iterations when the pose has moved.
 2. ``finish``: a signed point-to-line residual against the nearest same-orientation sub-pixel edge point,
    re-associated every iteration, which removes the tensor's half-pixel grid bias.

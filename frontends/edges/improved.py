@@ -23,7 +23,7 @@ length along an edge (systematic edge-location errors are correlated over tens o
 calibrated so that the bench's NEES is consistent), plus the prior's information, eigenvalues floored.
 Depth along the optical axis comes out weakest because the fit makes it so; nothing here strengthens it.
 
-The two LM stages live in ``edge_fit``, the projection and its Jacobian in ``edge_projection``; this
+The two LM stages live in ``fit``, the projection and its Jacobian in ``projection``; this
 module chooses the starts, runs the stages, gates the result and forms the measurement.
 """
 

@@ -132,9 +132,10 @@ class EdgeModel:
         """Indices of the samples visible at ``cam_T_obj``.
 
         Facing: a sharp edge needs one front-facing face, a smooth edge a front and a back face (a
-        silhouette), a boundary is always a candidate. Occlusion (unless ``occlusion`` is False): the sample must not lie behind the
-        farthest surface in a 3×3 neighbourhood of a depth buffer at ``depth_scale`` resolution, splatted
-        from surface points (``renderer="splat"``) or rendered by pyrender (``"pyrender"``).
+        silhouette), a boundary is always a candidate. Occlusion (unless ``occlusion`` is False): the sample
+        must not lie behind the farthest surface in a 3×3 neighbourhood of a depth buffer at ``depth_scale``
+        resolution, splatted from surface points (``renderer="splat"``) or rendered by pyrender
+        (``"pyrender"``).
         """
         s = self.samples
         R, t = cam_T_obj[:3, :3], cam_T_obj[:3, 3]

@@ -1,6 +1,6 @@
 """Edge-based object pose, the paper's method, as the reproduction baseline.
 
-1. The initial guess ω = [x, y, z, 0, 0, θ] (``edge_coarse``), both θ and θ + π.
+1. The initial guess ω = [x, y, z, 0, 0, θ] (``coarse``), both θ and θ + π.
 2. The sparse cost γ·‖c_R − c_S‖/f_px + (1 − γ)(1 − |⟨a_R, a_S⟩|) between the centroids c and principal
    axes a of the rendered (R) and observed (S) edge pixels (the paper typesets a dot product to maximize;
    1 − |dot| is its minimizing form). Minimized over in-plane x, y and the yaw θ by gradient descent with
@@ -9,7 +9,7 @@
    edge orientation over [−π, π), minimized over all six DoF by gradient descent. The paper used a
    differentiable renderer; here each derivative is a central finite difference over pyrender renders.
    The sum runs over a fixed window around the observed edges, and each EDT is truncated.
-Renders are shaded white on black and go through the same Canny as the observation (``edge_render``).
+Renders are shaded white on black and go through the same Canny as the observation (``render``).
 
 The paper gives no covariance. The measurement carries a fixed, configured one (rotated into the
 right-perturbation tangent), so that the bench's NEES shows how far that is from the truth.

@@ -1,6 +1,6 @@
 """GelSight reconstruction: raw image → ΔRGB → slopes → normals → height, with a contact mask.
 
-Conventions (shared with ``gel_render`` and the aligners):
+Conventions (shared with ``view`` and the aligners):
 - ``depth_mm`` is the gel's indentation, mm toward the camera (the gel-frame surface is at
   z = gel_distance_mm − depth_mm); ~0 where nothing presses.
 - ``gx``, ``gy`` are its slopes (mm/mm) along image columns (+x) and rows (+y).

@@ -1,6 +1,6 @@
 """Procedural small parts shaped after the paper's objects: circuit board, metal pin, M6×18 bolt.
 
-Same contract as ``objects_tools``: ``relief`` adds the texture a GelSight resolves, ``fine`` samples
+Same contract as ``tools``: ``relief`` adds the texture a GelSight resolves, ``fine`` samples
 finely where it touches; meshes are in metres, z up, z = 0 on the table, origin at the bounding box's
 xy centre. Dimensions here are in mm.
 The pin and the bolt lie on the table with their axis along x: the pin on its head, the bolt on a

@@ -58,7 +58,8 @@ def _cutter_height(relief: bool):
         if relief:
             period, depth = CUTTER_SLIDER_RIDGES
             # cut into the pad, so relief never changes the bounding box
-            z = z - (depth - ridges(X - x0, period, depth)) * box_mask(X, Y, x0 + 1.0, x1 - 1.0, y0 + 0.5, y1 - 0.5, 0.3)
+            band = box_mask(X, Y, x0 + 1.0, x1 - 1.0, y0 + 0.5, y1 - 0.5, 0.3)
+            z = z - (depth - ridges(X - x0, period, depth)) * band
             tx0, tx1, ty0, ty1 = CUTTER_TEETH
             teeth = sawtooth_teeth(X - tx0, CUTTER_TEETH_PERIOD, CUTTER_TEETH_DEPTH) - CUTTER_TEETH_DEPTH
             z = z + teeth * box_mask(X, Y, tx0, tx1, ty0, ty1, ramp=0.15)

@@ -41,7 +41,8 @@ class ImprovedPOEConfig:
     min_points: int = 40
     min_texture_std: float = 2.0         # gray-level std below which a frame is "blank"
     min_motion_px: float = 0.02          # median derotated flow below this is "no motion"
-    flow_correlation_px: float = 48.0    # DIS errors are correlated over about this length (fitted: per-pair NEES median ≈ 0.8)
+    # DIS errors are correlated over about this length (fitted: per-pair NEES median ≈ 0.8)
+    flow_correlation_px: float = 48.0
     cov_floor_px2: float = 0.25
 
     def __post_init__(self):

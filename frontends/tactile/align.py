@@ -1,12 +1,12 @@
 """Improved tactile alignment: contact-masked point-to-plane Gauss-Newton, coarse to fine.
 
 The paper's residuals (depth and normal differences), but only over the contact mask, where the gel
-really touches; minimized by trust-region Gauss-Newton with analytic Jacobians (``tactile_heightmap``)
+really touches; minimized by trust-region Gauss-Newton with analytic Jacobians (``heightmap``)
 on pyramid levels 3 → 2 (optionally a final level-1 pass), against one reference render shared by all
-starts. Steps are taken only in the numerically present subspace (``tactile_info``), so a flat patch
+starts. Steps are taken only in the numerically present subspace (``info``), so a flat patch
 never moves the pose along directions it cannot see, and at the end every direction that is not
 claimed (too weak) is put back to the prior, at the estimate. A coarse correlation search
-(``tactile_candidates``) widens the basin to the vision prior's few mm and gives several candidates on
+(``candidates``) widens the basin to the vision prior's few mm and gives several candidates on
 repetitive texture. The result is a ``Tactile`` with the rank-aware information matrix.
 """
 
@@ -120,7 +120,7 @@ class Aligner:
     """One touch against one mesh: the pyramid, the rendered reference maps and the per-level solver.
 
     Every start is an in-plane shift of the prior, so one reference map per level, rendered at the prior
-    over the contact grown by the search margin, serves all of them (``tactile_heightmap``).
+    over the contact grown by the search margin, serves all of them (``heightmap``).
     """
 
     def __init__(self, mesh, base: TouchMaps, gel_cfg: GelSightConfig, st: AlignSettings):

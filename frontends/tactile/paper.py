@@ -61,7 +61,7 @@ def paper_cost(renderer: GelRenderer, T: np.ndarray, pyramid: dict[int, TouchMap
 
 def align_paper(depth_mm, normals, mask, mesh, prior_gel_T_obj, gel_cfg: GelSightConfig, stamp_ns: int = 0,
                 settings: PaperSettings | None = None) -> Tactile:
-    """The paper's alignment from the vision prior; same inputs and output type as ``tactile_align.align``."""
+    """The paper's alignment from the vision prior; same inputs and output type as ``align.align``."""
     st = settings or PaperSettings()
     base, reason = check_touch(depth_mm, normals, mask, gel_cfg)
     if base is None:

@@ -145,7 +145,8 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
             else:
                 res = edges_paper.solve(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam)
             row = {"object": name, "trial": k, "method": method, "range_m": trial.range_m,
-                   "solve_ms": res.solve_ms, "solve_cpu_ms": res.solve_cpu_ms, "converged": res.pose.converged, "reason": res.pose.reason,
+                   "solve_ms": res.solve_ms, "solve_cpu_ms": res.solve_cpu_ms, "converged": res.pose.converged,
+                   "reason": res.pose.reason,
                    "renders": res.renders}
             if res.pose.converged:
                 row.update(pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, symmetry, centre))

@@ -6,9 +6,9 @@ For each size it reports the iSAM2 update time per keyframe (median, p95, and th
 100 keyframes to show whether the cost stays flat), the touch's gating and relinearization time, and the
 agreement of the final online estimate with batch LM on the same factors.
 
-JSON per size: keyframes, median_update_ms, p95_update_ms, last100_median_update_ms, the same three
-as process CPU time (``*_cpu_ms``, robust to a busy machine), median_estimate_ms (marginal covariance after each update), touch_ms, batch_s, online_vs_batch_mm,
-online_vs_batch_deg, error_mm, error_deg (fused final against truth).
+JSON per size: keyframes, median_update_ms, p95_update_ms, last100_median_update_ms, the same three as process
+CPU time (``*_cpu_ms``, robust to a busy machine), median_estimate_ms (marginal covariance after each update),
+touch_ms, batch_s, online_vs_batch_mm, online_vs_batch_deg, error_mm, error_deg (fused final against truth).
 """
 
 from __future__ import annotations

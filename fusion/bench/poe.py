@@ -8,7 +8,7 @@ non-overlapping windows of 1, 5, 7.5, 10, 15 and 20 cm of travel. Per window:
   on every consecutive pair, averaged over the window (``consecutive``). Consecutive pairs are 3 mm apart,
   where the play's rotation pushes most POEs off the image and their mean stops shrinking with the window;
   across the window, the rotation's pull on the POE falls as 1/baseline, which is the paper's trend;
-- improved: the line through the chained, derotated frames' play pivots (``poe_windows.improved_line``
+- improved: the line through the chained, derotated frames' play pivots (``frontends.poe.windows.improved_line``
   with the estimator config's ``play_pivot_hand_m``): the hand's path, so the POE predicts the contact
   point, which the paper's table measures. Each frame's measured rotation says how far the play moved
   its camera about the wrist; without that (``improved_camera``, opt-in: the line through the camera

@@ -3,7 +3,7 @@
 One trial is one ``run_fused_session`` of the scenario with the trial's seed, so the initial goal error is
 the same draw as the POE bench's (``SimWorld`` draws it from the seed). The goal comes from the fused
 object pose and the object's contact point once vision is trusted, the POE correction before that
-(``session_fused.FusedGoal``), replanned at the end of each correction window. The figure is the POE
+(``session.fused.FusedGoal``), replanned at the end of each correction window. The figure is the POE
 bench's: the lateral distance between the true TCP at the last waypoint (with the wrist play) and the
 true contact point.
 

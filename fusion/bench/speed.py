@@ -274,7 +274,8 @@ def _tables(result: dict) -> str:
         parts.append(markdown_table(["replay stage", "total ms", "calls"],
                                     [[f"{k} (beside)" if k in beside else k, v, r["breakdown_n"].get(k, "")]
                                      for k, v in r["breakdown_ms"].items()])
-                     + "\n\n(beside: on the reader and POE threads, overlapping the pipeline; not in the wall time's sum)")
+                     + "\n\n(beside: on the reader and POE threads, overlapping the pipeline; not in the wall "
+                       "time's sum)")
     return "\n\n".join(parts)
 
 

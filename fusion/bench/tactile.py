@@ -11,10 +11,10 @@ the aligners get come from one of two sources (``--source``):
   calibration tables), reconstructed with the rig's calibration (``--calib``), then aligned. Its errors
   are what sets the rig's ``systematic_rot_deg``, ``systematic_trans_mm`` and ``systematic_depth_mm``.
 
-Figures per class and method: ``median_trans_mm``, ``median_rot_deg``, ``success_rate`` (< 1 mm and
-< 1°), ``median_ms`` (wall) and ``median_cpu_ms`` (this process's CPU time), the reported ``rank`` (most common), ``median_chi2`` (the error's Mahalanobis
-norm under the reported information: about the rank when the information is honest), ``within_gate_rate``
-(the share the estimator's χ² gate would accept), and
+Figures per class and method: ``median_trans_mm``, ``median_rot_deg``, ``success_rate`` (< 1 mm and < 1°),
+``median_ms`` (wall) and ``median_cpu_ms`` (this process's CPU time), the reported ``rank`` (most common),
+``median_chi2`` (the error's Mahalanobis norm under the reported information: about the rank when the
+information is honest), ``within_gate_rate`` (the share the estimator's χ² gate would accept), and
 - for flat patches, the errors split into the directions a plane observes (distance along its normal,
   two tilts) and those it cannot (in-plane shift, turn about the normal), with whether the estimate
   moved farther than the prior in the latter;
@@ -98,7 +98,8 @@ def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args
     meas = align_fn(maps.depth_mm, maps.normals, maps.mask, mesh, prior, gel_cfg)
     ms = (time.perf_counter() - t0) * 1000.0
     # CPU time of this process (all its threads): what the alignment costs when the machine is shared.
-    out = {"ms": ms, "cpu_ms": (time.process_time() - c0) * 1000.0, "valid": meas.valid, "rank": meas.rank, "quality": meas.quality, "reason": meas.reason}
+    out = {"ms": ms, "cpu_ms": (time.process_time() - c0) * 1000.0, "valid": meas.valid, "rank": meas.rank,
+           "quality": meas.quality, "reason": meas.reason}
     if not meas.valid:
         return out
     dt, dr = pose_distance_m_rad(T_true, meas.gel_T_obj)

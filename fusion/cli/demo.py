@@ -19,7 +19,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out-dir", type=Path, default=Path("vtloc_demo"), help="where to write (default: ./vtloc_demo)")
+    parser.add_argument("--out-dir", type=Path, default=Path("vtloc_demo"),
+                        help="where to write (default: ./vtloc_demo)")
     parser.add_argument("--object", default="box_cutter", help="object name, ycb:<id>, object YAML or mesh file")
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")

@@ -3,7 +3,8 @@
 Commands and benches are registered lazily by module name, so ``vtloc --help`` stays fast and heavy
 imports happen only inside a command's ``run``. A command module defines
 ``add_arguments(parser) -> None`` and ``run(args) -> int``. Exit codes: 0 ok, 1 a vtloc error (one line
-``vtloc: error: ...`` on stderr, a traceback only with ``-v``), 2 usage, 130 interrupted, 141 when stdout is closed early.
+``vtloc: error: ...`` on stderr, a traceback only with ``-v``), 2 usage, 130 interrupted, 141 when stdout is
+closed early.
 """
 
 from __future__ import annotations
@@ -16,26 +17,33 @@ import traceback
 
 # name -> (module, one-line help). Add one line per command.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "sim-controller": ("vtloc.fusion.cli.sim_controller", "a UR controller simulator on loopback, for vtloc run without a robot"),
+    "sim-controller": ("vtloc.fusion.cli.sim_controller",
+                       "a UR controller simulator on loopback, for vtloc run without a robot"),
     "run": ("vtloc.fusion.cli.run", "the online session on a UR robot or the controller simulator, recorded to MCAP"),
     "inspect": ("vtloc.fusion.cli.inspect", "summarize an MCAP log: topics, counts, time range, rig, problems"),
     "calibrate-gelsight": ("vtloc.fusion.cli.calibrate_gelsight", "fit a GelSight calibration from ball presses"),
     "tactile": ("vtloc.fusion.cli.tactile", "reconstruct one GelSight image: depth, normals, contact mask, shaded PNG"),
     "sim": ("vtloc.fusion.cli.sim", "simulate one approach (cameras, robot, GelSight, ground truth) into an MCAP log"),
-    "demo": ("vtloc.fusion.cli.demo", "the main job on the default: fused servo, touch, truth vs vision/sequential/fused, MCAP + PNG"),
-    "replay": ("vtloc.fusion.cli.replay", "the fused estimator on a recorded log: estimates into a new MCAP, summary, JSON"),
+    "demo": ("vtloc.fusion.cli.demo",
+             "the main job on the default: fused servo, touch, truth vs vision/sequential/fused, MCAP + PNG"),
+    "replay": ("vtloc.fusion.cli.replay",
+               "the fused estimator on a recorded log: estimates into a new MCAP, summary, JSON"),
 }
 
 # name -> (module, one-line help); run as `vtloc bench NAME`.
 BENCHES: dict[str, tuple[str, str]] = {
-    "tactile-real": ("vtloc.fusion.bench.tactile_real", "GelSight reconstruction on the 48 real ball presses (4-fold CV)"),
-    "tactile": ("vtloc.fusion.bench.tactile", "tactile alignment on simulated touches by patch class, paper vs improved"),
+    "tactile-real": ("vtloc.fusion.bench.tactile_real",
+                     "GelSight reconstruction on the 48 real ball presses (4-fold CV)"),
+    "tactile": ("vtloc.fusion.bench.tactile",
+                "tactile alignment on simulated touches by patch class, paper vs improved"),
     "edges": ("vtloc.fusion.bench.edges", "edge-based object pose: the paper's method against the improved one"),
     "isam": ("vtloc.fusion.bench.isam", "estimator iSAM2 update time per keyframe at 100 and 1,000 keyframes"),
     "poe": ("vtloc.fusion.bench.poe", "POE std against the window of hand travel, paper's method vs improved"),
     "servo": ("vtloc.fusion.bench.servo", "final contact error of the closed-loop approach from ±10 cm goal errors"),
-    "accuracy": ("vtloc.fusion.bench.accuracy", "vision, sequential and fused against the truth, world and contact frames"),
-    "speed": ("vtloc.fusion.bench.speed", "per-stage time (POE, edges, iSAM2), paper vs improved, and the replay real-time factor"),
+    "accuracy": ("vtloc.fusion.bench.accuracy",
+                 "vision, sequential and fused against the truth, world and contact frames"),
+    "speed": ("vtloc.fusion.bench.speed",
+              "per-stage time (POE, edges, iSAM2), paper vs improved, and the replay real-time factor"),
 }
 
 

@@ -83,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
         if world is not None:
             world.close()
     result, summary = report.result, report.summary()
-    print(f"online session finished: {result.waypoints_done} waypoints, touch {'made' if result.touched else 'not made'}, "
+    touch = "made" if result.touched else "not made"
+    print(f"online session finished: {result.waypoints_done} waypoints, touch {touch}, "
           f"log {args.out}")
     loop = result.loop
     print(f"control loop (approach and touch): {loop['polls']} polls in {loop['wall_s']:.1f} s "

@@ -13,8 +13,10 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", default="box_cutter",
-                        help="object name (configs/objects), ycb:<id>, an object YAML or a mesh file (default: box_cutter)")
-    parser.add_argument("--scenario", default="paper", help="scenario name (configs/scenarios) or YAML path (default: paper)")
+                        help="object name (configs/objects), ycb:<id>, an object YAML or a mesh file "
+                             "(default: box_cutter)")
+    parser.add_argument("--scenario", default="paper",
+                        help="scenario name (configs/scenarios) or YAML path (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="run seed: goal error, play and noise (default: 0)")
     parser.add_argument("--out", type=Path, required=True, help="the MCAP log to write")
     parser.add_argument("--rig", default="ur5e_collocated", help="rig name (configs/rig) or YAML path")

@@ -1,7 +1,7 @@
 """Keyframes of the hand pose and where a measurement's stamp attaches to them.
 
 Robot states arrive in time order. One becomes a keyframe after enough travel (or rotation) since the
-last; all are buffered (``sync.StateBuffer``), so the FK pose at any measurement stamp can be interpolated
+last; all are buffered (``state_buffer.StateBuffer``), so the FK pose at any measurement stamp can be interpolated
 (linear in translation, geodesic in rotation), or extrapolated at constant velocity a few ms past the
 newest state. A measurement is then placed:
 - at a keyframe, when the stamps agree within the tolerance;

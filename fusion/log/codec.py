@@ -1,5 +1,5 @@
 """vtloc records → MCAP messages with the Foxglove protobuf schemas; the schemas, and the
-message types shared with decoding (``mcap_decode``).
+message types shared with decoding (``decode``).
 
 Encoding turns one record into one or more ``Encoded`` messages (topic, schema, bytes). Exact values
 (poses, joints, truth) travel as JSON, whose floats round-trip bit for bit; the protobuf poses beside

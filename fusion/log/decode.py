@@ -1,4 +1,4 @@
-"""MCAP messages → vtloc records, the reverse of ``mcap_codec``.
+"""MCAP messages → vtloc records, the reverse of ``codec``.
 
 Decoding turns one message back into a record, or into a *part* of one (a camera's color and depth travel
 on two topics; GelSight truth on three), which the reader assembles. Every failure is a
@@ -181,7 +181,7 @@ def _pose_from_msg(msg: PoseInFrame) -> np.ndarray:
 
 def decode(role: str, sensor_id: str | None, schema_name: str, data: bytes, log_time: int):
     """One message → a record, an ``ImagePart``, or None for roles that are not records (estimates are
-    decoded by ``mcap_estimates``).
+    decoded by ``estimates``).
 
     Raises ``BadMessageError`` for a message that cannot be decoded, including records whose own checks
     fail (``InputError`` from ``frontends.records``).

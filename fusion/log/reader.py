@@ -1,9 +1,9 @@
 """Streaming reader of vtloc MCAP logs, and of logs from other recorders with the same content.
 
 ``LogReader(path)`` learns on open what the log holds: from the summary section of a complete, indexed
-file (``mcap_summary``, nothing decompressed), or else by scanning it once without decoding messages:
-schemas, channels, metadata, message counts and the problems found (truncation, skipped chunks). ``records()`` then streams the file
-again and yields ``frontends.records`` objects in log-time order with bounded memory:
+file (``summary``, nothing decompressed), or else by scanning it once without decoding messages: schemas,
+channels, metadata, message counts and the problems found (truncation, skipped chunks). ``records()`` then
+streams the file again and yields ``frontends.records`` objects in log-time order with bounded memory:
 
 - the scan knows every chunk's start time, so a message is released as soon as no later chunk can hold
   an earlier one; a reorder buffer cap (``max_reorder_bytes``) bounds memory on badly ordered files;

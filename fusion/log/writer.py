@@ -2,7 +2,7 @@
 
 ``LogWriter`` writes metadata (vtloc version, rig config, object reference) on open, the rig's camera
 calibrations and static transforms with the first record, and then one or more messages per record
-(``mcap_codec``). It flushes the open chunk to disk every ``flush_interval_s`` seconds or
+(``codec``). It flushes the open chunk to disk every ``flush_interval_s`` seconds or
 ``flush_every_records`` records, from a background thread too when no records come, so a crash loses at
 most that much; and it finishes the file (index and footer) on every way out: ``close()``, the context
 manager, garbage collection and interpreter exit (a process killed by a signal it does not handle

@@ -6,7 +6,7 @@ was good to about ±1.5 cm, and from such a prior a featureless touch could slid
 (its Table II). Aligning the sequential touch from vtloc's fused vision instead (0.4 mm) hid that failure.
 
 ``PaperVision`` keeps the latest few edge frames whose improved solve converged, and at the first touch
-runs ``edges_paper.solve`` on them, the RGB-D camera's (the paper's) newest first, until one passes the
+runs ``frontends.edges.paper.solve`` on them, the RGB-D camera's (the paper's) newest first, until one passes the
 method's own quality gate (at most ``MAX_SOLVES``: each costs about 2 s). The result is the object in
 the world through that frame's forward kinematics, with no fusion and no other frame.
 """

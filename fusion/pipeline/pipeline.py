@@ -6,12 +6,12 @@ an edge-based camera pose every ``edge_every_m`` inside the usable range, and Ge
 plus alignment when a touch ends. Every measurement goes to one estimator per mode, so one run compares
 ``vision``, ``sequential`` and ``fused``. The sequential mode's touch is the paper's tactile alignment,
 from the paper's edge pose on the last edge frames (``paper_vision``), as in the paper's pipeline; the
-fused mode's is vtloc's rank-aware one (touch handling: ``pipeline_touch``; the heading schedule:
-``headings_ahead``). Ground truth is never looked at here.
+fused mode's is vtloc's rank-aware one (the touch: ``touch.TouchFrontend``, which the pipeline owns;
+the heading schedule: ``headings``). Ground truth is never looked at here.
 
-Edge solves are screened before any estimator sees them (``edge_screen.py``): a converged but wrong
-solve initialising the object pose once put the estimate 46 m off. Records that arrive out of order for
-their stream are dropped and counted; gaps and missing streams are reported by ``diagnostics()``.
+Edge solves are screened before any estimator sees them (``screen``): a converged solve can still be
+wrong, and the first one initializes the object pose. Records that arrive out of order for their stream
+are dropped and counted; gaps and missing streams are reported by ``diagnostics()``.
 """
 
 from __future__ import annotations
@@ -59,8 +59,8 @@ class PipelineSettings:
     edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
     edge_gate_deg: float = 15.0
     # Successive edge solves of one static object share their errors (same outline, similar views), yet
-    # enter the graph as independent: ~25 of them shrink the covariance ~5x below the real error, and
-    # the touch is then gated out (chi2 67 for rank 6 in the demo). Inflate each solve's covariance.
+    # enter the graph as independent, so together they claim several times too little covariance and a
+    # correct touch would be gated out. Inflate each solve's covariance.
     edge_cov_inflation: float = 10.0
     flip_check_range_m: float = 0.35    # closer, every admitted solve is also tried turned by π (see below)
     flip_votes: int = 2                 # consecutive clearly better turned solves that re-seed the estimate
@@ -345,7 +345,7 @@ class Pipeline:
         was_trusted = self.screen.trusted
         latest = self.latest("fused") if world_T_obj is not None else None
         admitted = self.screen.screen(pose, world_T_cam, range_m, world_T_obj, None if latest is None else latest.cov)
-        if admitted:   # the turned retries are held to the same plausibility (``edge_turns.screened``)
+        if admitted:   # the turned retries are held to the same plausibility (``turns.screened``)
             solve_turned = screened(solve_from, world_T_cam, range_m, self.settings.edge_gate_m,
                                     self.settings.edge_gate_deg, self.screen.drop)
         if admitted and not was_trusted:

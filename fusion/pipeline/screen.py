@@ -1,8 +1,8 @@
 """Screening of edge-based camera poses before any estimator sees them.
 
 A converged edge solve can still be wrong: started from the coarse step, on speckled depth edges, it may
-settle on a local minimum far from the object. One such solve initialising the object pose once put the
-final estimate 46 m off. So a solve enters the graph only when it is plausible (converged, in front of
+settle on a local minimum far from the object, and the first solve initializes the object pose. So a
+solve enters the graph only when it is plausible (converged, in front of
 the camera near the expected range, on the table) and either agrees with ``min_consistent`` earlier
 solves (before vision is trusted) or lies near the current estimate (after).
 """
@@ -111,9 +111,9 @@ class EdgeScreen:
     def far_from(self, world_T_obj: np.ndarray, ref: np.ndarray, ref_cov: np.ndarray | None) -> bool:
         """Outside the gate: farther than ``gate_m``/``gate_deg`` and than 3σ of the estimate.
 
-        A fixed gate alone locks vision out once the estimate has drifted along a direction it barely
-        knows: three small-object solves with a 5 cm depth σ fused 3 cm above the table (their strong
-        rotation–depth correlations), and every later, sharper solve at the true height was then dropped.
+        A fixed gate alone would lock vision out once the estimate drifts along a direction it barely knows
+        (a small object's depth, strongly correlated with its tilt): every later, sharper solve would be
+        dropped. Widening the gate to the estimate's own 3σ lets them back in.
         """
         dt, dr_rad = pose_distance_m_rad(world_T_obj, ref)
         dr = float(np.degrees(dr_rad))

@@ -46,9 +46,9 @@ def _usable(pose: CamPose) -> bool:
 def screened(solve_from: SolveFrom, world_T_cam: np.ndarray, range_m: float, gate_m: float, gate_deg: float,
              drop: Callable[[str], object]) -> SolveFrom:
     """``solve_from`` for the turned retries, held to the screen's plausibility and to the pose it started
-    from (within the edge gate). A turned solve once ran off to 196 m, where no model edge is compared and
-    the cost is tiny, and at first trust it replaced the agreed pose. A rejected solve comes back not
-    converged (so it neither replaces the pose nor votes), and is counted through ``drop`` (the screen's)."""
+    from (within the edge gate): a solve that runs off to where no model edge is compared has a tiny cost
+    and would look clearly better. A rejected solve comes back not converged (so it neither replaces the
+    pose nor votes), and is counted through ``drop`` (the screen's)."""
     def solve_turned(start: np.ndarray) -> CamPose:
         pose = solve_from(start)
         if not pose.converged:

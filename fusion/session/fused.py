@@ -197,7 +197,8 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
     rig = load_rig(trial.rig_name)
     est_cfg = load_estimator_config()
     # the estimator's play matches the scenario's (a small floor: zero play would make singular priors)
-    est_cfg = dataclasses.replace(est_cfg, play_deg=max(scen.play.play_deg, 0.01), **(options.estimator_overrides or {}))
+    est_cfg = dataclasses.replace(est_cfg, play_deg=max(scen.play.play_deg, 0.01),
+                                  **(options.estimator_overrides or {}))
     with SimWorld(scen, rig, trial.object_name, seed=trial.seed, placement_index=trial.placement_index) as world:
         model = world.object
         pipeline = Pipeline(rig, model, est_cfg, settings=options.settings or PipelineSettings(),

@@ -36,7 +36,8 @@ log = logging.getLogger(__name__)
 # 10.9 s bench log (338 MB of messages) zstd took 1.17 s for 164 MB, lz4 0.43 s for 205 MB.
 COMPRESSIONS = ("lz4", "zstd", "none")
 DEFAULT_COMPRESSION = "lz4"
-PREFETCH_RECORDS = 256    # records read ahead of the pipeline: 13.4 s on the 10.9 s bench log, 14.4 s at 64 (RSS 585 vs 510 MB)
+# records read ahead of the pipeline: 13.4 s on the 10.9 s bench log, 14.4 s at 64 (RSS 585 vs 510 MB)
+PREFETCH_RECORDS = 256
 
 
 @dataclass
@@ -172,7 +173,8 @@ def missing_inputs(diag: dict) -> list[str]:
     for s in streams["missing"]:
         out.append(f"no {s} stream in the log" + (" (no touch: vision only)" if s == "gelsight" else ""))
     for s, g in streams["gaps"].items():
-        out.append(f"{s}: {g['count']} gap(s), about {g['missing_records']} records dropped (longest {g['longest_s']:.3f} s)")
+        out.append(f"{s}: {g['count']} gap(s), about {g['missing_records']} records dropped "
+                   f"(longest {g['longest_s']:.3f} s)")
     for s, n in streams["out_of_order_dropped"].items():
         out.append(f"{s}: {n} out-of-order record(s) dropped")
     if diag["counts"].get("undecodable_frames"):

@@ -13,11 +13,11 @@ the estimation pipeline, which runs on its own thread (``PipelineWorker``) so th
 stalled by a frontend. The live pipeline therefore sees the log's exact sequence, and the live final
 estimate matches ``vtloc replay`` of the log.
 
-With ``sensors`` (``sim.online_sensors.OnlineSensors``) the frames are rendered from a ``SimWorld`` at the
+With ``sensors`` (``sim.world.online_sensors.OnlineSensors``) the frames are rendered from a ``SimWorld`` at the
 true hand pose that the controller simulator publishes, at the robot state's stamp. Rendering is the sim
 loop's main cost, so the sim cameras are not rendered during the touch or while waiting for an estimate
 (at a few cm the object is inside the cameras' minimum range: neither edges nor POE would use them).
-With ``cameras`` (``camera_drivers.FrameReader``s) real frames are drained from their reader threads.
+With ``cameras`` (``robot.cameras.FrameReader``s) real frames are drained from their reader threads.
 """
 
 from __future__ import annotations

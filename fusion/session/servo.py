@@ -78,8 +78,8 @@ def final_replans(waypoints: int) -> tuple[int, ...]:
 
 def late_replan_move(goal, new_goal) -> tuple[float, bool]:
     """The lateral move (m) of a late replan from ``goal`` to ``new_goal``, and whether it is refused: a
-    late replan only refines the goal; a jump is the estimate turning (a folding knife's goal once moved
-    38 mm at 90 % of the approach and the touch missed)."""
+    late replan only refines the goal; a jump that late is the estimate turning, and following it would
+    make the touch miss."""
     move = float(np.linalg.norm(np.asarray(new_goal, dtype=np.float64)[:2] - np.asarray(goal, dtype=np.float64)[:2]))
     return move, move > LATE_REPLAN_MAX_MOVE_M
 

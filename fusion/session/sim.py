@@ -58,7 +58,8 @@ def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: s
     if scenario_overrides:
         scen = scen.with_overrides(**scenario_overrides)
     if oracle_replan_at is not None and not 1 <= oracle_replan_at <= scen.waypoints:
-        raise ConfigError(f"oracle_replan_at: {oracle_replan_at} is not a waypoint of the approach (1..{scen.waypoints})")
+        raise ConfigError(f"oracle_replan_at: {oracle_replan_at} is not a waypoint of the approach "
+                          f"(1..{scen.waypoints})")
     rig_cfg = load_rig(rig)
     with SimWorld(scen, rig_cfg, object_name, seed=seed, placement_index=placement_index) as world:
         model = world.object

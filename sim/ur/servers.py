@@ -39,7 +39,8 @@ class ProtocolServers:
                 if sending.is_set() and not self.stream_stopped:
                     for rid, names, types in out_recipes:
                         try:
-                            send(rp.DATA_PACKAGE, bytes([rid]) + rp.encode_fields(types, [self.value(n) for n in names]))
+                            fields = rp.encode_fields(types, [self.value(n) for n in names])
+                            send(rp.DATA_PACKAGE, bytes([rid]) + fields)
                         except OSError:
                             return
                 next_t += period[0]

@@ -1,7 +1,7 @@
 """GelSight image synthesis from geometry, with the real optical calibration shipped in ``taxim``.
 
 The pipeline, per frame:
-1. the object's nearest surface in the gel frame (``gel_render``, orthographic, pixmm);
+1. the object's nearest surface in the gel frame (``frontends.gelsight.view``, orthographic, pixmm);
 2. indentation where the surface is closer than the gel plane (z = gel_distance_mm);
 3. the gel as a nonlinear spatial low-pass (Taxim's scheme): a pyramid of Gaussian blurs of the
    indentation, re-imposing the deeply pressed core after each level, so cliffs become slopes;

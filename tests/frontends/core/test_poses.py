@@ -67,7 +67,8 @@ def test_adjoint_matches_gtsam():
 def test_inverse_and_error():
     T = _random_pose()
     assert np.abs(poses.inverse(T) @ T - np.eye(4)).max() < 1e-12
-    dt, ang = poses.pose_distance_m_rad(T, T @ poses.make_pose(Rotation.from_rotvec([0, 0, 0.1]).as_matrix(), [0, 0, 0]))
+    turned = T @ poses.make_pose(Rotation.from_rotvec([0, 0, 0.1]).as_matrix(), [0, 0, 0])
+    dt, ang = poses.pose_distance_m_rad(T, turned)
     assert dt < 1e-12 and abs(ang - 0.1) < 1e-12
 
 

@@ -17,7 +17,8 @@ def _servo(target, goal_offsets_m, fk_offset_m, play_m):
     target = np.asarray(target, dtype=np.float64)
     fk = target + np.r_[fk_offset_m, 0.002]
     return {"target": target.tolist(), "initial_goal": (target + np.r_[goal_offsets_m[0], 0.0]).tolist(),
-            "goal_choices": [{"waypoint": 40, "source": "poe", "goal": (target + np.r_[goal_offsets_m[1], 0]).tolist()}],
+            "goal_choices": [{"waypoint": 40, "source": "poe",
+                              "goal": (target + np.r_[goal_offsets_m[1], 0]).tolist()}],
             "final_fk_position": fk.tolist(), "final_position": (fk + np.r_[play_m, 0.0]).tolist(),
             "final_xy_error_mm": 1e3 * float(np.linalg.norm(np.asarray(fk_offset_m) + play_m))}
 

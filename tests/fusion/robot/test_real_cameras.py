@@ -90,7 +90,7 @@ def test_usb_video_sources_are_synced_logged_and_estimated(videos, tmp_path):
         assert np.all(np.diff(stamps) > 0)
     # the readers start before the robot connects; frames keep coming during the session
     assert sum(f.stamp_ns > states[0] for f in frames) > 0
-    assert run["loop"]["late_records"] <= 2   # a frame queued just after a drain (see sync.StampOrder)
+    assert run["loop"]["late_records"] <= 2   # a frame queued just after a drain (see state_buffer.StampOrder)
 
 
 def test_camera_specs_are_checked_against_the_rig():

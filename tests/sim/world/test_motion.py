@@ -110,7 +110,8 @@ def test_replan_bends_only_the_remaining_waypoints():
     new_goal = GOAL + np.array([0.03, -0.02, 0.0])
     motion.replan(new_goal, from_waypoint=40)
     np.testing.assert_array_equal(motion.positions[:41], before[:41])
-    np.testing.assert_allclose(motion.positions[-1], new_goal + np.array([0, 0, scen.touch.standoff_mm / 1000]), atol=1e-12)
+    standoff = np.array([0, 0, scen.touch.standoff_mm / 1000])
+    np.testing.assert_allclose(motion.positions[-1], new_goal + standoff, atol=1e-12)
     steps = np.diff(motion.positions[40:], axis=0)
     np.testing.assert_allclose(steps, np.broadcast_to(steps[0], steps.shape), atol=1e-12)   # even, straight
     motion.advance(100)

@@ -179,7 +179,8 @@ def test_depth_is_exact_in_ideal_and_invalid_when_close(box_world):
     cam = world.rig.camera("rgbd")
     top_z = world.contact_world[2]
     for height in (0.45, 0.15):
-        world_T_cam = world.camera_pose("rgbd", vertical_hand_pose(world.contact_world + np.array([-0.06, 0.0, height])))
+        hand = vertical_hand_pose(world.contact_world + np.array([-0.06, 0.0, height]))
+        world_T_cam = world.camera_pose("rgbd", hand)
         frame = world._cameras["rgbd"].render(world_T_cam, stamp_ns=2)
         d = frame.depth_mm
         centre = d[int(cam.cy) - 2:int(cam.cy) + 3, int(cam.cx) - 2:int(cam.cx) + 3]
