@@ -51,3 +51,14 @@ safety:
   max_speed_mps: 0.25
   max_accel_mps2: 1.0
   contact_force_n: 15.0
+calibration_uncertainty:
+  # How well the numbers above are known (a camera left out gets these defaults): how late each stream's
+  # stamps are and by how much that is known, the hand-eye and intrinsics errors, the gel mount's, and
+  # the arm's absolute kinematic error. Fill it in from your calibration (`vtloc calibrate-*` write it).
+  cameras:
+    rgbd: { latency_ms: 0.0, latency_sigma_ms: 70.0, hand_T_cam_sigma_mm: 2.0, hand_T_cam_sigma_deg: 0.6,
+            focal_sigma_rel: 0.003, principal_point_sigma_px: 2.0, depth_scale_sigma_rel: 0.01 }
+    wide: { latency_ms: 0.0, latency_sigma_ms: 70.0, hand_T_cam_sigma_mm: 2.0, hand_T_cam_sigma_deg: 0.6,
+            focal_sigma_rel: 0.003, principal_point_sigma_px: 2.0 }
+  gelsight: { latency_ms: 0.0, latency_sigma_ms: 30.0, hand_T_gel_sigma_mm: 0.5, hand_T_gel_sigma_deg: 0.3 }
+  kinematics_sigma_mm: 1.0

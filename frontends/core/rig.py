@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from vtloc.frontends.core import typed_config
+from vtloc.frontends.core.calibration_uncertainty import CalibrationUncertainty
 from vtloc.frontends.core.poses import make_pose
 
 
@@ -151,11 +152,15 @@ class RigConfig:
     cameras: list[CameraConfig]
     gelsight: GelSightConfig = field(default_factory=GelSightConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    calibration_uncertainty: CalibrationUncertainty = field(default_factory=CalibrationUncertainty)
 
     def __post_init__(self):
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise ValueError(f"cameras: duplicate camera names {names}")
+        unknown = sorted(set(self.calibration_uncertainty.cameras) - set(names))
+        if unknown:
+            raise ValueError(f"calibration_uncertainty.cameras.{unknown[0]}: no such camera in the rig (has {names})")
 
     def camera(self, name: str) -> CameraConfig:
         for cam in self.cameras:
