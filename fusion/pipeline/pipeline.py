@@ -35,49 +35,15 @@ from vtloc.fusion.estimator.estimator import MODES, Estimate, Estimator
 from vtloc.fusion.pipeline.headings import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
 from vtloc.fusion.pipeline.paper_vision import EdgeFrame, PaperVision
 from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_pose
+from vtloc.fusion.pipeline.settings import PipelineSettings
 from vtloc.fusion.pipeline.streams import StreamCheck
 from vtloc.fusion.pipeline.touch import TouchFrontend, TouchResult, decision_dict
 from vtloc.fusion.pipeline.turns import TurnCheck, screened
 
 log = logging.getLogger(__name__)
 
+DEFAULT_SETTINGS = PipelineSettings()
 FLIP_COST_RATIO = 0.9     # the turned solve must fit clearly better to replace the agreed pose
-
-
-@dataclass(frozen=True)
-class PipelineSettings:
-    """How often the frontends run, and on what."""
-
-    heading_every_m: float = 0.02       # a POE heading per camera between frames this far apart
-    edge_every_m: float = 0.03          # an edge solve per camera after this much hand travel
-    edge_max_range_m: float = 0.6       # farther, the object is too small for a useful edge fit
-    edge_up_sigma_deg: float = 2.0      # soft prior that the object rests flat on the table
-    depth_median_px: int = 5            # median filter against depth speckle before depth edges (0: off)
-    edge_min_consistent: int = 2        # agreeing solves needed before vision is trusted
-    edge_agree_m: float = 0.015         # two solves agree: object positions this close ...
-    edge_agree_deg: float = 8.0         # ... and orientations this close
-    edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
-    edge_gate_deg: float = 15.0
-    # Successive edge solves of one static object share their errors (same outline, similar views), yet
-    # enter the graph as independent, so together they claim several times too little covariance and a
-    # correct touch would be gated out. Inflate each solve's covariance.
-    edge_cov_inflation: float = 10.0
-    flip_check_range_m: float = 0.35    # closer, every admitted solve is also tried turned by π (see below)
-    flip_votes: int = 2                 # consecutive clearly better turned solves that re-seed the estimate
-    update_every_keyframes: int = 3     # iSAM2 update cadence (sooner after a new camera pose or touch)
-    poe: bool = True
-    edges: bool = True
-    touch: bool = True
-    touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
-    paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's aligner (sequential mode): pyramid ...
-    paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)
-    # The sequential mode's touch aligns from the paper's last visual estimate ("paper": its edge method
-    # on the last edge frames, as in the paper's pipeline) or from vtloc's vision estimate ("vision").
-    sequential_prior: str = "paper"
-
-    def __post_init__(self):
-        if self.sequential_prior not in ("paper", "vision"):
-            raise ValueError(f"sequential_prior must be 'paper' or 'vision', got {self.sequential_prior!r}")
 
 
 @dataclass
@@ -90,7 +56,7 @@ class Step:
 
 class Pipeline:
     def __init__(self, rig: RigConfig, obj, est_config: EstimatorConfig, *, modes=MODES,
-                 settings: PipelineSettings = PipelineSettings(), calibration=None, batch: bool = False,
+                 settings: PipelineSettings = DEFAULT_SETTINGS, calibration=None, batch: bool = False,
                  headings_ahead: HeadingsAhead | None = None):
         self.rig = rig
         self.obj = obj

@@ -27,7 +27,8 @@ from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.config import load_estimator_config
 from vtloc.fusion.eval.metrics import pose_error_mm_deg, score_estimates
 from vtloc.fusion.log.writer import LogWriter, object_metadata
-from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+from vtloc.fusion.pipeline.pipeline import Pipeline
+from vtloc.fusion.pipeline.settings import PipelineSettings
 from vtloc.fusion.robot.safety import check_target
 from vtloc.fusion.session.profile import SessionProfile
 from vtloc.fusion.session.recording import RecordingSink, Track

@@ -16,7 +16,7 @@ from typing import Any
 
 from vtloc.frontends.core import typed_config
 from vtloc.fusion.estimator.config import EstimatorConfig, load_estimator_config
-from vtloc.fusion.pipeline.pipeline import PipelineSettings
+from vtloc.fusion.pipeline.settings import PipelineSettings
 
 
 @dataclass(frozen=True)

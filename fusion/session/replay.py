@@ -26,7 +26,8 @@ from vtloc.fusion.log.prefetch import Prefetch
 from vtloc.fusion.log.reader import LogReader
 from vtloc.fusion.log.writer import LogWriter
 from vtloc.fusion.pipeline.headings import HeadingsAhead
-from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+from vtloc.fusion.pipeline.pipeline import Pipeline
+from vtloc.fusion.pipeline.settings import PipelineSettings
 from vtloc.fusion.session.profile import load_session_profile
 from vtloc.fusion.session.recording import RecordingSink, estimate_json
 

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from vtloc.frontends.core.poses import inverse, make_pose
 from vtloc.frontends.edges.images import EdgeImage
 from vtloc.fusion.pipeline.paper_vision import EdgeFrame, PaperVision
-from vtloc.fusion.pipeline.pipeline import PipelineSettings
+from vtloc.fusion.pipeline.settings import PipelineSettings
 
 
 def _frame(stamp_ns, camera, edges, depth=None, up=(0.0, 0.0, -1.0), world_T_cam=None, K=None):

@@ -217,7 +217,8 @@ def test_touch_uses_the_deepest_press_not_the_lift_off():
     from vtloc.frontends.core.records import GelSightFrame
     from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
-    from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+    from vtloc.fusion.pipeline.pipeline import Pipeline
+    from vtloc.fusion.pipeline.settings import PipelineSettings
 
     pipe = Pipeline(load_rig(), load_object("box_cutter"), load_estimator_config(),
                     settings=PipelineSettings(poe=False, edges=False))
@@ -244,7 +245,8 @@ def test_a_calibration_that_does_not_fit_the_gelsight_fails_at_start():
 
     from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
-    from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+    from vtloc.fusion.pipeline.pipeline import Pipeline
+    from vtloc.fusion.pipeline.settings import PipelineSettings
 
     rig = load_rig()
     small = dataclasses.replace(rig, gelsight=dataclasses.replace(rig.gelsight, width=320, height=240))
@@ -280,7 +282,8 @@ def test_a_frame_that_fails_to_decode_skips_its_edge_pose_and_is_counted():
     from vtloc.frontends.core.records import CameraFrame, EncodedRGB
     from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
-    from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+    from vtloc.fusion.pipeline.pipeline import Pipeline
+    from vtloc.fusion.pipeline.settings import PipelineSettings
 
     rig = load_rig()
     cam = rig.cameras[0]
@@ -301,7 +304,8 @@ def test_an_undecodable_frame_is_counted_once_whichever_frontend_reads_it(edges)
     from vtloc.frontends.core.records import CameraFrame, EncodedRGB
     from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import load_estimator_config
-    from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+    from vtloc.fusion.pipeline.pipeline import Pipeline
+    from vtloc.fusion.pipeline.settings import PipelineSettings
 
     rig = load_rig()
     cam = rig.cameras[0]

@@ -70,7 +70,8 @@ def test_under_constrained_run_is_reported_as_such():
     from vtloc.frontends.core.rig import load_rig
     from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.estimator.config import EstimatorConfig
-    from vtloc.fusion.pipeline.pipeline import Pipeline, PipelineSettings
+    from vtloc.fusion.pipeline.pipeline import Pipeline
+    from vtloc.fusion.pipeline.settings import PipelineSettings
 
     p = Pipeline(load_rig(), load_object("box_cutter"), EstimatorConfig(),
                  settings=PipelineSettings(poe=False, edges=False, touch=False))
