@@ -46,6 +46,15 @@ def bearing_from_pixel(K: np.ndarray, poe_px, cov_px2) -> tuple[np.ndarray, np.n
     return d, B, J @ cov @ J.T
 
 
+def _travel(Ta: np.ndarray, Tb: np.ndarray, hand_T_cam_a: np.ndarray, hand_T_cam_b: np.ndarray):
+    """q: camera b's origin in hand frame a; p: the same in camera frame a; its regularized norm."""
+    Ra, Rb = Ta[:3, :3], Tb[:3, :3]
+    hand_R_cam_a, hand_t_cam_a = hand_T_cam_a[:3, :3], hand_T_cam_a[:3, 3]
+    q = Ra.T @ (Tb[:3, 3] + Rb @ hand_T_cam_b[:3, 3] - Ta[:3, 3])
+    p = hand_R_cam_a.T @ (q - hand_t_cam_a)
+    return q, p, np.sqrt(p @ p + _MIN_TRAVEL_M**2)
+
+
 def heading_error(
     X_a: gtsam.Pose3,
     X_b: gtsam.Pose3,
@@ -57,23 +66,36 @@ def heading_error(
     """Residual Bᵀ·normalize(p) with p = camera-a-frame travel to camera b, and Jacobians wrt X_a, X_b."""
     Ta, Tb = X_a.matrix(), X_b.matrix()   # one conversion each: this runs per linearization
     Ra, Rb = Ta[:3, :3], Tb[:3, :3]
-    hand_R_cam_a, hand_t_cam_a = hand_T_cam_a[:3, :3], hand_T_cam_a[:3, 3]
-    hand_t_cam_b = hand_T_cam_b[:3, 3]
-    # q: camera b's origin in hand frame a; p: the same in camera frame a.
-    q = Ra.T @ (Tb[:3, 3] + Rb @ hand_t_cam_b - Ta[:3, 3])
-    p = hand_R_cam_a.T @ (q - hand_t_cam_a)
-    norm = np.sqrt(p @ p + _MIN_TRAVEL_M**2)
+    q, p, norm = _travel(Ta, Tb, hand_T_cam_a, hand_T_cam_b)
     n = p / norm
     e = B.T @ n
     if not want_jacobians:
         return e, None
-    dr_dq = (B.T - np.outer(e, n)) @ hand_R_cam_a.T / norm  # 2×3: d(Bᵀ·p/|p|)/dq
+    dr_dq = (B.T - np.outer(e, n)) @ hand_T_cam_a[:3, :3].T / norm  # 2×3: d(Bᵀ·p/|p|)/dq
     H = np.empty((2, 12))
     H[:, 0:3] = dr_dq @ skew(q)              # dq/dω_a = [q]×
     H[:, 3:6] = -dr_dq                       # dq/dv_a = −I
     H[:, 9:12] = dr_dq @ (Ra.T @ Rb)         # dq/dv_b = Raᵀ Rb
-    H[:, 6:9] = -H[:, 9:12] @ skew(hand_t_cam_b)   # dq/dω_b = −Raᵀ Rb [hand_t_cam_b]×
+    H[:, 6:9] = -H[:, 9:12] @ skew(hand_T_cam_b[:3, 3])   # dq/dω_b = −Raᵀ Rb [hand_t_cam_b]×
     return e, [H[:, :6], H[:, 6:]]
+
+
+def heading_error_with_extrinsic(X_a: gtsam.Pose3, X_b: gtsam.Pose3, E: gtsam.Pose3, hand_kf_T_hand_a: np.ndarray,
+                                 hand_kf_T_hand_b: np.ndarray, B: np.ndarray, want_jacobians: bool):
+    """The heading residual with the camera's ``hand_T_cam`` = E a variable: each frame's camera is
+    ``hand_kf_T_hand · E`` from its keyframe. Jacobians wrt X_a, X_b and E (right perturbations)."""
+    E_m = E.matrix()
+    M_a, M_b = hand_kf_T_hand_a @ E_m, hand_kf_T_hand_b @ E_m
+    e, H = heading_error(X_a, X_b, M_a, M_b, B, want_jacobians)
+    if H is None:
+        return e, None
+    Ta, Tb = X_a.matrix(), X_b.matrix()
+    _, p, norm = _travel(Ta, Tb, M_a, M_b)
+    n = p / norm
+    G = (B.T - np.outer(e, n)) / norm       # 2×3: d(Bᵀ·p/|p|)/dp
+    # E·Exp([φ, ρ]): p moves by [p]× φ (the camera turns) and by (R_Maᵀ Raᵀ Rb R_Mb − I) ρ (both origins move)
+    H_E = np.hstack([G @ skew(p), G @ (M_a[:3, :3].T @ Ta[:3, :3].T @ Tb[:3, :3] @ M_b[:3, :3] - np.eye(3))])
+    return e, [H[0], H[1], H_E]
 
 
 def heading_factor(
@@ -86,9 +108,12 @@ def heading_factor(
     cov_px2,
     robust_wrap=None,
     min_sigma_rad: float = 0.0,
+    extrinsic_key: int | None = None,
 ) -> gtsam.CustomFactor:
     """Bearing factor on (X_a, X_b). ``hand_T_cam_*`` may differ when a frame is offset from its keyframe.
 
+    With ``extrinsic_key`` the camera's ``hand_T_cam`` is a variable E and the factor is on (X_a, X_b, E);
+    ``hand_T_cam_*`` are then each frame's ``hand_kf_T_hand`` (the FK offset from its keyframe).
     ``min_sigma_rad`` floors the bearing's angular sigma: a POE far outside the image with a pixel-sized
     covariance would otherwise claim a near-exact direction (its angular error shrinks as 1/r²).
     """
@@ -103,6 +128,12 @@ def heading_factor(
         noise = robust_wrap(noise)
     hand_T_cam_a = np.asarray(hand_T_cam_a, dtype=np.float64)
     hand_T_cam_b = np.asarray(hand_T_cam_b, dtype=np.float64)
+    if extrinsic_key is not None:
+        def calibrated_fn(poses, want_jacobians):
+            return heading_error_with_extrinsic(poses[0], poses[1], poses[2], hand_T_cam_a, hand_T_cam_b, B,
+                                                want_jacobians)
+
+        return guarded_custom_factor("heading (calibrated)", noise, [key_a, key_b, extrinsic_key], calibrated_fn)
 
     def error_fn(poses, want_jacobians):
         return heading_error(poses[0], poses[1], hand_T_cam_a, hand_T_cam_b, B, want_jacobians)

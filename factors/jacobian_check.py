@@ -1,4 +1,4 @@
-"""Check any Pose3 factor's Jacobians against ``gtsam.utils.numerical_derivative``.
+"""Check any factor's Jacobians (Pose3 and vector variables) against ``gtsam.utils.numerical_derivative``.
 
 Used by the tests of every factor, and handy when writing a new one: it compares the whitened Jacobians
 GTSAM actually receives (from ``linearize``) with central differences of the whitened error.
@@ -15,21 +15,38 @@ def whitened_error(factor: gtsam.NoiseModelFactor, values: gtsam.Values) -> np.n
     return np.asarray(factor.whitenedError(values), dtype=np.float64)
 
 
+def _value(values: gtsam.Values, key: int):
+    """A Pose3, or a vector variable as a 1-D array."""
+    try:
+        return values.atPose3(key)
+    except RuntimeError:
+        return np.asarray(values.atVector(key), dtype=np.float64)
+
+
+def _dim(value) -> int:
+    return 6 if isinstance(value, gtsam.Pose3) else int(np.asarray(value).size)
+
+
 def analytic_jacobians(factor: gtsam.NoiseModelFactor, values: gtsam.Values) -> list[np.ndarray]:
     """Whitened Jacobians per key, as GTSAM linearizes the factor (robust kernels excluded)."""
     A = np.asarray(factor.linearize(values).jacobian()[0], dtype=np.float64)
-    return [A[:, 6 * i : 6 * (i + 1)] for i in range(len(factor.keys()))]
+    out, col = [], 0
+    for key in factor.keys():
+        d = _dim(_value(values, key))
+        out.append(A[:, col:col + d])
+        col += d
+    return out
 
 
 def numerical_jacobians(factor: gtsam.NoiseModelFactor, values: gtsam.Values, delta: float = 1e-5) -> list[np.ndarray]:
     out = []
     for key in factor.keys():
-        def h(pose: gtsam.Pose3, key=key) -> np.ndarray:
+        def h(value, key=key) -> np.ndarray:
             probe = gtsam.Values(values)
-            probe.update(key, pose)
+            probe.update(key, value)
             return whitened_error(factor, probe)
 
-        out.append(numericalDerivative11(h, values.atPose3(key), delta))
+        out.append(numericalDerivative11(h, _value(values, key), delta))
     return out
 
 

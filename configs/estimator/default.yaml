@@ -11,6 +11,7 @@ fk_translation_sigma_m: 0.0001
 odometry: true                    # FK-delta between factors; with per-frame play they overlap the priors,
 odometry_rotation_sigma_deg: 0.6  # so their sigma is looser than sqrt(2) x play
 odometry_translation_sigma_m: 0.0005
+self_calibration: true            # cameras' hand_T_cam and latency, and the gel mount, estimated too
 weak_object_prior_rotation_sigma_rad: 3.0
 weak_object_prior_translation_sigma_m: 3.0
 underconstrained_sigma: 1000.0

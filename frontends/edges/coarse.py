@@ -8,12 +8,18 @@ edges' extent. x and y back-project the edge centroid at that depth.
 
 ``up_cam`` generalizes "seen from above": it is the table normal (the object's z axis) in the camera frame,
 known from kinematics; the default (0, 0, -1) is a camera looking straight down.
+
+Other objects on the table pull the centroid and the principal axis of all edge pixels between them, so
+the edges are first grouped into blobs (``edge_clusters``): when one blob holds nearly all of them, it is
+the object; otherwise each of the few blobs whose size best matches the object's at the expected range
+gives its own guesses, and the solver keeps whichever fits best.
 """
 
 from __future__ import annotations
 
 import weakref
 
+import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -46,19 +52,58 @@ def _project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.array([K[0, 0] * p[0] / p[2] + K[0, 2], K[1, 1] * p[1] / p[2] + K[1, 2]])
 
 
+CLUSTER_GAP_PX = 12        # edge pixels this close belong to one blob
+ONE_OBJECT_SHARE = 0.9     # a blob with this share of the edge pixels is the object
+MAX_CLUSTERS = 3           # blobs tried when the edges split among several objects
+MIN_CLUSTER_PX = 30
+
+
+def edge_clusters(uv: np.ndarray, shape: tuple[int, int], expected_spread_px: float | None = None) -> list[np.ndarray]:
+    """Index sets of the edge pixels ``uv`` that may be the object: all of them when one blob holds nearly
+    all, else the few blobs whose spread best matches ``expected_spread_px`` (largest first without it)."""
+    u, v = uv[:, 0].astype(int), uv[:, 1].astype(int)
+    mask = np.zeros(shape, np.uint8)
+    mask[v, u] = 255
+    k = 2 * CLUSTER_GAP_PX + 1
+    _, labels = cv2.connectedComponents(cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))))
+    lab = labels[v, u]
+    counts = np.bincount(lab)
+    if counts.max() >= ONE_OBJECT_SHARE * len(uv):
+        return [np.arange(len(uv))]
+    blobs = [np.flatnonzero(lab == i) for i in np.argsort(-counts) if counts[i] >= MIN_CLUSTER_PX]
+    if expected_spread_px is not None and expected_spread_px > 0:
+        def mismatch(idx):
+            spread = np.sqrt(max(np.linalg.eigvalsh(np.cov(uv[idx].T))[1], 1e-12))
+            return abs(np.log(spread / expected_spread_px))
+        blobs.sort(key=mismatch)
+    return blobs[:MAX_CLUSTERS] or [np.arange(len(uv))]
+
+
 def coarse_poses(edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m: np.ndarray | None = None,
                  default_depth_m: float | None = None, up_cam=(0.0, 0.0, -1.0),
                  n_yaw: int = 2) -> list[np.ndarray]:
-    """Candidate ``cam_T_obj`` poses: θ, θ + π (and further turns of 2π/n_yaw when ``n_yaw`` > 2)."""
+    """Candidate ``cam_T_obj`` poses: θ, θ + π (and further turns of 2π/n_yaw when ``n_yaw`` > 2), for
+    each blob of edges that may be the object (``edge_clusters``)."""
     if not edges.valid:
         raise InputError(f"coarse pose: edge image is invalid ({edges.reason})")
-    uv, _ = edges.points()
+    uv_all, _ = edges.points()
+    _, _, spread_model, _ = _model_shape(model)
+    f = 0.5 * (K[0, 0] + K[1, 1])
+    expected = f * spread_model / default_depth_m if default_depth_m else None
+    poses = []
+    for idx in edge_clusters(uv_all, edges.shape, expected):
+        poses += _blob_poses(uv_all[idx], edges, K, model, depth_m, default_depth_m, up_cam, n_yaw)
+    return poses
+
+
+def _blob_poses(uv: np.ndarray, edges: EdgeImage, K: np.ndarray, model: EdgeModel, depth_m, default_depth_m,
+                up_cam, n_yaw: int) -> list[np.ndarray]:
     c_img, phi_img, _ = principal_axis(uv)
     c_model, axis_model, spread_model, top_z = _model_shape(model)
     spread_img = np.sqrt(np.linalg.eigvalsh(np.cov(uv.T))[1])
     f = 0.5 * (K[0, 0] + K[1, 1])
 
-    z = _aligned_depth(edges, depth_m)
+    z = _aligned_depth(uv, edges.shape, depth_m)
     anchor = c_model                     # the model point placed at depth z on the centroid's ray
     if z is None:
         z = default_depth_m if default_depth_m is not None else f * spread_model / max(spread_img, 1e-6)
@@ -117,14 +162,13 @@ def _wrap(a: float) -> float:
     return float(np.mod(a + np.pi, 2 * np.pi) - np.pi)
 
 
-def _aligned_depth(edges: EdgeImage, depth_m: np.ndarray | None) -> float | None:
-    """Median valid depth inside the bounding box of the edges (None when there is no usable depth)."""
+def _aligned_depth(uv: np.ndarray, shape: tuple[int, int], depth_m: np.ndarray | None) -> float | None:
+    """Median valid depth inside the bounding box of the edge pixels ``uv`` (None without usable depth)."""
     if depth_m is None:
         return None
     d = np.asarray(depth_m, dtype=np.float64)
-    if d.shape != edges.shape:
+    if d.shape != tuple(shape):
         return None
-    uv, _ = edges.points()
     u, v = uv[:, 0].astype(int), uv[:, 1].astype(int)
     box = d[v.min():v.max() + 1, u.min():u.max() + 1]
     good = box[np.isfinite(box) & (box > 0)]

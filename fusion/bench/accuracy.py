@@ -18,7 +18,10 @@ featureless-touch trials ``worst_excess_over_vision_mm`` (fused minus vision, wo
 and ``sequential_worst_excess_over_vision_mm`` (the paper's failure; ``..._over_paper_vision_mm``: over the
 sequential touch's own prior, what the touch added); ``paper_vision_median_trans_mm`` and
 ``paper_vision_median_rot_deg``: the paper's edge pose alone, the prior of the sequential touch, over the
-``paper_vision_trials`` where it passed its own gate.
+``paper_vision_trials`` where it passed its own gate. In every scenario also (``bench.cell``):
+``nees_median`` per mode, ``touch_accept_rate``, and the self-calibration against the truth a sim cell
+(``--scenario cell`` or ``cell_hard``) got wrong. ``--ablate`` runs the plan once per error source of
+the scenario's ``cell`` block alone, then with all of them, and draws ``--plot`` (a PNG).
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ import argparse
 import logging
 
 import numpy as np
+
+from vtloc.fusion.bench.cell import cell_summary, trial_cell_figures, write_ablation_png
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=None, help="seeded repeats per placement (default 1; full 3)")
     parser.add_argument("--full", action="store_true", help="the paper's protocol: all objects, 3 x 3")
     parser.add_argument("--random-contacts", action="store_true", help="touch a random named contact per trial")
-    parser.add_argument("--scenario", default="paper")
+    parser.add_argument("--scenario", default="paper", help="scenario name or YAML (cell, cell_hard: a real cell)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ablate", action="store_true",
+                        help="each of the scenario's cell error sources alone, then all together")
+    parser.add_argument("--plot", default=None, metavar="PNG", help="with --ablate: the error against the source")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
 
 
@@ -124,16 +132,18 @@ def summarize(trials: list[dict]) -> dict:
     out["paper_vision_median_trans_mm"] = float(np.median([p["trans_mm"] for p in paper])) if paper else None
     out["paper_vision_median_rot_deg"] = float(np.median([p["rot_deg"] for p in paper])) if paper else None
     out["paper_vision_trials"] = len(paper)   # in the others its edge pose failed: vtloc's vision was the prior
+    out.update(cell_summary(ok, MODES))
     return out
 
 
-def run(args: argparse.Namespace) -> int:
+def run_trials(args, scenario_overrides: dict | None = None, desc: str = "accuracy") -> list[dict]:
+    """The plan's trials (``scenario_overrides`` on top of the demo profile's); a failed trial is
+    reported in its entry, never fatal to the bench."""
     import random
 
     from tqdm import tqdm
 
     from vtloc.frontends.objects.library import load_object
-    from vtloc.fusion.eval.report import markdown_table, write_json
     from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
     from vtloc.fusion.session.profile import load_session_profile
 
@@ -141,11 +151,12 @@ def run(args: argparse.Namespace) -> int:
     options = FusedOptions.from_profile(profile)
     rng = random.Random(args.seed)
     trials = []
-    for obj, placement, seed in tqdm(_plan(args), desc="accuracy", unit="trial"):
+    for obj, placement, seed in tqdm(_plan(args), desc=desc, unit="trial"):
         config = load_object(obj).config
         contact = rng.choice(config.contacts) if (args.random_contacts and config.contacts) else None
         try:
-            trial = SimTrial(obj, args.scenario, seed, placement, dict(profile.scenario_overrides),
+            trial = SimTrial(obj, args.scenario, seed, placement,
+                             {**profile.scenario_overrides, **(scenario_overrides or {})},
                              contact_name=contact.name if contact else None)
             r = run_fused_session(trial, options)
         except Exception as exc:   # one failed trial is reported, not fatal to the bench
@@ -156,22 +167,72 @@ def run(args: argparse.Namespace) -> int:
         kind = contact.kind if contact else (config.contacts[0].kind if config.contacts else "textured")
         trials.append({"object": obj, "placement": placement, "seed": seed, "scores": r.scores,
                        "contact": contact.name if contact else "default", "kind": kind, "wall_s": r.wall_s,
-                       "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"}})
-    out = summarize(trials)
-    out["trials"] = trials
+                       "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"},
+                       "cell": trial_cell_figures(r.scores, r.diagnostics, r.calibration)})
+    return trials
+
+
+def _ablation(args) -> dict:
+    """The plan once per error source of the scenario's cell block alone, then with every source."""
+    import dataclasses
+
+    from vtloc.sim.world.scenario import load_scenario
+
+    cell = load_scenario(args.scenario).cell
+    runs: dict = {}
+    for source in (*cell.active(), "all"):
+        only = cell if source == "all" else cell.only(source)
+        overrides = {"cell__" + f.name: getattr(only, f.name) for f in dataclasses.fields(only)}
+        trials = run_trials(args, overrides, desc=f"ablate {source}")
+        runs[source] = {"summary": summarize(trials), "trials": trials}
+    return runs
+
+
+def _print_summary(out: dict) -> None:
+    from vtloc.fusion.eval.report import markdown_table
+
     columns = ("median_trans_mm", "median_rot_deg", "p95_trans_mm", "worst_trans_mm", "contact_median_trans_mm",
                "contact_median_rot_deg", "touch_point_median_mm")
-    rows = [[m, out[m].get("trials", 0), *(_fmt(out[m].get(k)) for k in columns)] for m in MODES]
+    rows = [[m, out[m].get("trials", 0), *(_fmt(out[m].get(k)) for k in columns), _fmt(out["nees_median"].get(m))]
+            for m in MODES]
+    print(markdown_table(["mode", "trials", "median mm", "median deg", "p95 mm", "worst mm", "contact mm",
+                          "contact deg", "touch point mm", "NEES median"], rows))
+    print(f"play floor: {_fmt(out['play_floor_trans_mm'])} mm, {_fmt(out['play_floor_rot_deg'])} deg; "
+          f"worst excess over vision (featureless touches): fused {_fmt(out['worst_excess_over_vision_mm'])} mm, "
+          f"sequential {_fmt(out['sequential_worst_excess_over_vision_mm'])} mm (over the paper's own vision "
+          f"{_fmt(out['sequential_worst_excess_over_paper_vision_mm'])} mm); the paper's vision alone "
+          f"(sequential's prior): {_fmt(out['paper_vision_median_trans_mm'])} mm, "
+          f"{_fmt(out['paper_vision_median_rot_deg'])} deg median over {out['paper_vision_trials']} of "
+          f"{out['fused'].get('trials', 0)} trials (in the others it failed)")
+    rate = out.get("touch_accept_rate")
+    print(f"fused touch accepted in {'n/a' if rate is None else f'{100 * rate:.0f} %'} of "
+          f"{out.get('touches_measured', 0)} measured touches")
+    for name, c in out.get("calibration", {}).items():
+        parts = [f"{k} median {_fmt(v['median'])} worst {_fmt(v['worst'])}" for k, v in c.items()]
+        print(f"self-calibration, {name}: " + "; ".join(parts))
+
+
+def run(args: argparse.Namespace) -> int:
+    from vtloc.fusion.eval.report import markdown_table, write_json
+
+    if args.ablate:
+        runs = _ablation(args)
+        rows = [(source, r["summary"]["vision"].get("median_trans_mm"), r["summary"]["fused"].get("median_trans_mm"))
+                for source, r in runs.items()]
+        if args.json != "-":
+            print(markdown_table(["source", "vision median mm", "fused median mm", "fused NEES median"],
+                                 [[s, _fmt(v), _fmt(f), _fmt(runs[s]["summary"]["nees_median"].get("fused"))]
+                                  for s, v, f in rows]))
+        if args.plot:
+            write_ablation_png(args.plot, rows, f"bench accuracy --ablate, scenario {args.scenario}")
+        if args.json:
+            write_json(args.json, {"ablation": runs})
+        return 0
+    trials = run_trials(args)
+    out = summarize(trials)
+    out["trials"] = trials
     if args.json != "-":
-        print(markdown_table(["mode", "trials", "median mm", "median deg", "p95 mm", "worst mm", "contact mm",
-                              "contact deg", "touch point mm"], rows))
-        print(f"play floor: {_fmt(out['play_floor_trans_mm'])} mm, {_fmt(out['play_floor_rot_deg'])} deg; "
-              f"worst excess over vision (featureless touches): fused {_fmt(out['worst_excess_over_vision_mm'])} mm, "
-              f"sequential {_fmt(out['sequential_worst_excess_over_vision_mm'])} mm (over the paper's own vision "
-              f"{_fmt(out['sequential_worst_excess_over_paper_vision_mm'])} mm); the paper's vision alone "
-              f"(sequential's prior): {_fmt(out['paper_vision_median_trans_mm'])} mm, "
-              f"{_fmt(out['paper_vision_median_rot_deg'])} deg median over {out['paper_vision_trials']} of "
-              f"{out['fused'].get('trials', 0)} trials (in the others it failed)")
+        _print_summary(out)
     if args.json:
         write_json(args.json, out)
     return 0

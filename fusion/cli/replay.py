@@ -23,6 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="output MCAP: the inputs plus the estimates")
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
+    parser.add_argument("--rig", default=None, metavar="RIG.yaml",
+                        help="replay with this rig (a recalibrated one) instead of the rig the log records")
+    parser.add_argument("--calibration-out", default=None, metavar="YAML",
+                        help="write the self-calibrated numbers as rig-file YAML, ready to paste")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate and errors as JSON (- = stdout)")
     parser.add_argument("--modes", type=parse_modes, default=None,
                         help="comma list of estimator modes to run, fused among them (default: "
@@ -59,11 +63,14 @@ def parse_modes(text: str) -> tuple[str, ...]:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from vtloc.frontends.core.rig import load_rig
     from vtloc.fusion.eval.report import write_json
     from vtloc.fusion.session.replay import replay_log
 
+    rig = load_rig(args.rig) if args.rig else None
     result = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
-                        modes=args.modes, heading_workers=args.heading_workers, compression=args.compression)
+                        modes=args.modes, heading_workers=args.heading_workers, compression=args.compression,
+                        rig=rig)
     summary = result.to_json()
     if args.json != "-":
         T = np.asarray(summary["world_T_obj"])
@@ -77,6 +84,14 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  {m:10s} error {s['world']['trans_mm']:.2f} mm, {s['world']['rot_deg']:.2f} deg (world)")
         for line in summary["diagnostics"]["missing"]:
             print(f"  diagnostic: {line}")
+        for name, c in (summary.get("calibration") or {}).get("cameras", {}).items():
+            print(f"  self-calibration {name}: latency {c['latency_ms']:.1f} ± {c['latency_sigma_ms']:.1f} ms, "
+                  f"hand_T_cam corrected by {np.round(c['correction_mm'], 2).tolist()} mm, "
+                  f"{c['correction_deg']:.2f} deg (1σ {np.round(c['sigma_mm'], 2).tolist()} mm)")
+    if args.calibration_out and result.calibration:
+        from pathlib import Path as _Path
+
+        _Path(args.calibration_out).write_text(result.rig_snippet())
     if args.json:
         write_json(args.json, summary)
     return 0

@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
             from vtloc.sim.world.world import SimWorld
 
             world = SimWorld(load_scenario(args.scenario), rig, obj, seed=args.seed)
+            rig = world.rig   # the simulated cell's rig, with the calibration uncertainty its scenario claims
             sensors = OnlineSensors(world)
             if goal is None:
                 goal = world.initial_goal

@@ -31,6 +31,9 @@ class EstimatorConfig:
     weak_object_prior_rotation_sigma_rad: float = 3.0
     weak_object_prior_translation_sigma_m: float = 3.0
     underconstrained_sigma: float = 1e3       # reported sigma (m, rad) when nothing has seen the object
+    # self-calibration: each camera's hand_T_cam and latency, and the gel mount, are variables with priors
+    # from the rig's calibration_uncertainty block (False: the rig's values are taken as exact)
+    self_calibration: bool = True
     # factors
     heading_min_baseline_m: float = 0.002     # FK camera travel below which a heading says nothing
     heading_min_sigma_rad: float = 1e-3       # floor on a bearing's angular sigma (POEs far off-image)

@@ -40,12 +40,13 @@ from vtloc.factors.heading import heading_factor
 from vtloc.factors.kinematics import kinematics_odometry, kinematics_prior, play_noise
 from vtloc.factors.noise import diagonal_sigmas, gaussian_from_covariance, robust
 from vtloc.factors.pose3 import from_pose3, to_pose3
-from vtloc.factors.tactile import tactile_whitening
+from vtloc.factors.tactile import tactile_factor, tactile_whitening
 from vtloc.frontends.core.errors import EstimatorError, MeasurementError
 from vtloc.frontends.core.measurements import CamPose, Heading, Tactile, check_matrix
 from vtloc.frontends.core.poses import check_matrix4
 from vtloc.frontends.core.records import RobotState
 from vtloc.frontends.core.rig import RigConfig
+from vtloc.fusion.estimator.calibration import GEL_KEY, RigCalibration
 from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.contact_point import predicted_contact_obj
 from vtloc.fusion.estimator.gating import GateDecision
@@ -106,6 +107,9 @@ class Estimator:
         self._track = KeyframeTrack(c.keyframe_travel_m, c.keyframe_rotation_deg, c.stamp_tolerance_ns,
                                     c.robot_state_buffer, c.max_state_gap_ns, c.max_extrapolation_ns)
         self._gate = TouchGate(self._solver, c)
+        self._calib = RigCalibration(rig, self._solver) if c.self_calibration else None
+        if self._calib is not None and mode == "fused":
+            self._calib.gel()   # the mount's variable from the start, so that a rejected touch leaves nothing
         self._sequential = SequentialTouch(np.asarray(self._prior_noise.covariance()))
         self._obj_initialized = False
         self._object_prior = None
@@ -150,13 +154,21 @@ class Estimator:
             hand_T_cam = self.rig.hand_T_cam_matrix(meas.camera_id)
         except (ValueError, KeyError) as exc:
             return self._skip("cam_pose", meas.stamp_ns, str(exc))
-        place = self._place(meas.stamp_ns)
+        exposure = self._exposure_ns(meas.camera_id, meas.stamp_ns)
+        place = self._place(exposure)
         if isinstance(place, str):
             return self._skip("cam_pose", meas.stamp_ns, place)
         hand_kf_T_cam = place.hand_kf_T_hand @ hand_T_cam   # the camera seen from the keyframe's hand
+        if self._calib is not None:
+            factor = self._calib.camera_factor(meas.camera_id, meas.stamp_ns, place.keyframe, self._track, cam_T_obj,
+                                               noise)
+            if isinstance(factor, str):
+                return self._skip("cam_pose", meas.stamp_ns, factor)
+        else:
+            factor = camera_pose_factor(place.keyframe.key, OBJ_KEY, hand_kf_T_cam, cam_T_obj, noise)
         if not self._obj_initialized:
             self._init_object(place.keyframe.world_T_hand_fk @ hand_kf_T_cam @ cam_T_obj, None)
-        self._solver.add(camera_pose_factor(place.keyframe.key, OBJ_KEY, hand_kf_T_cam, cam_T_obj, noise))
+        self._solver.add(factor)
         self._counts["cam_pose"] += 1
         return True
 
@@ -170,7 +182,8 @@ class Estimator:
             cov = check_matrix("Heading.cov_px2", meas.cov_px2, (2, 2), psd=True, allow_singular=False)
         except (ValueError, KeyError) as exc:
             return self._skip("heading", meas.stamp0_ns, str(exc))
-        place_a, place_b = self._place(meas.stamp0_ns), self._place(meas.stamp1_ns)
+        place_a = self._place(self._exposure_ns(meas.camera_id, meas.stamp0_ns))
+        place_b = self._place(self._exposure_ns(meas.camera_id, meas.stamp1_ns))
         for place in (place_a, place_b):
             if isinstance(place, str):
                 return self._skip("heading", meas.stamp0_ns, place)
@@ -185,10 +198,14 @@ class Estimator:
             return self._skip("heading", meas.stamp0_ns, f"camera baseline {baseline * 1e3:.2f} mm is too short")
         c = self.config
         try:
-            factor = heading_factor(place_a.keyframe.key, place_b.keyframe.key, cam.K, hand_kf_T_cam0, hand_kf_T_cam1,
-                                    poe, cov,
+            if self._calib is not None:   # the extrinsic is a variable: the factor takes each frame's FK offset
+                cam_key, _ = self._calib.camera(cam.name)
+                frames = (place_a.hand_kf_T_hand, place_b.hand_kf_T_hand)
+            else:
+                cam_key, frames = None, (hand_kf_T_cam0, hand_kf_T_cam1)
+            factor = heading_factor(place_a.keyframe.key, place_b.keyframe.key, cam.K, *frames, poe, cov,
                                     robust_wrap=lambda n: robust(n, c.heading_robust, c.heading_huber_k),
-                                    min_sigma_rad=c.heading_min_sigma_rad)
+                                    min_sigma_rad=c.heading_min_sigma_rad, extrinsic_key=cam_key)
         except MeasurementError as exc:
             return self._skip("heading", meas.stamp0_ns, str(exc))
         self._solver.add(factor)
@@ -236,7 +253,16 @@ class Estimator:
             return decision
         if not self._obj_initialized:
             self._init_object(place.keyframe.world_T_hand_fk @ hand_kf_T_gel @ poses[0], None)
-        decision = self._gate.gate(stamp, place.keyframe, hand_kf_T_gel, poses, costs, whitening)
+        c = self.config
+        noise = robust(gtsam.noiseModel.Unit.Create(whitening.rank), c.tactile_robust, c.tactile_huber_k)
+
+        def make(i: int):
+            if self._calib is not None:
+                return self._calib.tactile_factor(place.keyframe, place.hand_kf_T_hand, poses[i], whitening, noise)
+            return tactile_factor(place.keyframe.key, OBJ_KEY, hand_kf_T_gel, poses[i], whitening, c.tactile_robust,
+                                  c.tactile_huber_k)
+
+        decision = self._gate.gate(stamp, whitening.rank, costs, make)
         self._counts["tactile_accepted" if decision.accepted else "tactile_rejected"] += 1
         return decision
 
@@ -245,13 +271,13 @@ class Estimator:
     def update(self, relinearize_all: bool = False) -> Estimate:
         """One iSAM2 update with everything added since the last one; returns the current estimate.
 
-        ``relinearize_all`` relinearizes every factor at the current estimate (one O(N) rebuild), as done
-        after a touch; use it for a final estimate that must match ``batch()`` closely.
+        ``relinearize_all`` relinearizes every factor at the current estimate until the cost stops falling
+        (O(N) rebuilds), as done before a touch; use it for a final estimate that must match ``batch()``.
         """
         t0, c0 = time.perf_counter(), time.process_time()
         self._solver.push()
         if relinearize_all:
-            self._solver.relinearize_all()
+            self._solver.converge()
         folded = self._solver.marginalize_old_keyframes(self._track)
         if folded:
             self._counts["marginalized_keyframes"] += folded
@@ -326,7 +352,43 @@ class Estimator:
         pose = self._solver.pose(kf.key)
         return kf.world_T_hand_fk.copy() if pose is None else from_pose3(pose)
 
+    def calibration(self) -> dict | None:
+        """The self-calibrated rig (each camera's hand_T_cam and latency, the gel mount) with 1σ, from the
+        current iSAM2 estimate; None without self-calibration."""
+        if self._calib is None:
+            return None
+        return self._calib.report(self._solver.values(), self._solver.marginal)
+
+    def hand_T_gel_estimate(self) -> np.ndarray:
+        """The GelSight mount: the self-calibrated estimate once a touch constrains it, else the rig's."""
+        if self._calib is not None:
+            pose = self._solver.pose(GEL_KEY)
+            if pose is not None:
+                return from_pose3(pose)
+        return self._hand_T_gel.copy()
+
+    def world_T_cam(self, camera_id: str, stamp_ns: int) -> np.ndarray | None:
+        """Where a camera was when it exposed the frame stamped ``stamp_ns``: FK at the corrected stamp and
+        the current extrinsic estimate (the rig's values without self-calibration)."""
+        hand_T_cam, tau_s = self.rig.hand_T_cam_matrix(camera_id), 0.0
+        if self._calib is not None:
+            keys = self._calib.known_camera(camera_id)
+            if keys is not None:
+                E, tau = self._solver.pose(keys[0]), self._solver.vector(keys[1])
+                if E is not None and tau is not None:
+                    hand_T_cam, tau_s = from_pose3(E), float(tau[0])
+                else:
+                    tau_s = self._calib.latency_prior_s(camera_id)[0]
+            else:
+                tau_s = self._calib.latency_prior_s(camera_id)[0]
+        fk = self._track.fk_at(int(stamp_ns - round(1e9 * tau_s)))
+        return None if fk is None else fk @ hand_T_cam
+
     # ----------------------------------------------------------------------------------- internals
+
+    def _exposure_ns(self, camera_id: str, stamp_ns: int) -> int:
+        """Where a frame's measurement is placed: its stamp less the latency prior's mean."""
+        return stamp_ns if self._calib is None else self._calib.exposure_ns(camera_id, stamp_ns)
 
     def _skip(self, kind: str, stamp_ns: int, reason: str) -> bool:
         # warn once per kind; every skip is in diagnostics["skipped"] with its reason

@@ -37,5 +37,8 @@ def marginalize(
     remaining = gtsam.Values()
     for key in values.keys():
         if key not in old:
-            remaining.insert(key, values.atPose3(key))
+            try:
+                remaining.insert(key, values.atPose3(key))
+            except RuntimeError:   # a vector variable (a camera's latency)
+                remaining.insert(key, values.atVector(key))
     return kept, remaining, next_slot

@@ -116,6 +116,19 @@ class KeyframeTrack:
             return f"keyframe {j} near stamp {stamp_ns} is already marginalized (older than the fixed lag)"
         return None
 
+    def fk_window(self, lo_ns: int, hi_ns: int) -> tuple[list[int], list[np.ndarray]] | None:
+        """The buffered states that cover [lo_ns, hi_ns] (one on each side where there is one; the span is cut
+        at the oldest and newest buffered states, past which the caller extrapolates), or None before any."""
+        states = list(self._buffer.states)
+        if not states:
+            return None
+        stamps = [s.stamp_ns for s in states]
+        i0 = max(0, bisect.bisect_right(stamps, lo_ns) - 1)
+        i1 = min(len(states), bisect.bisect_left(stamps, hi_ns) + 1)
+        if i1 - i0 < 2:
+            i0 = max(0, min(i0, i1 - 2))
+        return stamps[i0:i1], [states[i].world_T_hand for i in range(i0, i1)]
+
     def fk_at(self, stamp_ns: int) -> np.ndarray | None:
         """FK ``world_T_hand`` at a stamp: interpolated, or extrapolated just past the newest state."""
         pose = self._buffer.pose_at(stamp_ns)

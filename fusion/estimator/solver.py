@@ -48,6 +48,12 @@ class Solver:
         self.pending_values.insert(key, p)
         self.initial.insert(key, p)
 
+    def insert_vector(self, key: int, value: np.ndarray) -> None:
+        """A new vector variable (a camera's latency) with its first guess."""
+        v = np.asarray(value, dtype=np.float64)
+        self.pending_values.insert(key, v)
+        self.initial.insert(key, v)
+
     # ------------------------------------------------------------------------------------- solving
     def push(self) -> None:
         """Send pending factors and values to iSAM2 and run one update."""
@@ -61,8 +67,14 @@ class Solver:
     def pose(self, key: int) -> gtsam.Pose3 | None:
         return self.isam.calculateEstimatePose3(key) if self.isam.valueExists(key) else None
 
+    def vector(self, key: int) -> np.ndarray | None:
+        return np.asarray(self.isam.calculateEstimateVector(key)) if self.isam.valueExists(key) else None
+
     def marginal(self, key: int) -> np.ndarray:
         return self.isam.marginalCovariance(key)
+
+    def values(self) -> gtsam.Values:
+        return self.isam.calculateEstimate()
 
     def relinearize_all(self) -> None:
         """Rebuild iSAM2 linearized at the current estimate, then settle it.
@@ -72,6 +84,21 @@ class Solver:
         exact as a batch solve, so the O(N) rebuild is paid then (and on request), not per keyframe.
         """
         self._rebuild(self.isam.calculateEstimate())
+
+    def converge(self, max_rebuilds: int = 8, rel_tol: float = 1e-7) -> None:
+        """Relinearize until the total cost stops falling (relative change below ``rel_tol``).
+
+        With the calibration as variables the graph has weak, coupled directions (a camera's latency, its
+        extrinsic along the motion and the object's depth), where one rebuild leaves the estimate several
+        mm short of the optimum; the touch gate and the final estimate need the optimum."""
+        self.relinearize_all()
+        cost = self.total_cost(self.isam)
+        for _ in range(max_rebuilds - 1):
+            self.relinearize_all()
+            new = self.total_cost(self.isam)
+            if cost - new <= rel_tol * max(abs(cost), 1e-12):
+                return
+            cost = new
 
     def _rebuild(self, values: gtsam.Values) -> None:
         graph = gtsam.NonlinearFactorGraph()

@@ -17,11 +17,11 @@ from collections.abc import Callable
 import gtsam
 import numpy as np
 
-from vtloc.factors.tactile import TactileWhitening, tactile_factor
+from vtloc.factors.tactile import TactileWhitening
 from vtloc.frontends.core.poses import adjoint, inverse
 from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.gating import GateDecision, gate_candidates
-from vtloc.fusion.estimator.keyframes import OBJ_KEY, Keyframe
+from vtloc.fusion.estimator.keyframes import Keyframe
 from vtloc.fusion.estimator.solver import Solver
 
 
@@ -32,18 +32,14 @@ class TouchGate:
         self.solver = solver
         self.config = config
 
-    def gate(self, stamp_ns: int, keyframe: Keyframe, hand_T_gel: np.ndarray, poses: list[np.ndarray],
-             costs: list[float], whitening: TactileWhitening) -> GateDecision:
-        """Gate the candidates ``gel_T_obj`` (with their frontend costs) of a touch at ``keyframe``."""
+    def gate(self, stamp_ns: int, rank: int, costs: list[float],
+             make: Callable[[int], gtsam.NonlinearFactor]) -> GateDecision:
+        """Gate a touch's candidates (their frontend ``costs``; ``make(i)`` builds candidate i's factor)."""
         c, solver = self.config, self.solver
-
-        def make(i: int):
-            return tactile_factor(keyframe.key, OBJ_KEY, hand_T_gel, poses[i], whitening, c.tactile_robust,
-                                  c.tactile_huber_k)
 
         # converge first (relinearized at the current estimate), so "before" is a minimum and χ² ≥ 0
         solver.push()
-        solver.relinearize_all()
+        solver.converge()
         cost_before = solver.total_cost(solver.isam)
         trials: dict[int, tuple[gtsam.ISAM2, gtsam.NonlinearFactor]] = {}
 
@@ -53,7 +49,7 @@ class TouchGate:
             trials[i] = (trial, factor)
             return 2.0 * (solver.total_cost(trial) - cost_before)
 
-        decision = gate_candidates(stamp_ns, whitening.rank, costs, chi2_of, c.gate_probability)
+        decision = gate_candidates(stamp_ns, rank, costs, chi2_of, c.gate_probability)
         if decision.accepted:
             # the kept candidate's trial was linearized at the converged estimate and already holds the
             # factor: it becomes the live solver; rejected trials are dropped, so their factors are removed

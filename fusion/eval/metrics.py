@@ -80,24 +80,54 @@ def pose_error_mm_deg(T_est: np.ndarray, T_true: np.ndarray, symmetry: str = "no
 
 
 def contact_frame_error(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarray, world_T_obj_true: np.ndarray,
-                        world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, symmetry: str = "none") -> PoseError:
-    """Error of ``gel_T_obj`` at contact: the object seen from the GelSight, estimated vs true."""
+                        world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, symmetry: str = "none",
+                        true_hand_T_gel: np.ndarray | None = None) -> PoseError:
+    """Error of ``gel_T_obj`` at contact: the object seen from the GelSight, estimated vs true. The
+    estimate's gel is at ``hand_T_gel`` (its estimate of the mount), the true one at ``true_hand_T_gel``
+    (a real cell's mount differs from the rig's; default: the same)."""
+    true_hand_T_gel = hand_T_gel if true_hand_T_gel is None else true_hand_T_gel
     est = inverse(world_T_hand_est @ hand_T_gel) @ world_T_obj_est
-    true = inverse(world_T_hand_true @ hand_T_gel) @ world_T_obj_true
+    true = inverse(world_T_hand_true @ true_hand_T_gel) @ world_T_obj_true
     return pose_error_mm_deg(est, true, symmetry)
+
+
+def nees(world_T_obj_est: np.ndarray, cov: np.ndarray, world_T_obj_true: np.ndarray, symmetry: str = "none") -> float:
+    """Normalized estimation error squared of a pose: ξᵀ Σ⁻¹ ξ with ξ = Log(T_est⁻¹ · T_true) in the right
+    tangent [ω, v] that ``cov`` is in. About 6 (the dimension) when the covariance tells the truth. For a
+    symmetric object the truth is taken at its equivalent pose nearest the estimate."""
+    import gtsam
+
+    from vtloc.factors.pose3 import to_pose3
+
+    true = np.asarray(world_T_obj_true, dtype=np.float64)
+    if symmetry != "none":
+        kind, axis = _symmetry(symmetry)
+        D = true[:3, :3].T @ world_T_obj_est[:3, :3]
+        if kind == "c2":
+            turns = [0.0, np.pi]
+        else:   # the turn about the axis that best matches the estimate
+            i, j = [k for k in range(3) if k != axis]
+            turns = [float(np.arctan2(D[j, i] - D[i, j], D[i, i] + D[j, j]))]
+        best = min(turns, key=lambda a: rotation_angle(_axis_rotation(axis, a).T @ D))
+        true = true.copy()
+        true[:3, :3] = true[:3, :3] @ _axis_rotation(axis, best)
+    xi = gtsam.Pose3.Logmap(to_pose3(world_T_obj_est).between(to_pose3(true)))
+    c = 0.5 * (np.asarray(cov, dtype=np.float64) + np.asarray(cov, dtype=np.float64).T)
+    return float(xi @ np.linalg.solve(c, xi))
 
 
 def touch_point_error_mm(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarray, world_T_obj_true: np.ndarray,
                          world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, gel_distance_m: float,
-                         symmetry: str = "none") -> float:
+                         symmetry: str = "none", true_hand_T_gel: np.ndarray | None = None) -> float:
     """Where on the object the touch landed: the gel surface's centre (on the GelSight's axis, at
     ``gel_distance_m``) in object coordinates, estimated vs true (mm). Unlike the contact frame's
     translation, which is the object's origin seen from the gel, a turn of the estimate about the
     contact does not lever it up by the origin's distance. Symmetric objects: to the nearest
     equivalent point (``c2``: the half-turned one; ``cinf``: same height along and distance from the axis)."""
     tip_gel = np.array([0.0, 0.0, float(gel_distance_m), 1.0])
+    true_hand_T_gel = hand_T_gel if true_hand_T_gel is None else true_hand_T_gel
     est = (inverse(world_T_obj_est) @ world_T_hand_est @ hand_T_gel @ tip_gel)[:3]
-    true = (inverse(world_T_obj_true) @ world_T_hand_true @ hand_T_gel @ tip_gel)[:3]
+    true = (inverse(world_T_obj_true) @ world_T_hand_true @ true_hand_T_gel @ tip_gel)[:3]
     if symmetry == "none":
         return float(1e3 * np.linalg.norm(est - true))
     kind, axis = _symmetry(symmetry)
@@ -182,9 +212,12 @@ class TruthTracker:
 
 
 def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_gel: np.ndarray,
-                    symmetry: str = "none", gel_distance_m: float | None = None) -> dict:
+                    symmetry: str = "none", gel_distance_m: float | None = None,
+                    true_hand_T_gel: np.ndarray | None = None) -> dict:
     """World- and contact-frame errors per mode (with ``gel_distance_m``, also where on the object the
-    touch landed: ``touch_point_mm``), and the play floor, all at the press; {} without truth."""
+    touch landed: ``touch_point_mm``), the world-frame ``nees``, and the play floor, all at the press; {}
+    without truth. Each mode's gel is where its estimator puts it (``hand_T_gel_estimate``, else
+    ``hand_T_gel``); the true one at ``true_hand_T_gel`` (default ``hand_T_gel``)."""
     if not truth.has_truth:
         return {}
     out: dict = {"modes": {}}
@@ -193,18 +226,23 @@ def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_g
     for mode, est in final.items():
         gt, _ = truth.at(est.stamp_ns)
         world = pose_error_mm_deg(est.world_T_obj, gt.world_T_obj, symmetry)
-        entry = {"constrained": bool(est.constrained), "world": world.as_dict(), "contact": None}
+        entry = {"constrained": bool(est.constrained), "world": world.as_dict(), "contact": None,
+                 "nees": nees(est.world_T_obj, est.cov, gt.world_T_obj, symmetry) if est.constrained else None}
         hand = hand_at_contact(estimators[mode], fk_contact)
+        gel_est = getattr(estimators[mode], "hand_T_gel_estimate", lambda: hand_T_gel)()
+        gel_true = hand_T_gel if true_hand_T_gel is None else true_hand_T_gel
         if hand is not None:
             gt = at_contact
             entry["contact"] = contact_frame_error(est.world_T_obj, hand, gt.world_T_obj, gt.world_T_hand,
-                                                   hand_T_gel, symmetry).as_dict()
+                                                   gel_est, symmetry, gel_true).as_dict()
             if gel_distance_m is not None:
                 entry["touch_point_mm"] = touch_point_error_mm(est.world_T_obj, hand, gt.world_T_obj,
-                                                               gt.world_T_hand, hand_T_gel, gel_distance_m, symmetry)
+                                                               gt.world_T_hand, gel_est, gel_distance_m, symmetry,
+                                                               gel_true)
         out["modes"][mode] = entry
     if fk_contact is not None:
-        out["play_floor"] = play_floor(fk_contact, at_contact.world_T_hand, hand_T_gel).as_dict()
+        gel_true = hand_T_gel if true_hand_T_gel is None else true_hand_T_gel
+        out["play_floor"] = play_floor(fk_contact, at_contact.world_T_hand, gel_true).as_dict()
     return out
 
 

@@ -206,7 +206,10 @@ class Pipeline:
         if self.settings.edges:
             last = self._edge_at.get(frame.camera_id)
             if last is None or np.linalg.norm(world_T_cam[:3, 3] - last) >= self.settings.edge_every_m:
-                if self._edge_pose(frame, cam, world_T_cam):
+                # where the camera was at the exposure: FK at the latency-corrected stamp, the estimated
+                # extrinsic (the rig's, until the estimator knows better)
+                exposed = self.fused.world_T_cam(frame.camera_id, frame.stamp_ns)
+                if self._edge_pose(frame, cam, world_T_cam if exposed is None else exposed):
                     self._edge_at[frame.camera_id] = world_T_cam[:3, 3].copy()
 
     def _maybe_heading(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> None:

@@ -96,6 +96,8 @@ class FusedSessionResult:
     wall_s: float = 0.0
     log_path: str | None = None
     pipeline: Pipeline | None = None
+    # the fused estimator's self-calibration ("estimate") and, in a sim cell, what was wrong ("truth")
+    calibration: dict | None = None
 
 
 class FeedingWorld:
@@ -201,6 +203,7 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
     est_cfg = dataclasses.replace(est_cfg, play_deg=max(scen.play.play_deg, 0.01),
                                   **(options.estimator_overrides or {}))
     with SimWorld(scen, rig, trial.object_name, seed=trial.seed, placement_index=trial.placement_index) as world:
+        rig = world.rig   # what the run records: the nominal rig with the calibration uncertainty it claims
         model = world.object
         pipeline = Pipeline(rig, model, est_cfg, settings=options.settings or PipelineSettings(),
                             **({} if options.modes is None else {"modes": tuple(options.modes)}))
@@ -250,17 +253,21 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
             if writer is not None:
                 writer.close()
         scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
-                                 model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
+                                 model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m,
+                                 true_hand_T_gel=world.true_rig.hand_T_gel_matrix())
         paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
         if scores and paper is not None and paper.world_T_obj is not None:
             # the sequential touch's prior, scored like a mode: the paper's vision alone (it reported ±1.5 cm)
             scores["paper_vision"] = pose_error_mm_deg(paper.world_T_obj, sink.truth.at(paper.stamp_ns)[0].world_T_obj,
                                                 model.config.symmetry).as_dict()
         gt, _ = sink.truth.at(None)
+        fused = pipeline.estimators.get("fused")
+        calibration = {"estimate": fused.calibration() if fused is not None else None,
+                       "truth": world.cell.truth(rig)}
         return FusedSessionResult(model.config.name, scen.name, int(trial.seed), trial.placement_index, final,
                                   scores, servo_info, pipeline.diagnostics(), sink.track,
                                   None if gt is None else gt.world_T_obj, time.perf_counter() - t0,
-                                  None if out is None else str(out), pipeline)
+                                  None if out is None else str(out), pipeline, calibration)
 
 
 def _write_final(writer, pipeline: Pipeline, final: dict, model) -> None:

@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from vtloc.frontends.core.rig import load_rig
+from vtloc.frontends.core.rig import RigConfig, load_rig
 from vtloc.frontends.objects.library import load_object
 from vtloc.fusion.estimator.estimator import MODES, Estimate
 from vtloc.fusion.eval.metrics import score_estimates
@@ -58,6 +58,12 @@ class ReplayResult:
     wait_inputs_s: float
     headings_ahead: dict | None
     log_duration_s: float | None
+    calibration: dict | None = None       # the fused estimator's self-calibration, with 1σ
+
+    def rig_snippet(self) -> str:
+        """The self-calibrated numbers as rig-file YAML (``hand_T_cam``/``hand_T_gel`` and the
+        ``calibration_uncertainty`` entries), ready to paste into the rig."""
+        return calibration_yaml(self.calibration)
 
     @property
     def fused(self) -> Estimate:
@@ -69,7 +75,7 @@ class ReplayResult:
                **estimate_json(self.fused), "modes": {m: estimate_json(e) for m, e in self.final.items()},
                "diagnostics": self.diagnostics, "wall_s": self.wall_s, "copy_inputs_s": self.copy_inputs_s,
                "wait_inputs_s": self.wait_inputs_s, "headings_ahead": self.headings_ahead,
-               "log_duration_s": self.log_duration_s}
+               "log_duration_s": self.log_duration_s, "calibration": self.calibration}
         if self.scores:
             fw = self.scores["modes"]["fused"]["world"]
             out.update(trans_mm=fw["trans_mm"], rot_deg=fw["rot_deg"], scores=self.scores)
@@ -108,17 +114,18 @@ def _object_name(metadata: dict, override: str | None) -> str:
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
                progress: bool = False, settings: PipelineSettings | None = None,
                modes: tuple[str, ...] | None = None, heading_workers: int | None = None,
-               compression: str = DEFAULT_COMPRESSION) -> ReplayResult:
+               compression: str = DEFAULT_COMPRESSION, rig: RigConfig | None = None) -> ReplayResult:
     """Replay a log through the pipeline into ``out``.
 
     ``settings`` overrides the pipeline settings the log's metadata names; ``modes`` (default: all, and it
     must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
-    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks.
+    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks; ``rig`` replaces
+    the rig the log records (a recalibrated one, to re-run old logs).
     """
     t0 = time.perf_counter()
     with LogReader(log_path) as reader:
         metadata = reader.metadata
-        rig = reader.rig or load_rig()
+        rig = rig or reader.rig or load_rig()
         model = load_object(_object_name(metadata, object_name))
         est_cfg, logged = settings_from(metadata)
         settings = settings or logged
@@ -162,9 +169,40 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
     ahead_info = None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
                                              "workers": ahead.workers,
                                              "worker_ms_total": float(sum(ahead.worker_ms))}
+    fused_est = pipeline.estimators.get("fused")
     return ReplayResult(str(log_path), str(out), model.config.name, batch, final, diagnostics, scores or None,
                         wall, copy.seconds, waited.seconds, ahead_info,
-                        None if first is None else (last - first) / 1e9)
+                        None if first is None else (last - first) / 1e9,
+                        fused_est.calibration() if fused_est is not None else None)
+
+
+def calibration_yaml(calibration: dict | None) -> str:
+    """Rig-file YAML of a self-calibration: each camera's ``hand_T_cam`` and the gel's ``hand_T_gel``, and
+    their ``calibration_uncertainty`` entries (latency and σ)."""
+    if not calibration:
+        return ""
+
+    def pose(entry) -> str:
+        t = ", ".join(f"{v:.6f}" for v in entry["translation_m"])
+        r = ", ".join(f"{v:.4f}" for v in entry["rpy_deg"])
+        return f"{{ translation_m: [{t}], rpy_deg: [{r}] }}"
+
+    lines = ["# self-calibrated by vtloc replay: paste into your rig file", "cameras:"]
+    for name, e in calibration.get("cameras", {}).items():
+        lines += [f"  - name: {name}", f"    hand_T_cam: {pose(e)}"]
+    if "gelsight" in calibration:
+        lines += ["gelsight:", f"  hand_T_gel: {pose(calibration['gelsight'])}"]
+    lines += ["calibration_uncertainty:", "  cameras:"]
+    for name, e in calibration.get("cameras", {}).items():
+        lines.append(f"    {name}: {{ latency_ms: {e['latency_ms']:.1f}, "
+                     f"latency_sigma_ms: {e['latency_sigma_ms']:.1f}, "
+                     f"hand_T_cam_sigma_mm: {max(e['sigma_mm']):.2f}, "
+                     f"hand_T_cam_sigma_deg: {max(e['sigma_deg']):.3f} }}")
+    if "gelsight" in calibration:
+        g = calibration["gelsight"]
+        lines.append(f"  gelsight: {{ hand_T_gel_sigma_mm: {max(g['sigma_mm']):.2f}, "
+                     f"hand_T_gel_sigma_deg: {max(g['sigma_deg']):.3f} }}")
+    return "\n".join(lines) + "\n"
 
 
 def missing_inputs(diag: dict) -> list[str]:

@@ -161,16 +161,19 @@ class ServoResult:
         return float(np.linalg.norm(self.final_position[:2] - self.target[:2]))
 
 
-def _collect(records, window: TrackedWindow) -> None:
-    fk, truth = None, None
+def _collect(records, window: TrackedWindow, exposure_of=None) -> None:
+    """Each camera frame with the newest FK and, in a sim, the truth at its exposure (``exposure_of``
+    maps a frame's camera and stamp to its exposure stamp; a real cell stamps frames on arrival)."""
+    fk = None
+    truths: dict[int, GroundTruth] = {}
     for rec in records:
         if isinstance(rec, RobotState):
             fk = rec.world_T_hand
         elif isinstance(rec, GroundTruth):
-            truth = rec
+            truths[rec.stamp_ns] = rec
         elif isinstance(rec, CameraFrame) and fk is not None:
-            t = truth if truth is not None and truth.stamp_ns == rec.stamp_ns else None
-            window.frames.setdefault(rec.camera_id, []).append((rec, fk, t))
+            exposure = rec.stamp_ns if exposure_of is None else exposure_of(rec.camera_id, rec.stamp_ns)
+            window.frames.setdefault(rec.camera_id, []).append((rec, fk, truths.get(exposure)))
 
 
 def undistort_pixel(px: np.ndarray, cam: CameraConfig) -> np.ndarray:
@@ -323,7 +326,7 @@ def run_servo(world, corrector: POECorrector, schedule: ServoSchedule = ServoSch
         world.advance(first)
         world.tracking = True
         window = TrackedWindow(first, last)
-        _collect(world.advance(last), window)
+        _collect(world.advance(last), window, getattr(world, "exposure_of", None))
         world.tracking = False
         c = corrector.correct(window, goal)
         new_goal = c.goal_after if goal_hook is None else goal_hook(last, c.goal_after, c.cov_xy_m2, window)

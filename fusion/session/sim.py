@@ -70,7 +70,7 @@ def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: s
         steps = scen.waypoints + 1
         bar = _progress(steps, f"sim {model.config.name}/{scen.name}", progress)
         # No wall-clock flushes: chunk boundaries must depend on the records only (determinism).
-        with LogWriter(out, rig=rig_cfg, metadata=metadata, color_encoding=color_encoding,
+        with LogWriter(out, rig=world.rig, metadata=metadata, color_encoding=color_encoding,
                        flush_interval_s=math.inf, background_flush=False) as writer:
             for k in range(1, steps + 1):
                 records = world.advance(k) if k <= scen.waypoints else world.touch()

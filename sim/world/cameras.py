@@ -87,7 +87,9 @@ class CameraSynth:
 
     def __init__(self, cam: CameraConfig, index: int, noise: CameraNoiseConfig, seed: int,
                  visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray, table: TableConfig,
-                 texture: np.ndarray):
+                 texture: np.ndarray, clutter=(), cell_errors=None):
+        """``cam`` is the true camera (a real cell's differs from the rig's); ``clutter`` other meshes on
+        the table as (mesh, world_T_mesh); ``cell_errors`` the cell's lighting and depth effects, if any."""
         self.cam = cam
         self.index = index
         self.noise = noise
@@ -108,7 +110,16 @@ class CameraSynth:
         else:
             self.render_K = cam.K
             self.render_size = (cam.width, cam.height)
-        self.view = CameraView(cam.name, visual_mesh, world_T_obj, table, texture, self.render_K, *self.render_size)
+        self.view = CameraView(cam.name, visual_mesh, world_T_obj, table, texture, self.render_K, *self.render_size,
+                               clutter=clutter)
+        self.imaging = None
+        if cell_errors is not None:
+            cfg = cell_errors.config
+            if cfg.lighting != type(cfg.lighting)() or cfg.depth != type(cfg.depth)():
+                from vtloc.sim.world.imaging import CellImaging
+
+                self.imaging = CellImaging(cell_errors, cam, undistorted_rays(cam) if self.distorted else None,
+                                           visual_mesh, world_T_obj, table.z_m)
 
     def _rng(self, stamp_ns: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, self.index, int(stamp_ns)])
@@ -128,7 +139,10 @@ class CameraSynth:
             return 0.0
         return min(self.noise.max_blur_sigma_px, BLUR_SIGMA_AT_HALF_RANGE_PX * (near / d - 1.0))
 
-    def render(self, world_T_cam: np.ndarray, stamp_ns: int) -> CameraFrame:
+    def render(self, world_T_cam: np.ndarray, stamp_ns: int, world_T_hand: np.ndarray | None = None,
+               out_stamp_ns: int | None = None) -> CameraFrame:
+        """A frame exposed at ``stamp_ns`` from ``world_T_cam``; stamped ``out_stamp_ns`` (the arrival, in a
+        real cell) when given."""
         rgb, depth = self.view.render(world_T_cam)
         if self.distorted:
             # Pre-filter the supersampled render to about one output pixel, then resample through the lens.
@@ -136,6 +150,9 @@ class CameraSynth:
             rgb = cv2.remap(rgb, self._map_x, self._map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             depth = cv2.remap(depth, self._map_x, self._map_y, cv2.INTER_NEAREST)
         rng = self._rng(stamp_ns)
+        if self.imaging is not None:
+            rgb = np.clip(self.imaging.color(rgb, depth, world_T_cam, world_T_hand, stamp_ns / 1e9), 0, 255)
+            rgb = rgb.round().astype(np.uint8)
         sigma = self.blur_sigma_px(depth)
         if sigma > 0.3:
             rgb = cv2.GaussianBlur(rgb, (0, 0), sigma)
@@ -143,13 +160,16 @@ class CameraSynth:
             noisy = rgb.astype(np.float32) + self.noise.rgb_noise_dn * rng.standard_normal(
                 rgb.shape, dtype=np.float32)
             rgb = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
-        depth_mm = self._depth_mm(depth, rng) if self.cam.has_depth else None
-        return CameraFrame(stamp_ns=stamp_ns, camera_id=self.cam.name, rgb=rgb, depth_mm=depth_mm)
+        depth_mm = self._depth_mm(depth, rng, world_T_cam) if self.cam.has_depth else None
+        return CameraFrame(stamp_ns=stamp_ns if out_stamp_ns is None else int(out_stamp_ns), camera_id=self.cam.name,
+                           rgb=rgb, depth_mm=depth_mm)
 
-    def _depth_mm(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def _depth_mm(self, depth_m: np.ndarray, rng: np.random.Generator, world_T_cam: np.ndarray) -> np.ndarray:
         d = depth_m.astype(np.float64)
         sigma = self.cam.depth_noise_m * self.noise.depth_noise_scale
-        if sigma > 0:
+        if self.imaging is not None and self.imaging.changes_depth:
+            d = self.imaging.depth(depth_m, world_T_cam, rng, sigma)
+        elif sigma > 0:
             d = d + sigma * rng.standard_normal(d.shape)
         invalid = (depth_m <= 0) | (d < self.cam.depth_min_range_m) | (d > self.cam.depth_max_range_m)
         step = self.noise.depth_quantization_mm

@@ -194,9 +194,13 @@ class GelSightSimulator:
 
     def __init__(self, gel_cfg: GelSightConfig, seed: int = 0, noise_std: float = DEFAULT_NOISE_STD,
                  lowpass_mm=TAXIM_PYRAMID_MM, final_blur_mm: float = TAXIM_FINAL_BLUR_MM,
-                 calib_dir: str | None = None):
+                 calib_dir: str | None = None, brightness: float = 1.0):
+        """``brightness``: the unit's LED gain against the calibration's (a real unit differs by a few %)."""
         if noise_std < 0:
             raise InputError(f"noise_std must be non-negative, got {noise_std}")
+        if not 0.5 <= brightness <= 1.5:
+            raise InputError(f"brightness must be in [0.5, 1.5], got {brightness}")
+        self.brightness = float(brightness)
         self.cfg = gel_cfg
         self.seed = int(seed)
         self.noise_std = float(noise_std)
@@ -209,6 +213,8 @@ class GelSightSimulator:
         return np.random.default_rng([self.seed, int(stamp_ns)])
 
     def _to_uint8(self, img: np.ndarray, stamp_ns: int) -> np.ndarray:
+        if self.brightness != 1.0:
+            img = img * self.brightness
         if self.noise_std > 0:
             img = img + self._rng(stamp_ns).normal(0.0, self.noise_std, img.shape).astype(np.float32)
         return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)

@@ -145,9 +145,17 @@ class ApproachMotion:
             )
         ticks: list[Tick] = []
         for k in range(self.waypoint, to_waypoint):
-            ticks += self._segment(self.positions[k + 1], self.speed, gelsight=False)
+            ticks += self._segment(self.positions[k + 1], self._segment_speed(self.positions[k + 1]), gelsight=False)
             self.waypoint = k + 1
         return ticks
+
+    def _segment_speed(self, p_to: np.ndarray) -> float:
+        """The hand speed on the segment to ``p_to``: the scenario's, modulated along the travel."""
+        a = self.scenario.speed_modulation
+        if a == 0:
+            return self.speed
+        mid = self._travel_m + 0.5 * float(np.linalg.norm(p_to - self.position))
+        return self.speed * (1.0 + a * np.sin(2 * np.pi * mid / self.scenario.speed_modulation_period_m))
 
     def move_to(self, position, speed_mps: float, gelsight: bool = False) -> list[Tick]:
         """A straight move off the plan (the touch), with GelSight ticks when asked."""

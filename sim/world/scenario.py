@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from vtloc.frontends.core import typed_config
+from vtloc.frontends.core.calibration_uncertainty import CalibrationUncertainty
 from vtloc.frontends.core.errors import ConfigError
+from vtloc.sim.world.cell import CellConfig
 
 MAX_GOAL_ERROR_M = 0.10  # the paper's setting: the initial goal estimate is off by up to ±10 cm in x and y
 
@@ -163,6 +165,15 @@ class ScenarioConfig:
     play: PlayConfig = field(default_factory=PlayConfig)
     camera_noise: CameraNoiseConfig = field(default_factory=CameraNoiseConfig)
     touch: TouchConfig = field(default_factory=TouchConfig)
+    # The hand's speed varies by ± this fraction along the approach (period ``speed_modulation_period_m``
+    # of travel), as a real arm's waypoint moves do; the varying speed is what makes a camera's stream
+    # latency observable against its hand-eye offset.
+    speed_modulation: float = 0.0
+    speed_modulation_period_m: float = 0.1
+    cell: CellConfig = field(default_factory=CellConfig)   # the errors of a real cell (all off: the lab)
+    # What the recorded rig claims about its own calibration (its calibration_uncertainty block): what the
+    # user of such a cell would write; none: the perfect lab's, calibrated to a hair.
+    rig_uncertainty: CalibrationUncertainty | None = None
     description: str = ""
 
     def __post_init__(self):
@@ -174,6 +185,10 @@ class ScenarioConfig:
             raise ValueError(f"hand_speed_mps: must be in (0, 0.5] m/s, got {self.hand_speed_mps}")
         if not 10 <= self.robot_rate_hz <= 1000:
             raise ValueError(f"robot_rate_hz: must be in [10, 1000] Hz, got {self.robot_rate_hz}")
+        if not 0 <= self.speed_modulation < 0.9:
+            raise ValueError(f"speed_modulation: must be in [0, 0.9), got {self.speed_modulation}")
+        if not self.speed_modulation_period_m > 0:
+            raise ValueError(f"speed_modulation_period_m: must be positive, got {self.speed_modulation_period_m}")
         for i, p in enumerate(self.all_placements):
             where = "placement" if i == 0 else f"placements[{i - 1}]"
             if not self.table.contains(p.x_m, p.y_m):
@@ -196,21 +211,26 @@ class ScenarioConfig:
         return [self.placement, *self.placements]
 
     def with_overrides(self, **changes) -> ScenarioConfig:
-        """A re-validated copy with fields replaced; ``play__play_deg=0.5`` reaches into a nested config."""
-        top: dict = {}
-        nested: dict[str, dict] = {}
-        for key, value in changes.items():
-            head, _, rest = key.partition("__")
-            if rest:
-                nested.setdefault(head, {})[rest] = value
-            else:
-                top[head] = value
+        """A re-validated copy with fields replaced; ``play__play_deg=0.5`` reaches into a nested config,
+        ``cell__latency__camera_ms=40`` two levels deep."""
         try:
-            for head, fields in nested.items():
-                top[head] = dataclasses.replace(top.get(head, getattr(self, head)), **fields)
-            return dataclasses.replace(self, **top)
+            return _replace_nested(self, changes)
         except (TypeError, ValueError, AttributeError) as exc:
             raise ConfigError(f"scenario {self.name}: {exc}") from exc
+
+
+def _replace_nested(obj, changes: dict):
+    top: dict = {}
+    nested: dict[str, dict] = {}
+    for key, value in changes.items():
+        head, _, rest = key.partition("__")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            top[head] = value
+    for head, fields in nested.items():
+        top[head] = _replace_nested(top.get(head, getattr(obj, head)), fields)
+    return dataclasses.replace(obj, **top)
 
 
 def load_scenario(name_or_path: str | Path) -> ScenarioConfig:

@@ -123,7 +123,7 @@ class CameraView:
 
     def __init__(self, slot: str, visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray, table: TableConfig,
                  texture: np.ndarray, K: np.ndarray, width: int, height: int,
-                 znear: float = 0.005, zfar: float = 5.0):
+                 znear: float = 0.005, zfar: float = 5.0, clutter=()):
         pr = render.pyrender()
         self.width, self.height = int(width), int(height)
         self._flags = pr.RenderFlags.FLAT
@@ -131,6 +131,8 @@ class CameraView:
         self.scene.add(_table_mesh(pr, table, texture))
         self.object_node = self.scene.add(_object_mesh(pr, visual_mesh, world_T_obj),
                                           pose=np.asarray(world_T_obj))
+        for mesh, world_T_mesh in clutter:   # other objects on the table, painted like the target
+            self.scene.add(_object_mesh(pr, mesh, world_T_mesh), pose=np.asarray(world_T_mesh))
         self.camera_node = self.scene.add(render.intrinsics_camera(K, znear, zfar), pose=np.eye(4))
         self.renderer = pooled_renderer(slot, self.width, self.height)
 

@@ -7,12 +7,19 @@ wrist play, two hand cameras and a GelSight.
 ``advance(to_waypoint)``, ``replan(goal, from_waypoint)`` and ``touch()``; ``records()`` is the whole
 open-loop run as a stream.
 
+In a real cell (the scenario's ``cell`` errors, see ``cell.py``) the world renders from the truth (the
+true mounts, intrinsics, part and hand pose) but records what a real cell records: ``self.rig`` and
+``self.object`` stay the nominal ones, and frames carry their arrival stamps, so records come out in
+arrival order.
+
 Everything that can be wrong with a scenario, a rig or an object is checked in the constructor, before
 any scene is built or frame rendered.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import heapq
 import json
 import logging
 from collections.abc import Iterator
@@ -26,6 +33,7 @@ from vtloc.frontends.core.records import CameraFrame, GroundTruth, Record, Robot
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.frontends.core.typed_config import to_dict
 from vtloc.sim.world.cameras import CameraSynth
+from vtloc.sim.world.cell import displaced_part, draw_cell_errors, recorded_rig
 from vtloc.sim.world.motion import ApproachMotion, Tick
 from vtloc.sim.world.scenario import ScenarioConfig, draw_goal_error
 from vtloc.sim.world.scene import table_texture
@@ -55,13 +63,44 @@ def placement_pose(mesh: trimesh.Trimesh, x_m: float, y_m: float, yaw_deg: float
     return make_pose(R, (x_m, y_m, z))
 
 
+def clutter_meshes(cfg, world_T_obj: np.ndarray, obj_mesh, table_z_m: float, seed: int) -> list:
+    """Other objects on the table (boxes and cylinders, 2–6 cm), seeded, beside the target but clear of it."""
+    if cfg.objects == 0:
+        return []
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC177]))
+    reach = float(np.linalg.norm(obj_mesh.extents[:2])) / 2
+    out, placed = [], []
+    for _ in range(cfg.objects):
+        size = rng.uniform(0.02, 0.06, 3)
+        mesh = (trimesh.creation.box(size) if rng.random() < 0.5
+                else trimesh.creation.cylinder(radius=size[0] / 2, height=size[2], sections=24))
+        mesh.apply_translation((0.0, 0.0, -float(mesh.bounds[0][2])))
+        radius = float(np.linalg.norm(mesh.extents[:2])) / 2
+        for _ in range(50):   # a spot clear of the target and of the others
+            d = rng.uniform(cfg.min_distance_m, cfg.max_distance_m) + reach + radius
+            angle = rng.uniform(0, 2 * np.pi)
+            xy = world_T_obj[:2, 3] + d * np.array([np.cos(angle), np.sin(angle)])
+            if all(np.linalg.norm(xy - p) > r + radius + 0.01 for p, r in placed):
+                break
+        placed.append((xy, radius))
+        out.append((mesh, make_pose(_yaw(rng.uniform(0, 2 * np.pi)), (xy[0], xy[1], table_z_m))))
+    return out
+
+
+def _yaw(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 class SimWorld:
     """One seeded synthetic approach. Call ``close()`` (or use ``with``) to free the renderers."""
 
     def __init__(self, scenario: ScenarioConfig, rig: RigConfig, obj, seed: int = 0,
                  placement_index: int = 0, render_cameras: bool = True, gelsight=None):
+        """``rig``: the nominal rig. ``self.rig`` is what a run records: the nominal numbers with the
+        calibration uncertainty the scenario claims (``scenario.rig_uncertainty``)."""
         self.scenario = scenario
-        self.rig = rig
+        self.rig = recorded_rig(rig, scenario.rig_uncertainty)
         self.seed = int(seed)
         self.object = resolve_object(obj)
         placements = scenario.all_placements
@@ -80,18 +119,31 @@ class SimWorld:
         self.initial_goal = self.contact_world + np.append(self.goal_error_xy, 0.0)
         self._check_on_table()
         self.motion = ApproachMotion(scenario, rig, self.initial_goal, play_rng)
-        self.hand_T_cam = {c.name: c.hand_T_cam.matrix() for c in rig.cameras}
-        self.hand_T_gel = rig.hand_T_gel_matrix()
+        # the real cell's errors: what is rendered (the truth) differs from what is recorded (nominal)
+        self.cell = draw_cell_errors(scenario.cell, self.rig, self.seed)
+        self.true_rig = self.cell.true_rig
+        self.part_visual_mesh = displaced_part(self.object.visual_mesh, scenario.cell.part, self.seed)
+        self.part_mesh = displaced_part(self.object.mesh, scenario.cell.part, self.seed)
+        self.clutter = clutter_meshes(scenario.cell.clutter, self.world_T_obj, self.object.mesh, table.z_m, self.seed)
+        self.hand_T_cam = {c.name: c.hand_T_cam.matrix() for c in self.true_rig.cameras}
+        self.hand_T_gel = self.true_rig.hand_T_gel_matrix()
         self.in_contact = False
         self.contact_fk_z: float | None = None
         self._cameras: dict[str, CameraSynth] = {}
+        cell_on = bool(scenario.cell.active())
         if render_cameras:
             texture = table_texture(table.texture_seed, table.texture_px)
-            for i, cam in enumerate(rig.cameras):
+            for i, cam in enumerate(self.true_rig.cameras):
                 self._cameras[cam.name] = CameraSynth(cam, i, scenario.camera_noise, self.seed,
-                                                      self.object.visual_mesh, self.world_T_obj, table, texture)
+                                                      self.part_visual_mesh, self.world_T_obj, table, texture,
+                                                      clutter=self.clutter, cell_errors=self.cell if cell_on else None)
         self._gelsight = gelsight
         self._touch_mesh = None
+        # frames stamped on arrival wait here until the sim clock passes their stamp: (stamp, order, record)
+        self._arrivals: list[tuple[int, int, Record]] = []
+        self._arrival_count = 0
+        self._last_arrival: dict[str, int] = {}   # a host receives each stream's frames in order
+        self._exposures: dict[tuple[str, int], int] = {}   # (stream, arrival stamp) -> exposure stamp
 
     def _check_on_table(self) -> None:
         table = self.scenario.table
@@ -146,10 +198,13 @@ class SimWorld:
             raise ConfigError("touch: this world has already touched; build a new SimWorld for another run")
         self.motion.play.frozen = True
         gap_m, cos_tilt = self._gap_to_surface()
+        return self._touch(cfg, gap_m, cos_tilt)
+
+    def _touch(self, cfg, gap_m, cos_tilt) -> list[Record]:
         if gap_m is None:
             log.warning("touch: nothing under the gel within %.3f m; descending without contact", cfg.max_travel_m)
             end = self.motion.position - np.array([0.0, 0.0, cfg.max_travel_m])
-            return self._records(self.motion.move_to(end, cfg.speed_mps, gelsight=True))
+            return self._records(self.motion.move_to(end, cfg.speed_mps, gelsight=True), flush=True)
         down = np.array([0.0, 0.0, 1.0]) / cos_tilt
         self.contact_fk_z = float(self.motion.position[2] - gap_m / cos_tilt)
         ticks = []
@@ -162,7 +217,7 @@ class SimWorld:
         ticks += self.motion.move_to(self.motion.position - cfg.press_depth_mm / 1000.0 * down, cfg.speed_mps,
                                      gelsight=True)
         ticks += self.motion.hold(cfg.hold_s, gelsight=True)
-        return self._records(ticks)
+        return self._records(ticks, flush=True)
 
     def records(self) -> Iterator[Record]:
         """The whole open-loop run: the approach, waypoint by waypoint, then the touch."""
@@ -178,7 +233,7 @@ class SimWorld:
             slab = trimesh.creation.box((t.size_m[0], t.size_m[1], TABLE_SLAB_M))
             slab.apply_translation((t.center_m[0], t.center_m[1], t.z_m - TABLE_SLAB_M / 2))
             slab.apply_transform(inverse(self.world_T_obj))
-            self._touch_mesh = trimesh.util.concatenate([self.object.mesh, slab])
+            self._touch_mesh = trimesh.util.concatenate([self.part_mesh, slab])
         return self._touch_mesh
 
     def gel_T_obj(self, world_T_hand_true: np.ndarray) -> np.ndarray:
@@ -188,11 +243,12 @@ class SimWorld:
         """Distance the gel plane must travel along its axis to first meet a surface, and the tilt cosine."""
         from vtloc.frontends.gelsight.view import render_gel_geometry
 
-        true = self.motion.current_true
-        geom = render_gel_geometry(self.touch_mesh(), self.gel_T_obj(true), self.rig.gelsight)
+        true = self.cell.true_hand(self.motion.current_true)
+        gel = self.true_rig.gelsight
+        geom = render_gel_geometry(self.touch_mesh(), self.gel_T_obj(true), gel)
         if not geom.hit.any():
             return None, 1.0
-        gap_m = (float(np.nanmin(geom.z_mm)) - self.rig.gelsight.gel_distance_mm) / 1000.0
+        gap_m = (float(np.nanmin(geom.z_mm)) - gel.gel_distance_mm) / 1000.0
         gel_z_world = (true @ self.hand_T_gel)[:3, 2]
         cos_tilt = float(-gel_z_world[2])          # the gel looks down: its z axis is close to world -z
         return gap_m, cos_tilt
@@ -201,35 +257,75 @@ class SimWorld:
         if self._gelsight is None:
             from vtloc.sim.world.gelsight import GelSightSimulator
 
-            self._gelsight = GelSightSimulator(self.rig.gelsight, seed=self.seed,
-                                               noise_std=self.scenario.touch.gelsight_noise_dn / 255.0)
+            self._gelsight = GelSightSimulator(self.true_rig.gelsight, seed=self.seed,
+                                               noise_std=self.scenario.touch.gelsight_noise_dn / 255.0,
+                                               brightness=self.cell.brightness)
         return self._gelsight
 
     # --- records -------------------------------------------------------------------------------------
-    def _records(self, ticks: list[Tick]) -> list[Record]:
+    def _records(self, ticks: list[Tick], flush: bool = False) -> list[Record]:
+        """The ticks' records in the order a host receives them: robot states and truth at their stamp,
+        frames at their arrival stamp (the same in the perfect lab). ``flush``: the run ends here, so the
+        frames still in flight arrive too."""
         out: list[Record] = []
         for tick in ticks:
+            self._release(tick.stamp_ns, out)
             in_contact = self.contact_fk_z is not None and tick.world_T_hand_fk[2, 3] < self.contact_fk_z - 1e-9
+            true_hand = self.cell.true_hand(tick.world_T_hand_true)
             if tick.robot:
                 out.append(RobotState(tick.stamp_ns, tick.world_T_hand_fk))
             if tick.cameras or tick.gelsight:
-                out.append(GroundTruth(tick.stamp_ns, self.world_T_obj, tick.world_T_hand_true, in_contact))
+                out.append(GroundTruth(tick.stamp_ns, self.world_T_obj, true_hand, in_contact))
             for name in tick.cameras:
                 if name in self._cameras:
-                    out.append(self._camera_frame(name, tick))
+                    self._arrive(self._camera_frame(name, tick, true_hand), tick.stamp_ns, out)
             if tick.gelsight:
-                out += self._gelsight_records(tick, in_contact)
+                for rec in self._gelsight_records(tick, true_hand, in_contact):
+                    self._arrive(rec, tick.stamp_ns, out)
+        if flush:
+            self._release(None, out)
         return out
 
-    def _camera_frame(self, name: str, tick: Tick) -> CameraFrame:
-        return self._cameras[name].render(self.camera_pose(name, tick.world_T_hand_true), tick.stamp_ns)
+    def _arrive(self, record: Record, now_ns: int, out: list[Record]) -> None:
+        if record.stamp_ns <= now_ns:
+            out.append(record)
+        else:
+            heapq.heappush(self._arrivals, (record.stamp_ns, self._arrival_count, record))
+            self._arrival_count += 1
 
-    def _gelsight_records(self, tick: Tick, in_contact: bool) -> list[Record]:
+    def _release(self, now_ns: int | None, out: list[Record]) -> None:
+        while self._arrivals and (now_ns is None or self._arrivals[0][0] <= now_ns):
+            out.append(heapq.heappop(self._arrivals)[2])
+
+    def _arrival_ns(self, stream: str, exposure_ns: int) -> int:
+        """The arrival stamp of a frame exposed at ``exposure_ns``: late and jittered in a real cell, but
+        after the stream's previous frame (a stream's frames arrive in order)."""
+        rng = np.random.default_rng([self.seed, 0x57A3, sum(map(ord, stream)), int(exposure_ns)])
+        arrival = self.cell.stamp_ns(stream, exposure_ns, rng)
+        last = self._last_arrival.get(stream)
+        if last is not None and arrival <= last:
+            arrival = last + 1_000_000
+        self._last_arrival[stream] = arrival
+        if arrival != exposure_ns:
+            self._exposures[(stream, arrival)] = exposure_ns
+        return arrival
+
+    def exposure_of(self, stream: str, stamp_ns: int) -> int:
+        """When the frame of ``stream`` stamped ``stamp_ns`` was exposed (the sim knows; a real host does not)."""
+        return self._exposures.get((stream, int(stamp_ns)), int(stamp_ns))
+
+    def _camera_frame(self, name: str, tick: Tick, true_hand: np.ndarray) -> CameraFrame:
+        arrival = self._arrival_ns(name, tick.stamp_ns)
+        return self._cameras[name].render(self.camera_pose(name, true_hand), tick.stamp_ns, world_T_hand=true_hand,
+                                          out_stamp_ns=arrival)
+
+    def _gelsight_records(self, tick: Tick, true_hand: np.ndarray, in_contact: bool) -> list[Record]:
         sim = self._gelsight_sim()
+        arrival = self._arrival_ns("gelsight", tick.stamp_ns)
         if not in_contact:
-            return [sim.background(tick.stamp_ns)]
-        frame, truth = sim.render(self.touch_mesh(), self.gel_T_obj(tick.world_T_hand_true), tick.stamp_ns)
-        return [frame, truth]
+            return [dataclasses.replace(sim.background(tick.stamp_ns), stamp_ns=arrival)]
+        frame, truth = sim.render(self.touch_mesh(), self.gel_T_obj(true_hand), tick.stamp_ns)
+        return [dataclasses.replace(frame, stamp_ns=arrival), truth]
 
     # --- metadata and lifetime -----------------------------------------------------------------------
     def metadata(self) -> dict[str, dict[str, str]]:
@@ -247,6 +343,7 @@ class SimWorld:
                 "goal_error_xy_m": json.dumps(self.goal_error_xy.tolist()),
                 "initial_goal_world_m": json.dumps(self.initial_goal.tolist()),
                 "contact_point_world_m": json.dumps(self.contact_world.tolist()),
+                **({"cell_truth": json.dumps(self.cell.truth(self.rig))} if self.scenario.cell.active() else {}),
             }
         }
 

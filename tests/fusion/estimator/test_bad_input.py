@@ -13,8 +13,9 @@ from vtloc.fusion.estimator.config import EstimatorConfig, load_estimator_config
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.fusion.estimator.keyframes import KeyframeTrack
 from vtloc.sim.standins.measurements import feed, make_descent
+from vtloc.sim.world.cell import recorded_rig
 
-RIG = load_rig()
+RIG = recorded_rig(load_rig(), None)   # the synthetic measurements come from this exact rig: calibrated to a hair
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,9 @@ from vtloc.frontends.core.poses import inverse, pose_distance_m_rad
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.sim.standins.measurements import TouchSpec, feed, make_descent, make_touch
+from vtloc.sim.world.cell import recorded_rig
 
-RIG = load_rig()
+RIG = recorded_rig(load_rig(), None)   # the synthetic measurements come from this exact rig: calibrated to a hair
 HAND_T_GEL = RIG.gelsight.hand_T_gel.matrix()
 FLAT = TouchSpec(quality="flat")  # drifts 20 mm, -15 mm and 10° of yaw where it is blind
 

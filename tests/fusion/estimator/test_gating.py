@@ -9,8 +9,9 @@ from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.fusion.estimator.gating import chi2_threshold
 from vtloc.sim.standins.measurements import TouchSpec, feed, make_descent, make_touch
+from vtloc.sim.world.cell import recorded_rig
 
-RIG = load_rig()
+RIG = recorded_rig(load_rig(), None)   # the synthetic measurements come from this exact rig: calibrated to a hair
 
 
 def _vision_run(seed=11, mode="fused"):

@@ -7,8 +7,9 @@ from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.estimator import Estimator
 from vtloc.sim.standins.measurements import feed, make_descent
+from vtloc.sim.world.cell import recorded_rig
 
-RIG = load_rig()
+RIG = recorded_rig(load_rig(), None)   # the synthetic measurements come from this exact rig: calibrated to a hair
 
 
 @pytest.mark.parametrize("seed", [1, 3])
