@@ -37,7 +37,7 @@ def _check(obj, bounds: dict[str, tuple[float, float]]) -> None:
             continue
         lo, hi = bounds.get(f.name, (0.0, math.inf))
         if not (math.isfinite(value) and lo <= value <= hi):
-            raise ValueError(f"{f.name}: must be a finite number in [{lo}, {hi}], got {value}")
+            raise ValueError(f"{f.name}: must be a finite number in [{lo:g}, {hi:g}], got {value}")
 
 
 @dataclass(frozen=True)
