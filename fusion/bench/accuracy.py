@@ -139,6 +139,7 @@ def summarize(trials: list[dict]) -> dict:
 def run_trials(args, scenario_overrides: dict | None = None, desc: str = "accuracy") -> list[dict]:
     """The plan's trials (``scenario_overrides`` on top of the demo profile's); a failed trial is
     reported in its entry, never fatal to the bench."""
+    import dataclasses
     import random
 
     from tqdm import tqdm
@@ -148,7 +149,9 @@ def run_trials(args, scenario_overrides: dict | None = None, desc: str = "accura
     from vtloc.fusion.session.profile import load_session_profile
 
     profile = load_session_profile("demo")
-    options = FusedOptions.from_profile(profile)
+    # the gate is also asked about wrong copies of each touch (a tooth off, a bad alignment)
+    probing = dataclasses.replace(profile.pipeline, probe_wrong_touches=True)
+    options = FusedOptions.from_profile(profile, settings=probing)
     rng = random.Random(args.seed)
     trials = []
     for obj, placement, seed in tqdm(_plan(args), desc=desc, unit="trial"):
@@ -205,8 +208,9 @@ def _print_summary(out: dict) -> None:
           f"{_fmt(out['paper_vision_median_rot_deg'])} deg median over {out['paper_vision_trials']} of "
           f"{out['fused'].get('trials', 0)} trials (in the others it failed)")
     rate = out.get("touch_accept_rate")
+    wrong = ", ".join(f"{n} {100 * r:.0f} %" for n, r in out.get("wrong_touch_reject_rate", {}).items())
     print(f"fused touch accepted in {'n/a' if rate is None else f'{100 * rate:.0f} %'} of "
-          f"{out.get('touches_measured', 0)} measured touches")
+          f"{out.get('touches_measured', 0)} measured touches; wrong copies rejected: {wrong or 'n/a'}")
     for name, c in out.get("calibration", {}).items():
         parts = [f"{k} median {_fmt(v['median'])} worst {_fmt(v['worst'])}" for k, v in c.items()]
         print(f"self-calibration, {name}: " + "; ".join(parts))

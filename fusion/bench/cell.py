@@ -40,10 +40,12 @@ def calibration_errors(calibration: dict | None) -> dict:
 
 
 def trial_cell_figures(scores: dict, diagnostics: dict, calibration: dict | None) -> dict:
-    touches = diagnostics.get("touches", [])
-    fused = [t["decisions"].get("fused", {}) for t in touches if t.get("valid")]
+    touches = [t for t in diagnostics.get("touches", []) if t.get("valid")]
+    fused = [t["decisions"].get("fused", {}) for t in touches]
+    probes = touches[-1].get("probes", {}) if touches else {}
     return {"nees": {m: s.get("nees") for m, s in scores.get("modes", {}).items()},
             "touch_measured": bool(fused), "touch_accepted": bool(fused) and bool(fused[-1].get("accepted")),
+            "wrong_rejected": {name: not p.get("accepted") for name, p in probes.items()},
             "calibration_errors": calibration_errors(calibration)}
 
 
@@ -60,6 +62,9 @@ def cell_summary(trials: list[dict], modes) -> dict:
     measured = [c for c in cells if c["touch_measured"]]
     out["touch_accept_rate"] = (sum(c["touch_accepted"] for c in measured) / len(measured)) if measured else None
     out["touches_measured"] = len(measured)
+    names = sorted({n for c in measured for n in c.get("wrong_rejected", {})})
+    out["wrong_touch_reject_rate"] = {n: float(np.mean([c["wrong_rejected"][n] for c in measured
+                                                         if n in c.get("wrong_rejected", {})])) for n in names}
     cams: dict = {}
     for c in cells:
         for name, e in c["calibration_errors"].get("cameras", {}).items():

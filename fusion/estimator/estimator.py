@@ -222,7 +222,14 @@ class Estimator:
         self._decisions.append(decision)
         return decision
 
-    def _tactile(self, meas: Tactile, prior_cov: np.ndarray | None) -> GateDecision:
+    def probe_tactile(self, meas: Tactile) -> GateDecision:
+        """What the gate would decide on ``meas`` (fused mode), keeping nothing: a what-if, for benchmarks
+        that ask whether a wrong touch would have been rejected."""
+        if self.mode != "fused":
+            raise EstimatorError(f"probe_tactile: only the fused mode gates touches, not {self.mode!r}")
+        return self._tactile(meas, None, dry_run=True)
+
+    def _tactile(self, meas: Tactile, prior_cov: np.ndarray | None, dry_run: bool = False) -> GateDecision:
         stamp = int(meas.stamp_ns)
         if self.mode == "vision":
             self._counts["tactile_ignored"] += 1
@@ -262,8 +269,9 @@ class Estimator:
             return tactile_factor(place.keyframe.key, OBJ_KEY, hand_kf_T_gel, poses[i], whitening, c.tactile_robust,
                                   c.tactile_huber_k)
 
-        decision = self._gate.gate(stamp, whitening.rank, costs, make)
-        self._counts["tactile_accepted" if decision.accepted else "tactile_rejected"] += 1
+        decision = self._gate.gate(stamp, whitening.rank, costs, make, dry_run=dry_run)
+        if not dry_run:
+            self._counts["tactile_accepted" if decision.accepted else "tactile_rejected"] += 1
         return decision
 
     # ----------------------------------------------------------------------------------- solving
@@ -454,6 +462,12 @@ class Estimator:
         constrained = self._has_evidence()
         if constrained:
             cov = np.asarray(marginal(OBJ_KEY), dtype=np.float64)
+            if self._calib is not None:
+                # the arm's absolute error moves every measurement the same way, so no factor sees it: it
+                # bounds the world-frame estimate from below (isotropic, so the same in O's tangent)
+                s = 1e-3 * self.rig.calibration_uncertainty.kinematics_sigma_mm
+                cov = cov.copy()
+                cov[3:, 3:] += s * s * np.eye(3)
         else:
             cov = self._object_prior[1].copy() if self._object_prior else huge
         hand = pose_of(last.key) if last else None

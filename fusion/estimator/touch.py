@@ -33,8 +33,9 @@ class TouchGate:
         self.config = config
 
     def gate(self, stamp_ns: int, rank: int, costs: list[float],
-             make: Callable[[int], gtsam.NonlinearFactor]) -> GateDecision:
-        """Gate a touch's candidates (their frontend ``costs``; ``make(i)`` builds candidate i's factor)."""
+             make: Callable[[int], gtsam.NonlinearFactor], dry_run: bool = False) -> GateDecision:
+        """Gate a touch's candidates (their frontend ``costs``; ``make(i)`` builds candidate i's factor).
+        ``dry_run``: decide, but keep nothing (a what-if for benchmarks)."""
         c, solver = self.config, self.solver
 
         # converge first (relinearized at the current estimate), so "before" is a minimum and χ² ≥ 0
@@ -50,7 +51,7 @@ class TouchGate:
             return 2.0 * (solver.total_cost(trial) - cost_before)
 
         decision = gate_candidates(stamp_ns, rank, costs, chi2_of, c.gate_probability)
-        if decision.accepted:
+        if decision.accepted and not dry_run:
             # the kept candidate's trial was linearized at the converged estimate and already holds the
             # factor: it becomes the live solver; rejected trials are dropped, so their factors are removed
             solver.adopt(*trials[decision.chosen])

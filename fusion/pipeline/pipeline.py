@@ -37,7 +37,7 @@ from vtloc.fusion.pipeline.paper_vision import EdgeFrame, PaperVision
 from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_pose
 from vtloc.fusion.pipeline.settings import PipelineSettings
 from vtloc.fusion.pipeline.streams import StreamCheck
-from vtloc.fusion.pipeline.touch import TouchFrontend, TouchResult, decision_dict
+from vtloc.fusion.pipeline.touch import TouchFrontend, TouchResult, decision_dict, wrong_touches
 from vtloc.fusion.pipeline.turns import TurnCheck, screened
 
 log = logging.getLogger(__name__)
@@ -143,7 +143,8 @@ class Pipeline:
             "touches": [{"stamp_ns": t.stamp_ns,
                          "valid": bool(t.improved is not None and t.improved.valid),
                          "reason": getattr(t.improved, "reason", ""),
-                         "decisions": {m: decision_dict(d) for m, d in t.decisions.items()}}
+                         "decisions": {m: decision_dict(d) for m, d in t.decisions.items()},
+                         "probes": {name: decision_dict(d) for name, d in t.probes.items()}}
                         for t in self.touches],
             "timings_ms": {k: {"n": len(v), "median": float(np.median(v)) if v else None,
                                "total": float(np.sum(v))} for k, v in self.timings_ms.items()},
@@ -252,6 +253,10 @@ class Pipeline:
         prior = self.object_estimate("fused")
         sequential = self._sequential_prior if "sequential" in self.estimators else None
         result, seq_prior_cov = self.touch.measure(frame, self._fk, prior, sequential, self.timings_ms)
+        if self.settings.probe_wrong_touches and "fused" in self.estimators and result.improved is not None \
+                and result.improved.valid:
+            result.probes = {name: self.estimators["fused"].probe_tactile(wrong)
+                             for name, wrong in wrong_touches(result.improved).items()}
         for mode, est in self.estimators.items():
             if mode == "sequential" and result.paper is not None:
                 result.decisions[mode] = est.add_tactile(result.paper, prior_cov=seq_prior_cov)

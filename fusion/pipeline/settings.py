@@ -37,6 +37,9 @@ class PipelineSettings:
     # The sequential mode's touch aligns from the paper's last visual estimate ("paper": its edge method
     # on the last edge frames, as in the paper's pipeline) or from vtloc's vision estimate ("vision").
     sequential_prior: str = "paper"
+    # Benchmarks only: before the fused estimator takes a touch, ask its gate about wrong copies of it (a
+    # tooth off by one 1.5 mm period, and 3 mm / 8° off); the answers go into diagnostics()["touches"].
+    probe_wrong_touches: bool = False
 
     def __post_init__(self):
         if self.sequential_prior not in ("paper", "vision"):

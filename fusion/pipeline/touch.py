@@ -9,6 +9,7 @@ from the prior the pipeline gives (the paper's own last visual estimate, as in t
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vtloc.frontends.core.measurements import Tactile
-from vtloc.frontends.core.poses import inverse
+from vtloc.frontends.core.poses import inverse, make_pose, rotvec_to_matrix
 from vtloc.frontends.core.records import GelSightFrame
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.frontends.gelsight.reconstruct import departure_dn
@@ -31,6 +32,17 @@ class TouchResult:
     improved: Tactile | None
     paper: Tactile | None
     decisions: dict[str, object] = field(default_factory=dict)
+    probes: dict[str, object] = field(default_factory=dict)     # the gate on wrong copies (benchmarks)
+
+
+def wrong_touches(meas: Tactile) -> dict[str, Tactile]:
+    """Wrong copies of a touch, as a repetitive texture or a bad alignment would give: the object shifted
+    in the gel frame by one 1.5 mm tooth along x, and by 3 mm along x turned 8° about the gel axis."""
+    out = {}
+    for name, R, t in (("tooth_1.5mm", np.eye(3), (0.0015, 0.0, 0.0)),
+                       ("off_3mm_8deg", rotvec_to_matrix([0.0, 0.0, np.radians(8.0)]), (0.003, 0.0, 0.0))):
+        out[name] = dataclasses.replace(meas, gel_T_obj=make_pose(R, t) @ meas.gel_T_obj, candidates=[])
+    return out
 
 
 class TouchFrontend:

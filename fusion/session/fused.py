@@ -78,7 +78,7 @@ class FusedOptions:
 
     @classmethod
     def from_profile(cls, profile: SessionProfile, **changes) -> FusedOptions:
-        return cls(estimator_overrides=dict(profile.estimator), settings=profile.pipeline, **changes)
+        return cls(**{"estimator_overrides": dict(profile.estimator), "settings": profile.pipeline, **changes})
 
 
 @dataclass
