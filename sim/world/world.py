@@ -216,9 +216,14 @@ class SimWorld:
         ticks += self.motion.move_to(self.motion.position - gap_m * down, cfg.speed_mps, gelsight=True)
         ticks += self.motion.move_to(self.motion.position - cfg.press_depth_mm / 1000.0 * down, cfg.speed_mps,
                                      gelsight=True)
-        # the arm keeps streaming its state while the frames in flight arrive (late in a real cell)
+        ticks += self.motion.hold(cfg.hold_s, gelsight=True)
+        # In a real cell frames arrive late, so the touch's deepest frame arrives after the hold: the arm
+        # lifts off (as the online session does) and keeps streaming its state while they arrive.
         in_flight_s = (max(self.cell.latency_ns.values()) + 4 * self.cell.jitter_ns) / 1e9
-        ticks += self.motion.hold(cfg.hold_s + (in_flight_s + 0.02 if in_flight_s > 0 else 0.0), gelsight=True)
+        if in_flight_s > 0:
+            lift = cfg.press_depth_mm / 1000.0 + cfg.standoff_mm / 1000.0
+            ticks += self.motion.move_to(self.motion.position + lift * down, cfg.speed_mps, gelsight=True)
+            ticks += self.motion.hold(in_flight_s + 0.05, gelsight=True)
         return self._records(ticks, flush=True)
 
     def records(self) -> Iterator[Record]:
