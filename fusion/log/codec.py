@@ -4,6 +4,10 @@ message types shared with decoding (``decode``).
 Encoding turns one record into one or more ``Encoded`` messages (topic, schema, bytes). Exact values
 (poses, joints, truth) travel as JSON, whose floats round-trip bit for bit; the protobuf poses beside
 them are for viewing.
+
+The JSON follows what Foxglove's JSON-schema parser accepts: matrices are flat row-major arrays of numbers
+(it rejects arrays whose items are arrays), and a stamp is written as ``{"sec", "nsec"}`` and as a decimal
+string, since a JSON integer beyond 2^53 (about 1.8e18 ns today) is rounded by any JavaScript reader.
 """
 
 from __future__ import annotations
@@ -74,7 +78,22 @@ def proto_schema(cls) -> SchemaDef:
     return SchemaDef(cls.DESCRIPTOR.full_name, "protobuf", fds.SerializeToString(), "protobuf")
 
 
-POSE_ARRAY_SCHEMA = {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}
+def matrix_schema(rows: int, cols: int) -> dict:
+    """A rows×cols matrix as a flat row-major array of numbers."""
+    n = rows * cols
+    return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n,
+            "description": f"{rows}x{cols} matrix, row-major"}
+
+
+POSE_ARRAY_SCHEMA = matrix_schema(4, 4)
+COVARIANCE_SCHEMA = matrix_schema(6, 6)
+STAMP_SCHEMA = {
+    "stamp": {"type": "object", "description": "the stamp as seconds and nanoseconds (exact in JavaScript)",
+              "properties": {"sec": {"type": "integer", "minimum": 0},
+                             "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}},
+    "stamp_ns": {"type": "string", "pattern": "^[0-9]+$",
+                 "description": "the exact stamp in integer nanoseconds, as decimal digits"},
+}
 
 
 def json_schema(name: str, properties: dict) -> SchemaDef:
@@ -83,13 +102,24 @@ def json_schema(name: str, properties: dict) -> SchemaDef:
 
 
 ROBOT_STATE_SCHEMA = json_schema("vtloc.RobotState", {
-    "stamp_ns": {"type": "integer"}, "world_T_hand": POSE_ARRAY_SCHEMA,
-    "joints_rad": {"type": "array", "items": {"type": "number"}},
+    **STAMP_SCHEMA, "world_T_hand": POSE_ARRAY_SCHEMA,
+    "joints_rad": {"type": "array", "items": {"type": "number"}, "minItems": 6, "maxItems": 6},
 })
 TRUTH_SCHEMA = json_schema("vtloc.GroundTruth", {
-    "stamp_ns": {"type": "integer"}, "world_T_obj": POSE_ARRAY_SCHEMA, "world_T_hand": POSE_ARRAY_SCHEMA,
+    **STAMP_SCHEMA, "world_T_obj": POSE_ARRAY_SCHEMA, "world_T_hand": POSE_ARRAY_SCHEMA,
     "in_contact": {"type": "boolean"},
 })
+
+
+def stamp_fields(stamp_ns: int) -> dict:
+    """A stamp as the JSON messages carry it: ``{"sec", "nsec"}`` and the exact decimal string."""
+    ns = int(stamp_ns)
+    return {"stamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}, "stamp_ns": str(ns)}
+
+
+def flat(matrix) -> list[float]:
+    """A matrix as the flat row-major list the JSON messages carry."""
+    return np.asarray(matrix, dtype=np.float64).reshape(-1).tolist()
 
 
 # ---------------------------------------------------------------- encoding helpers
@@ -150,28 +180,36 @@ def encode_record(record, color_encoding: str = "jpeg", jpeg_quality: int = 95) 
         tf = FrameTransforms(transforms=[_transform(record.stamp_ns, WORLD_FRAME, HAND_FRAME, T)])
         return [
             json_message(topics.ROBOT_STATE, ROBOT_STATE_SCHEMA, {
-                "stamp_ns": record.stamp_ns, "world_T_hand": T, "joints_rad": record.joints_rad}),
+                **stamp_fields(record.stamp_ns), "world_T_hand": flat(T), "joints_rad": record.joints_rad}),
             pose_in_frame(topics.ROBOT_POSE, record.stamp_ns, T),
             Encoded(topics.TF, proto_schema(FrameTransforms), tf.SerializeToString()),
         ]
     if isinstance(record, GroundTruth):
         return [
             json_message(topics.TRUTH_STATE, TRUTH_SCHEMA, {
-                "stamp_ns": record.stamp_ns, "world_T_obj": record.world_T_obj,
-                "world_T_hand": record.world_T_hand, "in_contact": record.in_contact}),
+                **stamp_fields(record.stamp_ns), "world_T_obj": flat(record.world_T_obj),
+                "world_T_hand": flat(record.world_T_hand), "in_contact": record.in_contact}),
             pose_in_frame(topics.TRUTH_OBJ_POSE, record.stamp_ns, record.world_T_obj),
             pose_in_frame(topics.TRUTH_HAND_POSE, record.stamp_ns, record.world_T_hand),
         ]
     if isinstance(record, GelSightTruth):
         mask = np.where(np.asarray(record.mask, dtype=bool), 255, 0).astype(np.uint8)
+        normals = np.asarray(record.normals, dtype=np.float32)
         return [
             _raw_image(topics.TRUTH_GELSIGHT_DEPTH, record.stamp_ns, GEL_FRAME,
                        np.asarray(record.depth_mm, dtype=np.float32), "32FC1"),
-            _raw_image(topics.TRUTH_GELSIGHT_NORMALS, record.stamp_ns, GEL_FRAME,
-                       np.asarray(record.normals, dtype=np.float32), "32FC3"),
+            _raw_image(topics.TRUTH_GELSIGHT_NORMALS, record.stamp_ns, GEL_FRAME, normals, "32FC3"),
+            # Foxglove's image panel cannot show 32FC3: the usual normal-map colours beside the exact data
+            _raw_image(topics.TRUTH_GELSIGHT_NORMALS_RGB, record.stamp_ns, GEL_FRAME, normals_rgb(normals), "rgb8"),
             _raw_image(topics.TRUTH_GELSIGHT_MASK, record.stamp_ns, GEL_FRAME, mask, "mono8"),
         ]
     raise LogError(f"cannot log a record of type {type(record).__name__}")
+
+
+def normals_rgb(normals: np.ndarray) -> np.ndarray:
+    """Unit normals as rgb8, each component mapped from [-1, 1] to [0, 255] (flat gel: (128, 128, 255))."""
+    n = np.nan_to_num(np.asarray(normals, dtype=np.float32), nan=0.0)
+    return np.clip(np.rint((n + 1.0) * 127.5), 0, 255).astype(np.uint8)
 
 
 def _encode_camera(frame: CameraFrame, color_encoding: str, jpeg_quality: int) -> list[Encoded]:
@@ -205,6 +243,36 @@ def encode_calibration(camera: CameraConfig, stamp_ns: int) -> Encoded:
         R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0])
     return Encoded(topics.camera_calibration(camera.name), proto_schema(CameraCalibration),
                    msg.SerializeToString())
+
+
+def encode_gel_calibration(rig: RigConfig, stamp_ns: int) -> Encoded:
+    """The GelSight image as a pinhole camera in the ``gel`` frame, so Foxglove can place it in 3D.
+
+    The tactile image is treated as orthographic (``pixmm`` per pixel); the pinhole with the focal length
+    ``gel_distance_mm / pixmm`` has that scale exactly at the gel surface, ``gel_distance_mm`` ahead.
+    """
+    gs = rig.gelsight
+    f = gs.gel_distance_mm / gs.pixmm
+    cx, cy = (gs.width - 1) / 2.0, (gs.height - 1) / 2.0
+    msg = CameraCalibration(
+        timestamp=stamp_msg(stamp_ns), frame_id=GEL_FRAME, width=gs.width, height=gs.height,
+        distortion_model="plumb_bob", D=[0.0] * 5, K=[f, 0, cx, 0, f, cy, 0, 0, 1],
+        R=[1, 0, 0, 0, 1, 0, 0, 0, 1], P=[f, 0, cx, 0, 0, f, cy, 0, 0, 0, 1, 0])
+    return Encoded(topics.gelsight_calibration(), proto_schema(CameraCalibration), msg.SerializeToString())
+
+
+def display_hints(rig: RigConfig) -> dict[str, str]:
+    """The ``display`` metadata: per depth topic, the value range to set in Foxglove's image panel.
+
+    A 16UC1 depth image in mm shown over the full 0..65535 range looks black; the rig's valid depth
+    range is the range worth showing."""
+    hints = {}
+    for cam in rig.cameras:
+        if cam.has_depth:
+            hints[topics.camera_depth(cam.name)] = json.dumps({
+                "encoding": "16UC1", "unit": "mm", "invalid": 0, "min_value": round(1e3 * cam.depth_min_range_m),
+                "max_value": round(1e3 * cam.depth_max_range_m)})
+    return hints
 
 
 def encode_static_transforms(rig: RigConfig, stamp_ns: int) -> Encoded:

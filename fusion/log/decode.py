@@ -155,17 +155,31 @@ def json_field(obj: dict, key: str):
 
 
 def json_stamp(obj: dict) -> int:
-    stamp = json_field(obj, "stamp_ns")
+    """The exact stamp: ``stamp_ns`` as decimal digits (or an integer, as older logs wrote it), else
+    ``stamp`` as ``{"sec", "nsec"}``."""
+    stamp = obj.get("stamp_ns")
+    if stamp is None and isinstance(obj.get("stamp"), dict):
+        sec, nsec = obj["stamp"].get("sec"), obj["stamp"].get("nsec")
+        if all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in (sec, nsec)) and nsec < 10 ** 9:
+            return sec * 1_000_000_000 + nsec
+        raise BadMessageError(f"stamp must hold non-negative integers sec and nsec, got {obj['stamp']!r}")
+    if isinstance(stamp, str) and stamp.isascii() and stamp.isdigit():
+        return int(stamp)
+    if stamp is None:
+        raise BadMessageError(f"JSON message lacks 'stamp_ns' (has {sorted(obj)})")
     if isinstance(stamp, bool) or not isinstance(stamp, int):
-        raise BadMessageError(f"stamp_ns must be an integer, got {stamp!r}")
+        raise BadMessageError(f"stamp_ns must be an integer or its decimal digits, got {stamp!r}")
     return stamp
 
 
 def json_matrix(obj: dict, key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A matrix from its flat row-major list (or, as older logs wrote it, nested lists)."""
     try:
         arr = np.asarray(json_field(obj, key), dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise BadMessageError(f"{key}: not a numeric array") from exc
+    if arr.ndim == 1 and len(shape) > 1 and arr.size == int(np.prod(shape)):
+        arr = arr.reshape(shape)
     if arr.shape != shape:
         raise BadMessageError(f"{key}: expected shape {shape}, got {arr.shape}")
     return arr

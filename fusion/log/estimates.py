@@ -23,21 +23,25 @@ from vtloc.frontends.core import poses
 from vtloc.frontends.core.errors import LogError
 from vtloc.fusion.log import topics
 from vtloc.fusion.log.codec import (
+    COVARIANCE_SCHEMA,
     POSE_ARRAY_SCHEMA,
+    STAMP_SCHEMA,
     WORLD_FRAME,
     BadMessageError,
     Encoded,
+    flat,
     json_message,
     json_schema,
     pose_in_frame,
     pose_msg,
     proto_schema,
+    stamp_fields,
     stamp_msg,
 )
 from vtloc.fusion.log.decode import json_matrix, json_stamp, load_json_object
 
 ESTIMATE_SCHEMA = json_schema("vtloc.Estimate", {
-    "stamp_ns": {"type": "integer"}, "world_T_obj": POSE_ARRAY_SCHEMA, "covariance": POSE_ARRAY_SCHEMA,
+    **STAMP_SCHEMA, "world_T_obj": POSE_ARRAY_SCHEMA, "covariance": COVARIANCE_SCHEMA,
     "diagnostics": {"type": "object"},
 })
 
@@ -60,7 +64,8 @@ def encode_estimate(stamp_ns: int, world_T_obj, cov6x6, diagnostics: dict | None
     return [
         pose_in_frame(topics.ESTIMATE_POSE, stamp_ns, T),
         json_message(topics.ESTIMATE_DIAGNOSTICS, ESTIMATE_SCHEMA, {
-            "stamp_ns": int(stamp_ns), "world_T_obj": T, "covariance": cov, "diagnostics": diagnostics or {}}),
+            **stamp_fields(stamp_ns), "world_T_obj": flat(T), "covariance": flat(cov),
+            "diagnostics": diagnostics or {}}),
     ]
 
 

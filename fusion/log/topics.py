@@ -1,9 +1,9 @@
 """MCAP topic names of a vtloc log, and the parser that maps a topic back to its role.
 
 Per camera ``<id>`` (the rig's camera name): ``/cam/<id>/color``, ``/cam/<id>/depth`` and
-``/cam/<id>/calibration``. The GelSight named ``gelsight`` logs on ``/gelsight/image``; any other
-sensor id ``<s>`` on ``/gelsight/<s>/image``. Ground truth and estimates have their own prefixes, so a
-replay can strip them (``/truth/``, ``/estimate/``).
+``/cam/<id>/calibration``. The GelSight named ``gelsight`` logs on ``/gelsight/image`` (and its pinhole
+view on ``/gelsight/calibration``); any other sensor id ``<s>`` on ``/gelsight/<s>/image``. Ground truth
+and estimates have their own prefixes, so a replay can strip them (``/truth/``, ``/estimate/``).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ TRUTH_OBJ_POSE = "/truth/world_T_obj"        # foxglove.PoseInFrame, for viewing
 TRUTH_HAND_POSE = "/truth/world_T_hand"      # foxglove.PoseInFrame, for viewing
 TRUTH_GELSIGHT_DEPTH = "/truth/gelsight/depth_mm"   # RawImage 32FC1
 TRUTH_GELSIGHT_NORMALS = "/truth/gelsight/normals"  # RawImage 32FC3
+TRUTH_GELSIGHT_NORMALS_RGB = "/truth/gelsight/normals_rgb"  # RawImage rgb8, the normals for viewing
 TRUTH_GELSIGHT_MASK = "/truth/gelsight/mask"        # RawImage mono8, 255 = contact
 
 ESTIMATE_POSE = "/estimate/world_T_obj"      # foxglove.PoseInFrame
@@ -58,6 +59,12 @@ def gelsight_image(sensor_id: str = DEFAULT_GELSIGHT_ID) -> str:
     return f"/gelsight/{_check_id(sensor_id, 'GelSight sensor id')}/image"
 
 
+def gelsight_calibration(sensor_id: str = DEFAULT_GELSIGHT_ID) -> str:
+    if sensor_id == DEFAULT_GELSIGHT_ID:
+        return "/gelsight/calibration"
+    return f"/gelsight/{_check_id(sensor_id, 'GelSight sensor id')}/calibration"
+
+
 def estimate_poe(camera_id: str) -> str:
     return f"/estimate/poe/{_check_id(camera_id, 'camera id')}"
 
@@ -68,6 +75,8 @@ _PATTERNS = [
     (re.compile(rf"^/cam/({_ID})/calibration$"), "camera_calibration"),
     (re.compile(r"^/gelsight/image$"), "gelsight_image"),
     (re.compile(rf"^/gelsight/({_ID})/image$"), "gelsight_image"),
+    (re.compile(r"^/gelsight/calibration$"), "gelsight_calibration"),
+    (re.compile(rf"^/gelsight/({_ID})/calibration$"), "gelsight_calibration"),
     (re.compile(rf"^/estimate/poe/({_ID})$"), "estimate_poe"),
 ]
 
@@ -81,6 +90,7 @@ _FIXED = {
     TRUTH_HAND_POSE: "truth_hand_pose",
     TRUTH_GELSIGHT_DEPTH: "truth_gelsight_depth",
     TRUTH_GELSIGHT_NORMALS: "truth_gelsight_normals",
+    TRUTH_GELSIGHT_NORMALS_RGB: "truth_gelsight_normals_rgb",
     TRUTH_GELSIGHT_MASK: "truth_gelsight_mask",
     ESTIMATE_POSE: "estimate_pose",
     ESTIMATE_DIAGNOSTICS: "estimate_diagnostics",

@@ -137,6 +137,8 @@ class LogWriter:
             # JSON rather than YAML: the same typed config, and it parses 50x faster than PyYAML
             self._add_metadata("rig", {"name": self.rig.name,
                                        "config_json": json.dumps(typed_config.to_dict(self.rig), indent=1)})
+            if codec.display_hints(self.rig):
+                self._add_metadata("display", codec.display_hints(self.rig))
         for name, entries in user.items():
             if not isinstance(entries, dict):
                 raise LogError(f"metadata {name!r}: expected a dict of values, got {type(entries).__name__}")
@@ -148,6 +150,7 @@ class LogWriter:
             return
         for camera in self.rig.cameras:
             self._write_encoded(codec.encode_calibration(camera, stamp_ns), stamp_ns)
+        self._write_encoded(codec.encode_gel_calibration(self.rig, stamp_ns), stamp_ns)
         self._write_encoded(codec.encode_static_transforms(self.rig, stamp_ns), stamp_ns)
 
     # ------------------------------------------------------------ low level
@@ -261,7 +264,7 @@ class LogWriter:
         skip = set()
         if self.rig is not None:
             skip = {t for t in reader.topics()
-                    if (topics.parse(t) or ("",))[0] in ("camera_calibration", "tf_static")}
+                    if (topics.parse(t) or ("",))[0] in ("camera_calibration", "gelsight_calibration", "tf_static")}
         keep = {t for t in reader.topics() if t not in skip and not t.startswith(tuple(skip_prefixes))}
         with self._lock:
             for name, entries in reader.metadata.items():
