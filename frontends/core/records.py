@@ -115,6 +115,11 @@ class CameraFrame:
         return self._rgb.shape
 
     @property
+    def compressed(self) -> bytes | None:
+        """The compressed colour image (JPEG or PNG) while it has not been decoded yet, else None."""
+        return self._rgb.data if isinstance(self._rgb, EncodedRGB) else None
+
+    @property
     def undecodable(self) -> bool:
         """True when the colour image was compressed and its decode (already tried) failed."""
         return isinstance(self._rgb, EncodedRGB) and self._rgb.failed

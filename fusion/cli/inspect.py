@@ -1,7 +1,10 @@
 """``vtloc inspect LOG.mcap``: what a log holds and what is wrong with it.
 
-Topics with schema names and message counts, the time range, metadata and the rig, the records that
-decode, and the problems found: truncation, damaged chunks, skipped frames and missing expected topics.
+Topics with schema names and message counts, the time range, metadata and the rig, which topic feeds
+which input, the records that decode, and the problems found: truncation, damaged chunks, skipped frames
+and missing expected topics. A ROS 2 bag (``vtloc inspect BAG [--map MAP]``) is read through its topic
+map: the report says which bag topic feeds which input, what is missing by name, and whether the bag can
+be replayed.
 ``--json PATH`` (``-`` = stdout) writes the same as JSON. ``--example OUT.mcap`` first writes a small
 synthetic log with every record type, then inspects it.
 """
@@ -15,7 +18,9 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", nargs="?", type=Path, help="the MCAP log to inspect")
+    parser.add_argument("log", nargs="?", type=Path, help="the MCAP log or ROS 2 bag to inspect")
+    parser.add_argument("--map", metavar="MAP", default=None,
+                        help="topic map of a ROS 2 bag: a name in configs/ros2/ or a YAML path (default: default)")
     parser.add_argument("--json", metavar="PATH", help="also write the report as JSON (- = stdout)")
     parser.add_argument("--example", metavar="OUT.mcap", type=Path,
                         help="write a small synthetic log with every record type to OUT.mcap, then inspect it")
@@ -31,25 +36,25 @@ def expected_topics(rig) -> list[str]:
     """The topics a vtloc log recorded with ``rig`` should have."""
     from vtloc.fusion.log import topics
 
-    out = [topics.ROBOT_STATE, topics.gelsight_image()]
-    for cam in rig.cameras:
-        out += [topics.camera_color(cam.name), topics.camera_calibration(cam.name)]
-        if cam.has_depth:
-            out.append(topics.camera_depth(cam.name))
-    return out
+    return topics.expected(rig)
 
 
-def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tuple = ()) -> dict:
-    """The inspection report of one log, as a JSON-ready dict."""
-    from vtloc.fusion.log.reader import LogReader
+def _size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) if path.is_dir() else path.stat().st_size
 
-    reader = LogReader(path)
+
+def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tuple = (), topic_map=None) -> dict:
+    """The inspection report of one log or bag, as a JSON-ready dict."""
+    from vtloc.fusion.log.source import open_log
+
+    reader = open_log(path, topic_map)
     rig = reader.rig
-    expected = list(require) + (expected_topics(rig) if rig is not None else [])
-    have = set(reader.topics())
+    expected = list(require) + reader.expected_topics()
+    have = set(reader.topic_info())
     missing = sorted({t for t in expected if t not in have})
+    refused = reader.refusal()
     records: Counter = Counter()
-    if decode:
+    if decode and not refused:
         from tqdm import tqdm
 
         # disable=None: a progress bar on an interactive stderr only, never in pipes or CI logs
@@ -58,11 +63,16 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
             records[type(rec).__name__] += 1
     span = reader.time_range_ns
     problems = list(reader.problems)
+    problems += [f"cannot replay: {line}" for line in refused]
     problems += [f"missing expected topic {t}" for t in missing]
+    bag = "ros2_bag" in reader.metadata
+    if bag:      # a vtloc log's inputs are its expected topics, reported above
+        problems += [f"missing input: {i.line()}" for i in reader.inputs if not i.ok and not i.required]
     problems += [f"{n} bad message(s) skipped on {t}" for t, n in sorted(reader.skipped.items())]
     return {
         "path": str(path),
-        "size_bytes": Path(path).stat().st_size,
+        "kind": "ros2 bag" if bag else "vtloc log",
+        "size_bytes": _size(Path(path)),
         "complete": reader.complete,
         "messages": reader.message_count,
         "time_range_ns": list(span) if span else None,
@@ -78,7 +88,9 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
             "gelsight": {"width": rig.gelsight.width, "height": rig.gelsight.height,
                          "pixmm": rig.gelsight.pixmm, "gel_distance_mm": rig.gelsight.gel_distance_mm},
         },
-        "decoded": decode,
+        "inputs": [i.to_json() for i in reader.inputs],
+        "notes": list(getattr(reader, "notes", [])),
+        "decoded": decode and not refused,
         "records": dict(sorted(records.items())),
         "skipped": dict(sorted(reader.skipped.items())),
         "missing_topics": missing,
@@ -90,7 +102,8 @@ def format_report(report: dict) -> str:
     from vtloc.fusion.eval.report import markdown_table
 
     state = "complete" if report["complete"] else "INCOMPLETE (truncated or damaged)"
-    lines = [f"log: {report['path']} ({report['size_bytes']} bytes, {state})"]
+    what = "bag" if report.get("kind") == "ros2 bag" else "log"
+    lines = [f"{what}: {report['path']} ({report['size_bytes']} bytes, {state})"]
     span = report["time_range_ns"]
     if span:
         lines.append(f"time: {span[0]} .. {span[1]} ns ({report['duration_s']:.3f} s), "
@@ -108,10 +121,18 @@ def format_report(report: dict) -> str:
         lines.append("rig: none recorded")
     meta = {k: v for k, v in report["metadata"].items() if k != "rig"}
     for name, entries in meta.items():
-        lines.append(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in entries.items()))
+        lines.append(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in entries.items()
+                                                       if not k.endswith("_json")))
     lines.append("")
     rows = [[t["topic"], t["schema"] or "(none)", t["encoding"], t["messages"]] for t in report["topics"]]
     lines.append(markdown_table(["topic", "schema", "encoding", "messages"], rows) if rows else "no topics")
+    if report["inputs"]:
+        lines.append("")
+        rows = [[i["input"], i["topic"] or "-", i["msgtype"] or "-", i["messages"],
+                 i["status"] + (f" ({i['detail']})" if i["detail"] else "")] for i in report["inputs"]]
+        lines.append(markdown_table(["input", "topic", "type", "messages", "status"], rows))
+    for note in report["notes"]:
+        lines.append(f"note: {note}")
     if report["decoded"]:
         lines.append("")
         lines.append("records: " + (", ".join(f"{k} {v}" for k, v in report["records"].items()) or "none"))
@@ -137,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         path = write_example_log(args.example)
     else:
         path = args.log
-    report = inspect_log(path, decode=not args.no_decode, require=args.require)
+    report = inspect_log(path, decode=not args.no_decode, require=args.require, topic_map=args.map)
     if args.json != "-":
         print(format_report(report))
     if args.json:

@@ -1,5 +1,8 @@
 """``vtloc replay LOG.mcap --out OUT.mcap``: the fused pipeline on a recorded log (``session.replay``).
 
+A ROS 2 bag replays the same way, read through a topic map (``--map``, default ``configs/ros2/default``);
+``--ros2-out DIR`` also writes the estimates as a ROS 2 bag.
+
 The inputs are copied into OUT.mcap unchanged and the estimates (object pose and covariance per update,
 POE overlays, the mesh at the final estimate) are written alongside, for Foxglove. ``--batch`` solves the
 final estimate with Levenberg-Marquardt. ``--json`` writes the final fused estimate (``world_T_obj``, its
@@ -19,7 +22,12 @@ from vtloc.fusion.session.replay import COMPRESSIONS, DEFAULT_COMPRESSION
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="the recorded MCAP log")
+    parser.add_argument("log", type=Path, help="the recorded MCAP log, or a ROS 2 bag (folder, .mcap or .db3)")
+    parser.add_argument("--map", metavar="MAP", default=None,
+                        help="topic map of a ROS 2 bag: a name in configs/ros2/ or a YAML path (default: default)")
+    parser.add_argument("--ros2-out", metavar="DIR", type=Path, default=None,
+                        help="also write the estimates as a ROS 2 bag into the new folder DIR (pose with "
+                             "covariance, tf, mesh and contact markers)")
     parser.add_argument("--out", type=Path, required=True, help="output MCAP: the inputs plus the estimates")
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
@@ -63,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     from vtloc.fusion.session.replay import replay_log
 
     result = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
-                        modes=args.modes, heading_workers=args.heading_workers, compression=args.compression)
+                        modes=args.modes, heading_workers=args.heading_workers, compression=args.compression,
+                        topic_map=args.map, ros2_out=args.ros2_out)
     summary = result.to_json()
     if args.json != "-":
         T = np.asarray(summary["world_T_obj"])
@@ -75,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
         if "trans_mm" in summary:
             for m, s in summary["scores"]["modes"].items():
                 print(f"  {m:10s} error {s['world']['trans_mm']:.2f} mm, {s['world']['rot_deg']:.2f} deg (world)")
+        if args.ros2_out:
+            print(f"estimates also as a ROS 2 bag: {args.ros2_out}")
         for line in summary["diagnostics"]["missing"]:
             print(f"  diagnostic: {line}")
     if args.json:

@@ -6,8 +6,8 @@ Encoding turns one record into one or more ``Encoded`` messages (topic, schema, 
 them are for viewing.
 
 The JSON follows what Foxglove's JSON-schema parser accepts: matrices are flat row-major arrays of numbers
-(it rejects arrays whose items are arrays), and a stamp is written as ``{"sec", "nsec"}`` and as a decimal
-string, since a JSON integer beyond 2^53 (about 1.8e18 ns today) is rounded by any JavaScript reader.
+(it rejects arrays whose items are arrays), and a stamp is written as ``{"sec", "nsec"}``, each exact in
+JavaScript, since a JSON integer of nanoseconds (about 1.8e18 today, beyond 2^53) is rounded there.
 """
 
 from __future__ import annotations
@@ -88,11 +88,9 @@ def matrix_schema(rows: int, cols: int) -> dict:
 POSE_ARRAY_SCHEMA = matrix_schema(4, 4)
 COVARIANCE_SCHEMA = matrix_schema(6, 6)
 STAMP_SCHEMA = {
-    "stamp": {"type": "object", "description": "the stamp as seconds and nanoseconds (exact in JavaScript)",
+    "stamp": {"type": "object", "description": "the exact stamp: sec * 1e9 + nsec nanoseconds",
               "properties": {"sec": {"type": "integer", "minimum": 0},
                              "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}},
-    "stamp_ns": {"type": "string", "pattern": "^[0-9]+$",
-                 "description": "the exact stamp in integer nanoseconds, as decimal digits"},
 }
 
 
@@ -112,9 +110,9 @@ TRUTH_SCHEMA = json_schema("vtloc.GroundTruth", {
 
 
 def stamp_fields(stamp_ns: int) -> dict:
-    """A stamp as the JSON messages carry it: ``{"sec", "nsec"}`` and the exact decimal string."""
+    """A stamp as the JSON messages carry it: ``{"stamp": {"sec", "nsec"}}``."""
     ns = int(stamp_ns)
-    return {"stamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}, "stamp_ns": str(ns)}
+    return {"stamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}}
 
 
 def flat(matrix) -> list[float]:
@@ -166,7 +164,8 @@ def gel_frame_id(sensor_id: str) -> str:
 # ---------------------------------------------------------------- encoding records
 
 def encode_record(record, color_encoding: str = "jpeg", jpeg_quality: int = 95) -> list[Encoded]:
-    """The messages that carry one record. ``color_encoding`` is ``"jpeg"`` or ``"raw"`` (lossless).
+    """The messages that carry one record. ``color_encoding`` is ``"jpeg"``, ``"raw"`` (lossless) or
+    ``"keep"`` (a frame still compressed keeps its JPEG or PNG bytes, any other is written raw).
 
     GelSight truth maps are stored as float32 (their documented type), so float32 input round-trips exactly.
     """
@@ -214,7 +213,13 @@ def normals_rgb(normals: np.ndarray) -> np.ndarray:
 
 def _encode_camera(frame: CameraFrame, color_encoding: str, jpeg_quality: int) -> list[Encoded]:
     out = []
-    if color_encoding == "jpeg":
+    if color_encoding == "keep" and frame.compressed is not None:
+        data = frame.compressed
+        msg = CompressedImage(timestamp=stamp_msg(frame.stamp_ns), frame_id=frame.camera_id, data=data,
+                              format="png" if data[:4] == b"\x89PNG" else "jpeg")
+        out.append(Encoded(topics.camera_color(frame.camera_id), proto_schema(CompressedImage),
+                           msg.SerializeToString()))
+    elif color_encoding == "jpeg":
         ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR),
                                [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
         if not ok:
@@ -223,11 +228,11 @@ def _encode_camera(frame: CameraFrame, color_encoding: str, jpeg_quality: int) -
                               data=buf.tobytes(), format="jpeg")
         out.append(Encoded(topics.camera_color(frame.camera_id), proto_schema(CompressedImage),
                            msg.SerializeToString()))
-    elif color_encoding == "raw":
+    elif color_encoding in ("raw", "keep"):
         out.append(_raw_image(topics.camera_color(frame.camera_id), frame.stamp_ns, frame.camera_id,
                               frame.rgb, "rgb8"))
     else:
-        raise LogError(f"color_encoding must be 'jpeg' or 'raw', got {color_encoding!r}")
+        raise LogError(f"color_encoding must be 'jpeg', 'raw' or 'keep', got {color_encoding!r}")
     if frame.depth_mm is not None:
         out.append(_raw_image(topics.camera_depth(frame.camera_id), frame.stamp_ns, frame.camera_id,
                               frame.depth_mm, "16UC1"))

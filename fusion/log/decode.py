@@ -89,7 +89,7 @@ def raw_image_array(msg: RawImage) -> np.ndarray:
 MAX_IMAGE_PIXELS = 64_000_000    # a compressed image claiming more is treated as corrupt, not decoded
 
 
-def _claimed_size(buf: bytes) -> tuple[int, int] | None:
+def claimed_size(buf: bytes) -> tuple[int, int] | None:
     """(height, width) from a JPEG's SOF or a PNG's IHDR header, or None when it cannot tell.
 
     Checked before decoding so that a damaged header cannot make the decoder allocate gigabytes.
@@ -127,7 +127,7 @@ def _decode_color(schema_name: str, data: bytes, log_time: int, *, defer: bool =
         if msg.encoding not in ("rgb8", "bgr8", "8UC3"):
             raise BadMessageError(f"color image has encoding {msg.encoding!r}, not rgb8 or bgr8")
         return stamp, raw_image_array(msg)
-    size = _claimed_size(msg.data)
+    size = claimed_size(msg.data)
     if size is not None and (size[0] * size[1] > MAX_IMAGE_PIXELS or min(size) == 0):
         raise BadMessageError(f"compressed image header claims {size[1]}x{size[0]} pixels")
     if defer and size is not None:
@@ -155,8 +155,8 @@ def json_field(obj: dict, key: str):
 
 
 def json_stamp(obj: dict) -> int:
-    """The exact stamp: ``stamp_ns`` as decimal digits (or an integer, as older logs wrote it), else
-    ``stamp`` as ``{"sec", "nsec"}``."""
+    """The exact stamp: ``stamp`` as ``{"sec", "nsec"}``, or ``stamp_ns`` (integer nanoseconds, as older
+    logs wrote it, or its decimal digits)."""
     stamp = obj.get("stamp_ns")
     if stamp is None and isinstance(obj.get("stamp"), dict):
         sec, nsec = obj["stamp"].get("sec"), obj["stamp"].get("nsec")

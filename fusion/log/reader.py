@@ -34,6 +34,7 @@ from vtloc.fusion.log import decode, topics
 from vtloc.fusion.log.codec import BadMessageError, SchemaDef
 from vtloc.fusion.log.decode import ImagePart
 from vtloc.fusion.log.estimates import decode_estimate
+from vtloc.fusion.log.inputs import Input, log_inputs
 from vtloc.fusion.log.stream import EventKind, iter_events
 from vtloc.fusion.log.summary import read_summary
 
@@ -195,6 +196,18 @@ class LogReader:
                     self.problems.append(f"rig metadata is invalid: {exc}")
                     log.warning("%s: rig metadata is invalid, ignoring it: %s", self.path, exc)
         return self._rig
+
+    @property
+    def inputs(self) -> list[Input]:
+        """Which topic feeds which input (a vtloc log's are its own topics; none is required)."""
+        return log_inputs(self.rig, self._info)
+
+    def expected_topics(self) -> list[str]:
+        """The topics a vtloc log recorded with its rig should have (none without a rig)."""
+        return [] if self.rig is None else topics.expected(self.rig)
+
+    def refusal(self) -> list[str]:
+        return []
 
     def require(self, required: Iterable[str]) -> None:
         """Raise ``MissingTopicError`` unless every required topic is in the log.

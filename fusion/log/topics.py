@@ -112,3 +112,13 @@ def parse(topic: str) -> tuple[str, str | None] | None:
             sensor = m.group(1) if m.groups() else DEFAULT_GELSIGHT_ID
             return role, sensor
     return None
+
+
+def expected(rig) -> list[str]:
+    """The topics a vtloc log recorded with ``rig`` should have."""
+    out = [ROBOT_STATE, gelsight_image()]
+    for cam in rig.cameras:
+        out += [camera_color(cam.name), camera_calibration(cam.name)]
+        if cam.has_depth:
+            out.append(camera_depth(cam.name))
+    return out

@@ -23,7 +23,7 @@ from vtloc.frontends.objects.library import load_object
 from vtloc.fusion.estimator.estimator import MODES, Estimate
 from vtloc.fusion.eval.metrics import score_estimates
 from vtloc.fusion.log.prefetch import Prefetch
-from vtloc.fusion.log.reader import LogReader
+from vtloc.fusion.log.source import open_log
 from vtloc.fusion.log.writer import LogWriter
 from vtloc.fusion.pipeline.headings import HeadingsAhead
 from vtloc.fusion.pipeline.pipeline import Pipeline
@@ -108,15 +108,22 @@ def _object_name(metadata: dict, override: str | None) -> str:
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
                progress: bool = False, settings: PipelineSettings | None = None,
                modes: tuple[str, ...] | None = None, heading_workers: int | None = None,
-               compression: str = DEFAULT_COMPRESSION) -> ReplayResult:
-    """Replay a log through the pipeline into ``out``.
+               compression: str = DEFAULT_COMPRESSION, topic_map=None,
+               ros2_out: str | Path | None = None) -> ReplayResult:
+    """Replay a log (or a ROS 2 bag, read through ``topic_map``) through the pipeline into ``out``.
 
     ``settings`` overrides the pipeline settings the log's metadata names; ``modes`` (default: all, and it
     must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
-    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks.
+    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks; ``ros2_out`` a new
+    folder for the estimates as a ROS 2 bag too (``log.ros2.export``).
     """
     t0 = time.perf_counter()
-    with LogReader(log_path) as reader:
+    if ros2_out is not None:
+        from vtloc.fusion.log.ros2.export import check_ros2_out, export_estimates
+
+        check_ros2_out(ros2_out)
+    with open_log(log_path, topic_map) as reader:
+        reader.require(())          # a bag without a required input is refused before OUT is made
         metadata = reader.metadata
         rig = reader.rig or load_rig()
         model = load_object(_object_name(metadata, object_name))
@@ -153,6 +160,8 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                 writer.write_estimate(stamp, fused.world_T_obj, fused.cov, {"final": True, "batch": batch})
                 writer.write_mesh(stamp, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
         skipped = dict(getattr(reader, "skipped", {}) or {})
+    if ros2_out is not None:
+        export_estimates(out, ros2_out, model.visual_mesh, final["fused"].predicted_contact_obj)
     wall = time.perf_counter() - t0
     scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
                              model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)

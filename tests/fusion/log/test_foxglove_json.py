@@ -78,17 +78,14 @@ def strings_in(obj) -> set[str]:
 
 
 def stamp_as_javascript_sees_it(text: str) -> int:
-    """The stamp a JavaScript reader recovers exactly: BigInt of the string, or sec and nsec (each a safe
-    double) joined in BigInt arithmetic."""
+    """The stamp a JavaScript reader recovers exactly: sec and nsec, each a double that holds it exactly,
+    joined in BigInt arithmetic (or a decimal string, where a message gives one)."""
     obj = json.loads(text, parse_int=float)          # every JSON number becomes a double, as in JavaScript
     if isinstance(obj.get("stamp_ns"), str):
-        from_string = int(obj["stamp_ns"])
-    else:
-        raise AssertionError(f"no exact stamp string in {text[:120]}")
+        return int(obj["stamp_ns"])
     sec, nsec = obj["stamp"]["sec"], obj["stamp"]["nsec"]
-    assert sec == int(sec) and nsec == int(nsec) and max(sec, nsec) <= _SAFE
-    assert int(sec) * 1_000_000_000 + int(nsec) == from_string
-    return from_string
+    assert sec == int(sec) and nsec == int(nsec) and max(sec, nsec) <= _SAFE and nsec < 1e9
+    return int(sec) * 1_000_000_000 + int(nsec)
 
 
 def json_channels(path) -> dict[str, tuple[dict, list[bytes]]]:
