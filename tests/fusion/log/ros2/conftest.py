@@ -32,6 +32,7 @@ SHORT = {"start_height_m": 0.3, "waypoints": 10}
 RS = "/camera/camera"
 WIDE = "/wide"
 FRAMES = {"rgbd": "camera_color_optical_frame", "wide": "wide_optical_frame"}
+BASE_T_BASE_LINK = np.diag([-1.0, -1.0, 1.0, 1.0])     # the UR's controller base is base_link turned by pi
 
 
 def ik(target: np.ndarray, seed: np.ndarray) -> np.ndarray:
@@ -204,8 +205,9 @@ class BagKit:
               raw_rgbd: bool = True, compressed_depth_topic: bool = False, shuffle_joints: bool = False,
               drop: tuple[str, ...] = (), empty_tf: bool = False, zero_gelsight_stamps: bool = False,
               unknown_topic: bool = False, humble: bool = False) -> Path:
-        """The bag. ``kinematics``: ``tf`` (/tf base_link → tool0) or ``joint_states`` (IK joints, in a
-        random order per message with ``shuffle_joints``); ``drop``: topics left out; ``empty_tf``: a /tf
+        """The bag. ``kinematics``: ``tf`` (/tf base_link → tool0), ``tool0_controller`` (/tf base →
+        tool0_controller, as the UR driver publishes the controller's TCP) or ``joint_states`` (IK joints, in
+        a random order per message with ``shuffle_joints``); ``drop``: topics left out; ``empty_tf``: a /tf
         topic without messages; ``unknown_topic``: a topic of a type no store knows."""
         w = BagWriter(out, storage, distro)
         rng = np.random.default_rng(5)
@@ -235,6 +237,9 @@ class BagKit:
                     order = rng.permutation(6) if shuffle_joints else np.arange(6)
                     put("/joint_states", "sensor_msgs/msg/JointState",
                         w.joint_state(t, [JOINT_NAMES[i] for i in order], q[order]), t)
+                elif kinematics == "tool0_controller":     # the driver's TCP, in the controller's base frame
+                    tf = w.tf([w.transform(t, "base", "tool0_controller", BASE_T_BASE_LINK @ rec.world_T_hand)])
+                    put("/tf", "tf2_msgs/msg/TFMessage", tf, t)
                 elif not empty_tf:
                     tf = w.tf([w.transform(t, "base_link", "tool0", rec.world_T_hand)])
                     put("/tf", "tf2_msgs/msg/TFMessage", tf, t)

@@ -150,3 +150,14 @@ def test_inspect_json_names_each_input(bag_kit, tmp_path, capsys):
     assert inputs["robot kinematics"]["topic"] == "/tf" and inputs["robot kinematics"]["status"] == "ok"
     assert inputs["gelsight"]["topic"] == "/gsmini/image_raw"
     assert inputs["camera wide"]["status"] == "not in the topic map"
+
+
+def test_the_controllers_tcp_on_tf_gives_the_same_hand_poses(bag_kit, tmp_path):
+    from vtloc.frontends.core.records import RobotState
+
+    bag = bag_kit.write(tmp_path / "tcp", raw_rgbd=False, kinematics="tool0_controller")
+    reader = open_log(bag, bag_kit.map_file("tcp", kinematics={"source": "tool0_controller"}))
+    got = [r for r in reader.records() if isinstance(r, RobotState)]
+    want = [r for r in bag_kit.records if isinstance(r, RobotState)]
+    assert [r.stamp_ns for r in got] == [r.stamp_ns for r in want]
+    assert max(np.abs(a.world_T_hand - b.world_T_hand).max() for a, b in zip(got, want)) < 1e-12
