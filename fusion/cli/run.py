@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true", help="read and estimate, never command the arm")
     parser.add_argument("--out", required=True, metavar="LOG.mcap", help="the log to record")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate as JSON ('-' for stdout)")
+    parser.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="HOST:PORT",
+                        help="also stream the session live to Foxglove through a WebSocket server (default "
+                             "127.0.0.1:8765, loopback only unless a host is named); the log is the same")
 
 
 def _status(line: str) -> None:
@@ -71,9 +74,15 @@ def run(args: argparse.Namespace) -> int:
                 goal = world.initial_goal
         elif goal is None:
             raise ConfigError("--goal X,Y,Z is required with real cameras")
+        if args.foxglove is not None:
+            from vtloc.fusion.session.live import parse_address
+
+            host, port = parse_address(args.foxglove)
+            print(f"streaming the session to Foxglove: open ws://{host}:{port}", file=sys.stderr)
         request = OnlineRequest(args.robot, args.out, tuple(float(v) for v in goal), cameras=args.cameras,
                                 dry_run=args.dry_run, waypoints=args.waypoints,
-                                approach_height_m=args.approach_height, speed_mps=args.speed)
+                                approach_height_m=args.approach_height, speed_mps=args.speed,
+                                foxglove=args.foxglove)
         try:
             report = run_online(request, rig, obj, sensors=sensors, world=world,
                                 sim_metadata=world.metadata() if world is not None else None, status=_status)

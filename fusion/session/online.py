@@ -5,7 +5,8 @@ driver, the log (whose metadata records the estimator and pipeline settings, so 
 reproduces the run) and the ``OnlineSession`` (``session.robot``), runs it, and closes everything on every
 way out. The sensors are real cameras (``request.cameras``: a ``usb`` or ``realsense`` spec, see
 ``robot.sources``) or, with ``cameras="sim"``, the simulated ones the caller passes in (``sensors`` and
-their ``world``): this module never imports the simulator.
+their ``world``): this module never imports the simulator. With ``request.foxglove`` the session is also
+streamed live to Foxglove (``session.live``); the log is the same either way.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class OnlineRequest:
     approach_height_m: float = 0.6
     speed_mps: float = 0.1
     profile: str = "online"
+    foxglove: str | None = None        # HOST:PORT to stream the session to Foxglove (session.live); None: off
 
 
 @dataclass
@@ -100,7 +102,19 @@ def run_online(request: OnlineRequest, rig: RigConfig, obj: ObjectModel, *, sens
                              sim_truth=request.cameras == "sim")
         if request.cameras != "sim":
             readers = open_cameras(request.cameras, rig)   # opened last: frames start with the session
-        writer = LogWriter(request.out, rig=rig, metadata=metadata)
+        stream = None
+        if request.foxglove is not None:     # started before the log, so a port in use fails first
+            from vtloc.fusion.session.live import LiveStream, LiveWriter
+
+            stream = LiveStream(request.foxglove, rig, pipeline, obj.visual_mesh)
+        try:
+            writer = LogWriter(request.out, rig=rig, metadata=metadata)
+        except BaseException:
+            if stream is not None:
+                stream.close(linger_s=0.0)
+            raise
+        if stream is not None:
+            writer = LiveWriter(writer, stream)
         session = OnlineSession(driver, writer, pipeline, rig, np.asarray(request.goal_world_xyz, dtype=np.float64),
                                 obj.config.contact_point_m, sensors=sensors, world=world, cameras=readers,
                                 settings=online_settings(request), status=status)
