@@ -27,7 +27,7 @@ from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.errors import LogError
 from vtloc.frontends.core.records import CameraFrame, GelSightFrame
 from vtloc.frontends.core.rig import RigConfig
-from vtloc.fusion.log import codec, estimates, topics
+from vtloc.fusion.log import codec, estimates, legacy, topics
 from vtloc.fusion.log.codec import Encoded, SchemaDef
 
 log = logging.getLogger(__name__)
@@ -282,8 +282,8 @@ class LogWriter:
                 self._maybe_flush_locked()
                 self._since_flush += 1
                 state.last_time = raw.log_time
-            self._write_encoded(Encoded(raw.topic, raw.schema, raw.data), raw.log_time, raw.publish_time,
-                                raw.sequence)
+            schema, data = legacy.upgrade(raw.schema, raw.data)      # older logs' JSON in today's form
+            self._write_encoded(Encoded(raw.topic, schema, data), raw.log_time, raw.publish_time, raw.sequence)
 
     def flush(self) -> None:
         with self._lock:

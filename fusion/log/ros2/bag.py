@@ -38,6 +38,7 @@ from vtloc.fusion.log.ros2.typestore import bag_types
 log = logging.getLogger(__name__)
 
 _PRESCAN_S = 2.0                 # static transforms, intrinsics and the first hand poses: the bag's start
+_PRESCAN_MAX_S = 30.0            # ... unless the hand pose or a camera_info comes later, up to this
 _UR_BASE = "base"                # the controller's base frame, where the driver's tool0_controller lives
 
 
@@ -136,7 +137,9 @@ class Ros2Bag:
         infos: dict[str, dict] = {}
         self._first_hand: str | None = None
         seen_hand = 0
-        end = None if self._span is None else self._span[0] + round(_PRESCAN_S * 1e9)
+        start = None if self._span is None else self._span[0]
+        end = None if start is None else start + round(_PRESCAN_S * 1e9)
+        cap = None if start is None else start + round(_PRESCAN_MAX_S * 1e9)
         for connection, log_time, raw in bag.messages(conns) if conns else ():
             item = wanted[connection.topic]
             try:
@@ -158,7 +161,7 @@ class Ros2Bag:
             except Exception as exc:  # an undecodable message in the prescan is reported, not fatal
                 self.problems.append(f"{connection.topic}: undecodable {connection.msgtype}: {exc}")
             cams_done = all(i.sensor in infos for i in self.inputs if i.role == "camera_info" and i.ok)
-            if end is not None and log_time > end and cams_done and seen_hand:
+            if end is not None and ((log_time > end and cams_done and seen_hand) or log_time > cap):
                 break
         for item in self.inputs:
             if item.role == "camera_info" and item.ok and item.sensor not in infos:
@@ -197,7 +200,7 @@ class Ros2Bag:
             self.tool_T_hand = found.a_T_b
         if self.hand_lookup(self._static) is None:
             item.status = "unusable"
-            item.detail = (f"no transform {m.world_frame} -> {self.hand_frame} in its first {_PRESCAN_S:g} s "
+            item.detail = (f"no transform {m.world_frame} -> {self.hand_frame} near its start "
                            f"(transforms: {', '.join(self._static.edges()) or 'none'})")
 
     def hand_lookup(self, tree: TfTree) -> Lookup | None:

@@ -147,3 +147,36 @@ def test_old_logs_with_nested_matrices_and_integer_stamps_still_read():
                       "joints_rad": [0.0] * 6}).encode()
     state = decode("robot_state", None, "vtloc.RobotState", old, 0)
     assert state.stamp_ns == 1767225600000000001 and np.array_equal(state.world_T_hand, np.eye(4))
+
+
+def test_a_copy_of_an_older_log_has_todays_json(tmp_path):
+    """A replay copies its input: an older log's nested matrices and integer stamps come out in today's
+    form, with the same values."""
+    from mcap.writer import Writer
+
+    from vtloc.fusion.log.reader import LogReader
+
+    old = tmp_path / "old.mcap"
+    stamp = 1_767_225_600_123_456_789
+    T = np.arange(16, dtype=float).reshape(4, 4)
+    T[3] = [0, 0, 0, 1]
+    with open(old, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = {"title": "vtloc.RobotState", "type": "object", "properties": {
+            "stamp_ns": {"type": "integer"}, "world_T_hand": {"type": "array", "items": {
+                "type": "array", "items": {"type": "number"}}}, "joints_rad": {"type": "array",
+                                                                               "items": {"type": "number"}}}}
+        sid = w.register_schema("vtloc.RobotState", "jsonschema", json.dumps(schema).encode())
+        cid = w.register_channel("/robot/state", "json", sid)
+        w.add_message(cid, stamp, json.dumps({"stamp_ns": stamp, "world_T_hand": T.tolist(),
+                                              "joints_rad": [0.1] * 6}).encode(), stamp)
+        w.finish()
+    copy = tmp_path / "copy.mcap"
+    with LogWriter(copy) as writer:
+        writer.copy_from(LogReader(old))
+    schema, payloads = json_channels(copy)["/robot/state"]
+    assert foxglove_rejects(schema) == [] and unsafe_integers(payloads[0].decode()) == []
+    (state,) = list(LogReader(copy).records())
+    assert state.stamp_ns == stamp and np.array_equal(state.world_T_hand, T)
+    assert np.array_equal(state.joints_rad, [0.1] * 6)
