@@ -3,7 +3,7 @@ through the Foxglove SDK's WebSocket server while the log is written.
 
 ``LiveWriter`` wraps the session's ``LogWriter``: every call goes to the log first, exactly as without
 it, and then to the ``LiveStream``, which sends the same vtloc messages (``log.codec``) to any connected
-Foxglove: robot states and poses, the cameras at a decimated rate, the GelSight, and, polled from the
+Foxglove: robot states and poses, the cameras and the GelSight at a decimated rate, and, polled from the
 pipeline as records go by, each new estimate, the POE overlays and the mesh at the estimate. The channels
 of the vtloc topics are advertised when the server starts, so a client subscribes before the first
 estimate; calibrations and static transforms are sent again every few seconds for clients that join
@@ -19,14 +19,14 @@ import logging
 import time
 
 from vtloc.frontends.core.errors import ConfigError
-from vtloc.frontends.core.records import CameraFrame
+from vtloc.frontends.core.records import CameraFrame, GelSightFrame, GelSightTruth
 from vtloc.fusion.log import codec, estimates, topics
 from vtloc.fusion.log.codec import Encoded, SchemaDef
 
 log = logging.getLogger(__name__)
 
 DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
-CAMERA_HZ = 5.0              # camera frames streamed per second and camera (the log keeps them all)
+CAMERA_HZ = 5.0              # images streamed per second and sensor (the log keeps them all)
 MESH_PERIOD_S = 2.0          # the mesh (a large message) at the estimate at most this often
 STATIC_PERIOD_S = 3.0        # calibrations and static transforms again, for clients that join late
 LINGER_S = 0.5               # on close, time for the last messages to leave
@@ -140,11 +140,13 @@ class LiveStream:
             statics = [codec.encode_calibration(cam, stamp) for cam in self.rig.cameras]
             statics += [codec.encode_gel_calibration(self.rig, stamp), codec.encode_static_transforms(self.rig, stamp)]
             self._send(statics, stamp)
-        if isinstance(record, CameraFrame):
-            last = self._last_frame.get(record.camera_id)
+        if isinstance(record, (CameraFrame, GelSightFrame, GelSightTruth)):     # images: decimated
+            key = f"{type(record).__name__}/{getattr(record, 'camera_id', getattr(record, 'sensor_id', ''))}"
+            last = self._last_frame.get(key)
             if last is not None and stamp - last < self._camera_period_ns:
+                self._pipeline_outputs()
                 return
-            self._last_frame[record.camera_id] = stamp
+            self._last_frame[key] = stamp
         self._send(codec.encode_record(record, self.color_encoding, self.jpeg_quality), stamp)
         self._pipeline_outputs()
 

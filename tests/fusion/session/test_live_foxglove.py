@@ -2,7 +2,8 @@
 
 The run goes through the real ur-rtde client against the controller simulator, as ``test_robot`` does;
 the client speaks the Foxglove WebSocket protocol (advertise, subscribe, binary message frames) and must
-receive the estimate topic while the log is written as without the stream.
+receive the estimate topic while the log is written as without the stream. The estimates, POE overlays
+and mesh that the stream takes from the pipeline during a session are checked on the stream itself.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ def listen(port: int, proc: subprocess.Popen, deadline_s: float) -> tuple[dict[s
     while ws is None and time.monotonic() < deadline and proc.poll() is None:
         try:
             ws = websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
-                                    open_timeout=5)
+                                    open_timeout=5, max_size=None)   # images are larger than 1 MiB
         except OSError:
             time.sleep(0.5)
     assert ws is not None, "could not connect to the session's Foxglove server"
@@ -76,7 +77,6 @@ def listen(port: int, proc: subprocess.Popen, deadline_s: float) -> tuple[dict[s
     return counts, last
 
 
-@pytest.mark.slow
 def test_a_websocket_client_receives_the_estimate_live(tmp_path):
     from vtloc.sim.ur.controller import ControllerSim
     from vtloc.sim.world.scenario import load_scenario
@@ -86,9 +86,10 @@ def test_a_websocket_client_receives_the_estimate_live(tmp_path):
     start = to_rtde(vertical_hand_pose(world.initial_goal + np.array([0.0, 0.0, 0.2])))
     out, port = tmp_path / "live.mcap", free_port()
     with ControllerSim("127.0.1.251", start_pose6=start, play_deg=0.1, seed=2) as sim:
+        # a dry run (no motion) is enough to carry the session's topics and its final estimate
         proc = subprocess.Popen([*VTLOC, "run", "--robot", sim.address, "--cameras", "sim", "--waypoints", "3",
-                                 "--approach-height", "0.2", "--out", str(out), "--foxglove", f"127.0.0.1:{port}"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                 "--approach-height", "0.2", "--out", str(out), "--foxglove", f"127.0.0.1:{port}",
+                                 "--dry-run"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             counts, last = listen(port, proc, deadline_s=600)
             _stdout, stderr = proc.communicate(timeout=120)
@@ -107,3 +108,43 @@ def test_a_websocket_client_receives_the_estimate_live(tmp_path):
     assert counts["/cam/rgbd/color"] <= frames       # the stream's cameras are decimated, the log's are not
     print(f"live: {sum(counts.values())} messages received, {counts.get('/estimate/diagnostics', 0)} estimates; "
           f"log: {frames} rgbd frames")
+
+
+def test_the_stream_sends_the_pipelines_new_estimates_overlays_and_mesh():
+    from types import SimpleNamespace as NS
+
+    from vtloc.frontends.core.measurements import Heading
+    from vtloc.frontends.core.records import CameraFrame, RobotState
+    from vtloc.frontends.objects.library import load_object
+    from vtloc.fusion.session.live import LiveStream
+
+    rig = load_rig()
+    pipeline = NS(steps=[], headings=[])
+    port = free_port()
+    stream = LiveStream(f"127.0.0.1:{port}", rig, pipeline, load_object("box_cutter").visual_mesh)
+    proc = NS(poll=lambda: None)
+    result: dict = {}
+
+    import threading
+
+    listener = threading.Thread(target=lambda: result.update(zip(("counts", "last"), listen(port, proc, 20))))
+    listener.start()
+    time.sleep(1.5)                                       # connected and subscribed
+    stamp = 1_767_225_600_000_000_000
+    estimate = NS(world_T_obj=np.eye(4), cov=np.eye(6) * 1e-6, constrained=True, mode="fused", solver="isam2")
+    cam = rig.cameras[0]
+    for k in range(12):                                   # 12 frames at 30 Hz: 2 of them go out at 5 Hz
+        if k == 4:
+            pipeline.steps.append(NS(stamp_ns=stamp, estimates={"fused": estimate}))
+            pipeline.headings.append(Heading(stamp, stamp + 1, cam.name, np.array([320.0, 240.0]), np.eye(2),
+                                             True, "improved"))
+        t = stamp + k * 33_333_333
+        stream.record(RobotState(t, np.eye(4)))
+        stream.record(CameraFrame(t, cam.name, np.zeros((cam.height, cam.width, 3), np.uint8)))
+    stream.close()
+    listener.join()
+    counts = result["counts"]
+    assert counts["/estimate/world_T_obj"] == counts["/estimate/diagnostics"] == 1
+    assert counts[f"/estimate/poe/{cam.name}"] == 1 and counts["/estimate/mesh"] == 1
+    assert counts["/robot/state"] == 12 and counts[f"/cam/{cam.name}/color"] == 2, counts
+    assert not stream.failed
