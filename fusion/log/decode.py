@@ -89,7 +89,7 @@ def raw_image_array(msg: RawImage) -> np.ndarray:
 MAX_IMAGE_PIXELS = 64_000_000    # a compressed image claiming more is treated as corrupt, not decoded
 
 
-def _claimed_size(buf: bytes) -> tuple[int, int] | None:
+def claimed_size(buf: bytes) -> tuple[int, int] | None:
     """(height, width) from a JPEG's SOF or a PNG's IHDR header, or None when it cannot tell.
 
     Checked before decoding so that a damaged header cannot make the decoder allocate gigabytes.
@@ -127,7 +127,7 @@ def _decode_color(schema_name: str, data: bytes, log_time: int, *, defer: bool =
         if msg.encoding not in ("rgb8", "bgr8", "8UC3"):
             raise BadMessageError(f"color image has encoding {msg.encoding!r}, not rgb8 or bgr8")
         return stamp, raw_image_array(msg)
-    size = _claimed_size(msg.data)
+    size = claimed_size(msg.data)
     if size is not None and (size[0] * size[1] > MAX_IMAGE_PIXELS or min(size) == 0):
         raise BadMessageError(f"compressed image header claims {size[1]}x{size[0]} pixels")
     if defer and size is not None:
@@ -155,17 +155,31 @@ def json_field(obj: dict, key: str):
 
 
 def json_stamp(obj: dict) -> int:
-    stamp = json_field(obj, "stamp_ns")
+    """The exact stamp: ``stamp`` as ``{"sec", "nsec"}``, or ``stamp_ns`` (integer nanoseconds, as older
+    logs wrote it, or its decimal digits)."""
+    stamp = obj.get("stamp_ns")
+    if stamp is None and isinstance(obj.get("stamp"), dict):
+        sec, nsec = obj["stamp"].get("sec"), obj["stamp"].get("nsec")
+        if all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in (sec, nsec)) and nsec < 10 ** 9:
+            return sec * 1_000_000_000 + nsec
+        raise BadMessageError(f"stamp must hold non-negative integers sec and nsec, got {obj['stamp']!r}")
+    if isinstance(stamp, str) and stamp.isascii() and stamp.isdigit():
+        return int(stamp)
+    if stamp is None:
+        raise BadMessageError(f"JSON message lacks 'stamp_ns' (has {sorted(obj)})")
     if isinstance(stamp, bool) or not isinstance(stamp, int):
-        raise BadMessageError(f"stamp_ns must be an integer, got {stamp!r}")
+        raise BadMessageError(f"stamp_ns must be an integer or its decimal digits, got {stamp!r}")
     return stamp
 
 
 def json_matrix(obj: dict, key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A matrix from its flat row-major list (or, as older logs wrote it, nested lists)."""
     try:
         arr = np.asarray(json_field(obj, key), dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise BadMessageError(f"{key}: not a numeric array") from exc
+    if arr.ndim == 1 and len(shape) > 1 and arr.size == int(np.prod(shape)):
+        arr = arr.reshape(shape)
     if arr.shape != shape:
         raise BadMessageError(f"{key}: expected shape {shape}, got {arr.shape}")
     return arr
