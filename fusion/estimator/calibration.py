@@ -79,6 +79,22 @@ class RigCalibration:
                             "hand_T_gel prior")
         return GEL_KEY
 
+    def current(self, name: str) -> tuple[np.ndarray, float]:
+        """A camera's ``hand_T_cam`` and latency (s) as estimated now; the rig's and the prior's mean before
+        the camera's variables are in the graph."""
+        keys = self.known_camera(name)
+        E = tau = None
+        if keys is not None:
+            E, tau = self.solver.pose(keys[0]), self.solver.vector(keys[1])
+        if E is None or tau is None:
+            return self.rig.hand_T_cam_matrix(name), self.latency_prior_s(name)[0]
+        return from_pose3(E), float(tau[0])
+
+    def gel_estimate(self) -> np.ndarray:
+        """The mount as estimated now (the rig's before the variable is in the graph)."""
+        pose = self.solver.pose(GEL_KEY) if GEL_KEY in self._inserted else None
+        return self.rig.hand_T_gel_matrix() if pose is None else from_pose3(pose)
+
     def latency_prior_s(self, name: str) -> tuple[float, float]:
         unc = self.rig.calibration_uncertainty.camera(name)
         return 1e-3 * unc.latency_ms, 1e-3 * unc.latency_sigma_ms

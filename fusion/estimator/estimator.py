@@ -46,7 +46,7 @@ from vtloc.frontends.core.measurements import CamPose, Heading, Tactile, check_m
 from vtloc.frontends.core.poses import check_matrix4
 from vtloc.frontends.core.records import RobotState
 from vtloc.frontends.core.rig import RigConfig
-from vtloc.fusion.estimator.calibration import GEL_KEY, RigCalibration
+from vtloc.fusion.estimator.calibration import RigCalibration
 from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.contact_point import predicted_contact_obj
 from vtloc.fusion.estimator.gating import GateDecision
@@ -368,27 +368,15 @@ class Estimator:
         return self._calib.report(self._solver.values(), self._solver.marginal)
 
     def hand_T_gel_estimate(self) -> np.ndarray:
-        """The GelSight mount: the self-calibrated estimate once a touch constrains it, else the rig's."""
-        if self._calib is not None:
-            pose = self._solver.pose(GEL_KEY)
-            if pose is not None:
-                return from_pose3(pose)
-        return self._hand_T_gel.copy()
+        """The GelSight mount: the self-calibrated estimate, else the rig's."""
+        return self._hand_T_gel.copy() if self._calib is None else self._calib.gel_estimate()
 
     def world_T_cam(self, camera_id: str, stamp_ns: int) -> np.ndarray | None:
-        """Where a camera was when it exposed the frame stamped ``stamp_ns``: FK at the corrected stamp and
-        the current extrinsic estimate (the rig's values without self-calibration)."""
+        """Where a camera was when it exposed the frame stamped ``stamp_ns``: FK at the latency-corrected
+        stamp and the current extrinsic estimate (the rig's values without self-calibration)."""
         hand_T_cam, tau_s = self.rig.hand_T_cam_matrix(camera_id), 0.0
         if self._calib is not None:
-            keys = self._calib.known_camera(camera_id)
-            if keys is not None:
-                E, tau = self._solver.pose(keys[0]), self._solver.vector(keys[1])
-                if E is not None and tau is not None:
-                    hand_T_cam, tau_s = from_pose3(E), float(tau[0])
-                else:
-                    tau_s = self._calib.latency_prior_s(camera_id)[0]
-            else:
-                tau_s = self._calib.latency_prior_s(camera_id)[0]
+            hand_T_cam, tau_s = self._calib.current(camera_id)
         fk = self._track.fk_at(int(stamp_ns - round(1e9 * tau_s)))
         return None if fk is None else fk @ hand_T_cam
 
