@@ -66,13 +66,23 @@ class FkTrack:
 
 def calibrated_camera_factor(hand_key: int, cam_key: int, obj_key: int, latency_key: int, stamp_ns: int,
                              world_T_hand_kf: np.ndarray, track: FkTrack, cam_T_obj_meas: np.ndarray,
-                             noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+                             noise: gtsam.noiseModel.Base, variance_scale: np.ndarray | None = None
+                             ) -> gtsam.CustomFactor:
     """A camera pose on (X_k, E, O, τ) for a frame stamped ``stamp_ns`` placed on a keyframe whose FK
-    pose is ``world_T_hand_kf``; ``track`` covers the stamps ``stamp_ns − τ`` can reach."""
+    pose is ``world_T_hand_kf``; ``track`` covers the stamps ``stamp_ns − τ`` can reach.
+
+    ``variance_scale`` (a 1-element array the caller may change later, shared by many factors) scales the
+    measurement's covariance: the error and Jacobians are divided by its square root when evaluated."""
     Z = to_pose3(cam_T_obj_meas)
     kf_T_world = np.linalg.inv(np.asarray(world_T_hand_kf, dtype=np.float64))
+    scale = np.ones(1) if variance_scale is None else variance_scale
 
     def error_fn(values, want_jacobians):
+        e, H = _camera_error(values, want_jacobians)
+        w = 1.0 / np.sqrt(scale[0])
+        return w * e, None if H is None else [w * h for h in H]
+
+    def _camera_error(values, want_jacobians):
         X, E, world_T_obj, tau = values
         fk, V = track.at(stamp_ns - 1e9 * float(tau[0]))
         A = gtsam.Pose3(kf_T_world @ fk)           # hand_kf_T_hand at the exposure

@@ -43,6 +43,10 @@ class RigCalibration:
         self.solver = solver
         self._index = {cam.name: i for i, cam in enumerate(rig.cameras)}
         self._inserted: set[int] = set()
+        # Vision's a-posteriori variance factor: the camera factors' covariance is scaled by it, so that
+        # solves that disagree with each other more than they claim weigh as little as they deserve.
+        self.vision_scale = np.ones(1)
+        self._camera_factors: list[gtsam.NoiseModelFactor] = []
 
     # ------------------------------------------------------------------------------------ variables
     def _pose_variable(self, key: int, nominal: np.ndarray, sigma_mm: float, sigma_deg: float, what: str) -> None:
@@ -115,8 +119,24 @@ class RigCalibration:
         if fk is None:
             return f"no forward kinematics over the latency span [{lo_ns}, {hi_ns}]"
         cam_key, lat_key = self.camera(name)
-        return calibrated_camera_factor(keyframe.key, cam_key, OBJ_KEY, lat_key, stamp_ns, keyframe.world_T_hand_fk,
-                                        FkTrack(*fk), cam_T_obj, noise)
+        factor = calibrated_camera_factor(keyframe.key, cam_key, OBJ_KEY, lat_key, stamp_ns, keyframe.world_T_hand_fk,
+                                          FkTrack(*fk), cam_T_obj, noise, self.vision_scale)
+        self._camera_factors.append(factor)
+        return factor
+
+    def rescale_vision(self, values: gtsam.Values, max_scale: float = 100.0) -> bool:
+        """Set vision's variance factor from the camera factors' residuals at ``values``: their mean
+        squared whitened error per dimension (at unit scale), floored at 1 (vision is never trusted more
+        than it claims) and capped. Returns True when it changed (the solver must relinearize)."""
+        live = [f for f in self._camera_factors if all(values.exists(k) for k in f.keys())]
+        if len(live) < 3:
+            return False
+        unscaled = sum(2.0 * f.error(values) for f in live) * self.vision_scale[0]
+        factor = float(np.clip(unscaled / (6.0 * len(live)), 1.0, max_scale))
+        if abs(factor - self.vision_scale[0]) <= 0.05 * self.vision_scale[0]:
+            return False
+        self.vision_scale[0] = factor
+        return True
 
     def tactile_factor(self, keyframe: Keyframe, hand_kf_T_hand: np.ndarray, gel_T_obj: np.ndarray, whitening,
                        noise) -> gtsam.CustomFactor:

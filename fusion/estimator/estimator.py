@@ -108,8 +108,10 @@ class Estimator:
                                     c.robot_state_buffer, c.max_state_gap_ns, c.max_extrapolation_ns)
         self._gate = TouchGate(self._solver, c)
         self._calib = RigCalibration(rig, self._solver) if c.self_calibration else None
-        if self._calib is not None and mode == "fused":
-            self._calib.gel()   # the mount's variable from the start, so that a rejected touch leaves nothing
+        if self._calib is not None:
+            self._solver.reweight = self._calib.rescale_vision
+            if mode == "fused":
+                self._calib.gel()   # the mount's variable from the start, so that a rejected touch leaves nothing
         self._sequential = SequentialTouch(np.asarray(self._prior_noise.covariance()))
         self._obj_initialized = False
         self._object_prior = None

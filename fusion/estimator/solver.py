@@ -8,6 +8,8 @@ copies of the solver (``trial``); the chosen trial is ``adopt``-ed, so a rejecte
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import gtsam
 import numpy as np
 
@@ -31,6 +33,8 @@ class Solver:
         self.pending_values = gtsam.Values()
         self.initial = gtsam.Values()                         # first guesses, the batch solve's start
         self.next_slot = 0
+        # called with the estimate while converging; True when it re-weighted factors (then keep going)
+        self.reweight: Callable[[gtsam.Values], bool] | None = None
 
     # ------------------------------------------------------------------------------------ contents
     def add(self, factor: gtsam.NonlinearFactor) -> int:
@@ -94,9 +98,10 @@ class Solver:
         self.relinearize_all()
         cost = self.total_cost(self.isam)
         for _ in range(max_rebuilds - 1):
+            reweighted = self.reweight is not None and self.reweight(self.isam.calculateEstimate())
             self.relinearize_all()
             new = self.total_cost(self.isam)
-            if cost - new <= rel_tol * max(abs(cost), 1e-12):
+            if not reweighted and cost - new <= rel_tol * max(abs(cost), 1e-12):
                 return
             cost = new
 

@@ -72,3 +72,19 @@ def test_a_probe_of_the_gate_keeps_nothing():
     assert est.diagnostics["active_factors"] == before["active_factors"] and est.diagnostics["gating"] == []
     moved = dataclasses.replace(touch, gel_T_obj=make_pose(np.eye(3), (0.0015, 0.0, 0.0)) @ touch.gel_T_obj)
     assert wrong_touches(touch)["tooth_1.5mm"].gel_T_obj.tolist() == moved.gel_T_obj.tolist()
+
+
+def test_solves_that_disagree_more_than_they_claim_are_weighed_down():
+    nominal = recorded_rig(load_rig(), CLAIMED)
+    sc = make_descent(nominal, n_states=30, seed=6, cam_lateral_sigma_m=1e-3, cam_depth_sigma_m=4e-3,
+                      cam_rot_sigma_deg=0.6, touch=None)
+    claims = dataclasses.replace(sc, cam_poses=[[dataclasses.replace(p, cov=p.cov / 9.0) for p in poses]
+                                                 for poses in sc.cam_poses])   # 3x too confident
+    est = Estimator(nominal, mode="vision")
+    feed(est, claims, touch=False)
+    final = est.update(relinearize_all=True)
+    scale = est._calib.vision_scale[0]
+    assert 4.0 < scale < 20.0, scale                                  # about the 9 the claims are off by
+    R = final.world_T_obj[:3, :3]
+    err = R.T @ (sc.world_T_obj[:3, 3] - final.world_T_obj[:3, 3])
+    assert np.all(np.abs(err) < 4 * np.sqrt(np.diag(final.cov)[3:]))
