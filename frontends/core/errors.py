@@ -49,3 +49,20 @@ class EstimatorError(VtlocError):
 
 class ProtectiveStopError(RobotError):
     """The controller reports a protective stop."""
+
+
+class OutputError(VtlocError):
+    """An output cannot be written: it is an input, it exists (without ``--force``), another process
+    writes it, or the disk refused the data."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A signal (SIGINT or SIGTERM) asked the process to stop; ``signum`` says which, so that the command
+    line exits with 128 + signum (130, 143)."""
+
+    def __init__(self, signum: int, detail: str = ""):
+        import signal
+
+        self.signum = int(signum)
+        name = signal.Signals(self.signum).name if self.signum in signal.Signals._value2member_map_ else str(signum)
+        super().__init__(f"interrupted by {name}" + (f"; {detail}" if detail else ""))

@@ -16,6 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from vtloc.frontends.core.errors import OutputError
+from vtloc.frontends.core.outputs import AtomicFile, os_error_text
+
 
 def to_jsonable(obj: Any) -> Any:
     """A plain JSON tree from dicts, lists, dataclasses, numpy arrays and scalars.
@@ -45,17 +48,36 @@ def dumps(obj: Any, indent: int | None = 2) -> str:
     return json.dumps(to_jsonable(obj), indent=indent, allow_nan=False)
 
 
-def write_json(path_or_dash: str | Path, obj: Any) -> None:
-    """Write ``obj`` as JSON to a path, or to stdout when the path is ``-``."""
+def write_json(path_or_dash: str | Path, obj: Any, *, inputs: Sequence = (), overwrite: bool = True) -> None:
+    """Write ``obj`` as JSON to a path, or to stdout when the path is ``-``.
+
+    The file is written beside its target and renamed into place (``outputs.AtomicFile``): never onto one
+    of ``inputs``, never half-written; ``overwrite=False`` refuses an existing file. Failures are
+    ``OutputError`` naming the path.
+    """
     text = dumps(obj) + "\n"
     if str(path_or_dash) == "-":
-        sys.stdout.write(text)
-        sys.stdout.flush()
+        if sys.stdout is None:
+            raise OutputError("stdout is closed: cannot write the JSON there (give --json PATH)")
+        try:
+            sys.stdout.write(text)
+            sys.stdout.flush()
+        except BrokenPipeError:
+            raise
+        except (OSError, ValueError) as exc:
+            text = os_error_text(exc) if isinstance(exc, OSError) else str(exc)
+            raise OutputError(f"stdout: could not write the JSON: {text}") from exc
         return
-    path = Path(path_or_dash)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
+    out = AtomicFile(Path(path_or_dash), inputs=inputs, overwrite=overwrite, text=True)
+    try:
+        out.stream.write(text)
+    except OSError as exc:
+        out.abort()
+        raise OutputError(f"{path_or_dash}: could not write the JSON: {os_error_text(exc)}") from exc
+    except BaseException:
+        out.abort()
+        raise
+    out.commit()
 
 
 def _cell(v: Any) -> str:

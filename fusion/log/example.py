@@ -63,9 +63,11 @@ def _gelsight(rig: RigConfig, stamp_ns: int, press_mm: float) -> tuple[GelSightF
     return GelSightFrame(stamp_ns, image), GelSightTruth(stamp_ns, depth, normals, mask)
 
 
-def write_example_log(path: str | Path, frames: int = 6, seed: int = 0, rig: RigConfig | None = None) -> Path:
+def write_example_log(path: str | Path, frames: int = 6, seed: int = 0, rig: RigConfig | None = None,
+                      overwrite: bool = True) -> Path:
     """Write ``frames`` steps of a descent onto a box: robot states, camera frames (JPEG color, depth),
-    GelSight frames, ground truth, and estimates with POE overlays and the mesh. Returns the path."""
+    GelSight frames, ground truth, and estimates with POE overlays and the mesh. Returns the path.
+    ``overwrite=False`` refuses an existing file."""
     if frames < 2:
         raise ValueError(f"frames: need at least 2, got {frames}")
     rig = rig or load_rig()
@@ -76,7 +78,8 @@ def write_example_log(path: str | Path, frames: int = 6, seed: int = 0, rig: Rig
     tables = {cam.name: _table_image(cam.height, cam.width, rng) for cam in rig.cameras}
     approach = poses.make_pose(np.diag([1.0, -1.0, -1.0]))          # hand z points down at the table
     with LogWriter(path, rig=rig, metadata={"object": object_metadata("example_box"),
-                                            "example": {"frames": frames, "seed": seed}}) as log:
+                                            "example": {"frames": frames, "seed": seed}},
+                   overwrite=overwrite) as log:
         for k, height in enumerate(heights):
             stamp = 1_000_000_000 + k * 33_333_333
             top = world_T_obj[:3, 3] + np.array([0.0, 0.0, 2 * _BOX_HALF_M[2]])

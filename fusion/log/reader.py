@@ -10,7 +10,11 @@ streams the file again and yields ``frontends.records`` objects in log-time orde
 - a truncated or damaged file is read up to its last intact chunk, with a warning;
 - bad frames (a size that does not fit the data or differs from the log's rig, undecodable JPEG, bad
   JSON) are skipped with a warning and counted in ``reader.skipped``; unknown topics are ignored;
-- a missing required topic raises ``MissingTopicError`` naming the topics the file has.
+- a missing required topic raises ``MissingTopicError`` naming the topics the file has;
+- a log that a writer finished early (an interrupted replay, a failed session) says so: ``partial``.
+
+Everything in the file is untrusted: metadata is parsed defensively (``rig`` is None, with a problem, when
+it is damaged), and messages whose log times lie outside the plausible range are counted as a problem.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from vtloc.frontends.core.errors import MissingTopicError
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.fusion.log import decode, topics
 from vtloc.fusion.log.codec import BadMessageError, SchemaDef
-from vtloc.fusion.log.decode import ImagePart
+from vtloc.fusion.log.decode import MAX_PLAUSIBLE_STAMP_NS, ImagePart
 from vtloc.fusion.log.estimates import decode_estimate
 from vtloc.fusion.log.stream import EventKind, iter_events
 from vtloc.fusion.log.summary import read_summary
@@ -43,6 +47,13 @@ _JSON_ROLES = {"robot_state", "truth_state", "estimate_diagnostics"}
 _RECORD_ROLES = {"camera_color", "camera_depth", "gelsight_image", "robot_state", "truth_state",
                  "truth_gelsight_depth", "truth_gelsight_normals", "truth_gelsight_mask"}
 _WARN_PER_TOPIC = 3          # individual warnings per topic before they go to debug level
+PARTIAL_METADATA = "vtloc_partial"   # the metadata entry of a log finished before its input or session ended
+
+
+def _implausible(count: int | None, topics_: list[str] = ()) -> str:
+    where = f" on {', '.join(sorted(topics_))}" if topics_ else ""
+    what = f"{count} messages have" if count is not None else "messages have"
+    return f"{what} implausible log times{where} (past 2^62 ns, the year 2116)"
 
 
 @dataclass
@@ -95,7 +106,7 @@ class LogReader:
     # ------------------------------------------------------------ scan
 
     def _scan(self) -> None:
-        undeclared = 0
+        undeclared = implausible = 0
         for ev in iter_events(self.path):
             if ev.kind is EventKind.SCHEMA:
                 self._schemas.setdefault(ev.record.id, ev.record)
@@ -112,6 +123,8 @@ class LogReader:
                 if info is None:
                     undeclared += 1
                     continue
+                if msg.log_time >= MAX_PLAUSIBLE_STAMP_NS:
+                    implausible += 1
                 info.messages += 1
                 info.first_ns = msg.log_time if info.first_ns is None else min(info.first_ns, msg.log_time)
                 info.last_ns = msg.log_time if info.last_ns is None else max(info.last_ns, msg.log_time)
@@ -123,6 +136,8 @@ class LogReader:
                     self.problems.append(f"incomplete: {ev.text}")
         if undeclared:
             self.problems.append(f"{undeclared} messages on channels that are never declared were skipped")
+        if implausible:
+            self.problems.append(_implausible(implausible))
         for channel in self._channels.values():   # declared channels without messages still count as present
             self._topic_info_for(channel.id)
         if self.problems:
@@ -144,6 +159,9 @@ class LogReader:
                 lo, hi = summary.first_last[channel.id]
                 info.first_ns = lo if info.first_ns is None else min(info.first_ns, lo)
                 info.last_ns = hi if info.last_ns is None else max(info.last_ns, hi)
+        late = [i for i in self._info.values() if i.last_ns is not None and i.last_ns >= MAX_PLAUSIBLE_STAMP_NS]
+        if late:
+            self.problems.append(_implausible(None, [i.topic for i in late]))
 
     def _topic_info_for(self, channel_id: int) -> TopicInfo | None:
         channel = self._channels.get(channel_id)
@@ -157,6 +175,15 @@ class LogReader:
         return info
 
     # ------------------------------------------------------------ summary
+
+    @property
+    def partial(self) -> dict[str, str] | None:
+        """The ``vtloc_partial`` entry (``reason`` and what was covered) of a log that its writer finished
+        before the input or session ended, else None."""
+        entry = self.metadata.get(PARTIAL_METADATA)
+        if entry is None:
+            return None
+        return dict(entry) if isinstance(entry, dict) and entry else {"reason": "unknown"}
 
     @property
     def truncated(self) -> bool:

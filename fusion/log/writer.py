@@ -5,8 +5,14 @@ calibrations and static transforms with the first record, and then one or more m
 (``codec``). It flushes the open chunk to disk every ``flush_interval_s`` seconds or
 ``flush_every_records`` records, from a background thread too when no records come, so a crash loses at
 most that much; and it finishes the file (index and footer) on every way out: ``close()``, the context
-manager, garbage collection and interpreter exit (a process killed by a signal it does not handle
-keeps what was flushed).
+manager, garbage collection and interpreter exit.
+
+The file is written beside its target (``frontends.core.outputs.AtomicFile``: ``writing_path``) and renamed
+into place when it is finished, so the target never holds half a log; the writer refuses a target that is
+one of its ``inputs``. A log finished on a way out that is not ``close()`` (an exception, a signal, the
+finalizer) carries a ``vtloc_partial`` metadata entry saying why; ``close(partial=...)`` writes one on
+purpose. A write that fails (a full disk) removes the unfinished file and raises ``LogError`` naming the
+target; a process killed outright keeps what was flushed in the file at ``writing_path``.
 """
 
 from __future__ import annotations
@@ -23,12 +29,14 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from vtloc.frontends.core import typed_config
-from vtloc.frontends.core.errors import LogError
+from vtloc.frontends.core import interrupts, typed_config
+from vtloc.frontends.core.errors import Interrupted, LogError, OutputError
+from vtloc.frontends.core.outputs import AtomicFile, os_error_text
 from vtloc.frontends.core.records import CameraFrame, GelSightFrame
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.fusion.log import codec, estimates, topics
 from vtloc.fusion.log.codec import Encoded, SchemaDef
+from vtloc.fusion.log.reader import PARTIAL_METADATA
 
 log = logging.getLogger(__name__)
 
@@ -65,28 +73,30 @@ def _flush_loop(writer_ref: weakref.ref, stop: threading.Event, interval_s: floa
         del writer                      # hold no reference while waiting, so the writer can be collected
 
 
-def _finish_quietly(mcap: Writer, stream, path: Path, stop: threading.Event) -> None:
-    """Last-resort close from the finalizer: finish the file so it has an index, never raise at exit."""
+def _finish_quietly(mcap: Writer, out: AtomicFile, path: Path, stop: threading.Event) -> None:
+    """Last-resort close from the finalizer: finish the file, marked partial, so it has an index; never
+    raise at exit. When even that fails, the unfinished file stays at its temporary path."""
     stop.set()
     try:
+        mcap.add_metadata(PARTIAL_METADATA, {"reason": "the writer was never closed (finished at exit)"})
         mcap.finish()
+        out.commit()
     except Exception as exc:  # at interpreter exit a failure can only be logged
-        log.error("%s: could not finish the log: %s", path, exc)
-    finally:
-        stream.close()
+        log.error("%s: could not finish the log (what was flushed is in %s): %s", path, out.tmp or path, exc)
 
 
 class LogWriter:
     """Write a vtloc log. Use as a context manager, or call ``close()``.
 
     ``metadata`` maps metadata names to dicts (values that are not strings are stored as JSON), for
-    example ``{"object": object_metadata("bolt", mesh_path), "scenario": {...}}``.
+    example ``{"object": object_metadata("bolt", mesh_path), "scenario": {...}}``. ``inputs`` are files the
+    log must never replace (a replay's input log); ``overwrite=False`` refuses an existing target.
     """
 
     def __init__(self, path: str | Path, rig: RigConfig | None = None, metadata: dict | None = None,
                  color_encoding: str = "jpeg", *, jpeg_quality: int = 95, compression: str = "zstd",
                  chunk_size: int = 1 << 20, flush_interval_s: float = 1.0, flush_every_records: int = 1000,
-                 background_flush: bool = True):
+                 background_flush: bool = True, inputs: tuple = (), overwrite: bool = True):
         if color_encoding not in ("jpeg", "raw"):
             raise LogError(f"color_encoding must be 'jpeg' or 'raw', got {color_encoding!r}")
         if compression not in _COMPRESSION:
@@ -97,17 +107,14 @@ class LogWriter:
         self.jpeg_quality = int(jpeg_quality)
         self.flush_interval_s = float(flush_interval_s)
         self.flush_every_records = int(flush_every_records)
-        try:
-            self._stream = open(self.path, "wb")  # closed by close() or the finalizer
-        except OSError as exc:
-            raise LogError(f"{self.path}: cannot create log: {exc.strerror or exc}") from exc
+        self._out = AtomicFile(self.path, inputs=inputs, overwrite=overwrite)   # committed by close()
+        self._stream = self._out.stream
         # The writer never closes a chunk by itself (chunk_size is effectively infinite): LogWriter closes
         # chunks between records, so a truncated file never holds half a record (color without its depth).
         self._mcap = Writer(self._stream, chunk_size=1 << 62, compression=_COMPRESSION[compression])
         self.chunk_size = int(chunk_size)
-        self._mcap.start(profile="", library=f"vtloc/{vtloc_version()}")
         self._stop = threading.Event()
-        self._finalizer = weakref.finalize(self, _finish_quietly, self._mcap, self._stream, self.path, self._stop)
+        self._finalizer = weakref.finalize(self, _finish_quietly, self._mcap, self._out, self.path, self._stop)
         self._lock = threading.Lock()
         self._schema_ids: dict[SchemaDef, int] = {}
         self._channel_ids: dict[str, tuple[int, SchemaDef]] = {}
@@ -116,9 +123,17 @@ class LogWriter:
         self._since_flush = 0
         self._bytes_since_flush = 0
         self._last_flush = time.monotonic()
+        self._flush_error: OSError | None = None
         self.messages_written = 0
-        self._write_metadata(metadata or {})
-        self._stream.flush()            # a session that dies at once still leaves a readable, empty log
+        try:
+            self._mcap.start(profile="", library=f"vtloc/{vtloc_version()}")
+            self._write_metadata(metadata or {})
+            self._stream.flush()        # a session that dies at once still leaves a readable, empty log
+        except OSError as exc:
+            self._fail(exc)
+        except BaseException:
+            self.abort()
+            raise
         if background_flush and self.flush_interval_s > 0:
             threading.Thread(target=_flush_loop, args=(weakref.ref(self), self._stop, self.flush_interval_s),
                              name=f"LogWriter flush {self.path.name}", daemon=True).start()
@@ -180,21 +195,40 @@ class LogWriter:
             self._flush_locked()
 
     def _write_all(self, encoded: list[Encoded], stamp_ns: int) -> None:
-        with self._lock:
+        with interrupts.deferred(), self._lock:      # a signal never cuts a record in half
             if not self._finalizer.alive:
                 raise LogError(f"{self.path}: the log is closed")
-            if not self._static_written:
-                self._write_static(stamp_ns)
-            for enc in encoded:
-                self._write_encoded(enc, stamp_ns)
-            self._since_flush += 1
-            self._maybe_flush_locked()
+            try:
+                if self._flush_error is not None:
+                    raise self._flush_error
+                if not self._static_written:
+                    self._write_static(stamp_ns)
+                for enc in encoded:
+                    self._write_encoded(enc, stamp_ns)
+                self._since_flush += 1
+                self._maybe_flush_locked()
+            except OSError as exc:
+                self._fail_locked(exc)
+
+    def _fail_locked(self, exc: OSError) -> None:
+        """A write failed (a full disk, a lost device): drop the unfinished file and raise ``LogError``."""
+        self._stop.set()
+        if self._finalizer.detach():
+            self._out.abort()
+        raise LogError(f"{self.path}: could not write the log: {os_error_text(exc)}") from exc
+
+    def _fail(self, exc: OSError) -> None:
+        with self._lock:
+            self._fail_locked(exc)
 
     def _flush_if_due(self) -> None:
         with self._lock:
             if (self._finalizer.alive and self._since_flush
                     and time.monotonic() - self._last_flush >= self.flush_interval_s):
-                self._flush_locked()
+                try:
+                    self._flush_locked()
+                except OSError as exc:  # the flusher thread cannot raise to anyone: the next write reports it
+                    self._flush_error = exc
 
     def _flush_locked(self) -> None:
         self._mcap.flush()      # finishes the open chunk and flushes the file
@@ -270,35 +304,68 @@ class LogWriter:
         return _Copier(self, keep)
 
     def _copy_message(self, raw, state: _Copier) -> None:
-        with self._lock:
+        with interrupts.deferred(), self._lock:
             if not self._finalizer.alive:
                 raise LogError(f"{self.path}: the log is closed")
-            if not self._static_written:
-                self._write_static(raw.log_time)
-            if raw.log_time != state.last_time:      # a record's messages share one log time
-                self._maybe_flush_locked()
-                self._since_flush += 1
-                state.last_time = raw.log_time
-            self._write_encoded(Encoded(raw.topic, raw.schema, raw.data), raw.log_time, raw.publish_time,
-                                raw.sequence)
+            try:
+                if not self._static_written:
+                    self._write_static(raw.log_time)
+                if raw.log_time != state.last_time:      # a record's messages share one log time
+                    self._maybe_flush_locked()
+                    self._since_flush += 1
+                    state.last_time = raw.log_time
+                self._write_encoded(Encoded(raw.topic, raw.schema, raw.data), raw.log_time, raw.publish_time,
+                                    raw.sequence)
+            except OSError as exc:
+                self._fail_locked(exc)
 
     def flush(self) -> None:
-        with self._lock:
+        with interrupts.deferred(), self._lock:
             if self._finalizer.alive:
-                self._flush_locked()
+                try:
+                    self._flush_locked()
+                except OSError as exc:
+                    self._fail_locked(exc)
 
-    def close(self) -> None:
-        """Finish the file (chunk, index, footer) and close it. Safe to call more than once."""
+    @property
+    def writing_path(self) -> Path:
+        """Where the log is being written until ``close()`` renames it onto ``path``."""
+        return self._out.tmp or self.path
+
+    def close(self, partial: str | dict | None = None) -> None:
+        """Finish the file (chunk, index, footer) and rename it onto the target. Safe to call more than once.
+
+        ``partial`` (a reason, or a dict of strings with a ``reason``) marks the log as partial: it holds
+        less than its input or session had. Raises ``LogError`` when the disk refuses the data; the unfinished
+        file is then removed and the target left as it was.
+        """
         self._stop.set()
-        with self._lock:
+        with interrupts.deferred(), self._lock:
             if not self._finalizer.detach():
                 return
             try:
+                if partial is not None:
+                    entry = {"reason": partial} if isinstance(partial, str) else dict(partial)
+                    self._mcap.add_metadata(PARTIAL_METADATA, {str(k): str(v) for k, v in entry.items()})
                 self._mcap.finish()
             except (OSError, ValueError) as exc:
-                raise LogError(f"{self.path}: could not finish the log: {exc}") from exc
-            finally:
-                self._stream.close()
+                self._out.abort()
+                text = os_error_text(exc) if isinstance(exc, OSError) else str(exc)
+                raise LogError(f"{self.path}: could not finish the log: {text}") from exc
+            except BaseException:
+                self._out.abort()
+                raise
+            try:
+                self._out.commit()
+            except OutputError as exc:
+                raise LogError(str(exc)) from exc.__cause__
+
+    def abort(self) -> None:
+        """Give up the log: the unfinished file is removed, the target left as it was. Never raises."""
+        self._stop.set()
+        with self._lock:
+            if self._finalizer.detach():
+                self._out.abort()
 
     @property
     def closed(self) -> bool:
@@ -307,8 +374,19 @@ class LogWriter:
     def __enter__(self) -> LogWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        # Leaving on an error: keep what was written, marked partial, unless the error is the disk's (then
+        # nothing more can be written); never let a second failure hide the first.
+        if isinstance(exc, (OSError, LogError)) and not isinstance(exc, Interrupted):
+            self.abort()
+            return
+        try:
+            self.close(partial=f"ended early: {exc or exc_type.__name__}")
+        except LogError as second:
+            log.debug("%s: %s", self.path, second)
 
 
 class _Copier:

@@ -136,6 +136,7 @@ def test_writer_finishes_the_file_on_exception_and_on_garbage_collection(tmp_pat
         raise RuntimeError("the session failed")
     reader = LogReader(path)
     assert reader.complete and len(list(reader.records())) == len(records)
+    assert "the session failed" in reader.partial["reason"]      # finished on an error: marked partial
     with pytest.raises(LogError, match="closed"):
         log.write(records[0])
 
@@ -147,6 +148,7 @@ def test_writer_finishes_the_file_on_exception_and_on_garbage_collection(tmp_pat
     gc.collect()
     reader2 = LogReader(path2)
     assert reader2.complete and len(list(reader2.records())) == len(records)
+    assert "never closed" in reader2.partial["reason"]
 
 
 def test_periodic_flush_makes_records_readable_while_recording(tmp_path, caplog, log_kit):
@@ -156,15 +158,18 @@ def test_periodic_flush_makes_records_readable_while_recording(tmp_path, caplog,
     log = LogWriter(path, rig=rig, color_encoding="raw", flush_every_records=len(records) // 5)
     for rec in records:
         log.write(rec)
-    # the file is still open (no footer), as after a crash: everything flushed so far is readable
+    # the file is still open (no footer), as after a crash: everything flushed so far is readable in the file
+    # being written, and nothing is at the target yet
+    assert not path.exists() and log.writing_path.parent == path.parent
     with caplog.at_level(logging.WARNING, logger="vtloc.fusion.log.reader"):
-        reader = LogReader(path)
+        reader = LogReader(log.writing_path)
         got = list(reader.records())
     assert not reader.complete and "truncated" in caplog.text
     assert len(got) >= len(records) - len(records) // 5
     log.close()
     log.close()   # idempotent
-    assert LogReader(path).complete
+    assert LogReader(path).complete and LogReader(path).partial is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["live.mcap"]    # no temporary or lock file left
 
 
 def test_reading_streams_with_bounded_memory(tmp_path, log_kit):
@@ -216,7 +221,7 @@ def test_background_flush_writes_records_while_the_session_is_idle(tmp_path):
     log.write(RobotState(42, np.eye(4)))
     seen = []
     for _ in range(200):                     # poll (up to ~10 s on a loaded machine), no timing assertion
-        seen = [r.stamp_ns for r in LogReader(path).records()]
+        seen = [r.stamp_ns for r in LogReader(log.writing_path).records()]
         if seen:
             break
         time.sleep(0.05)
@@ -244,3 +249,4 @@ def test_an_uncaught_exception_at_exit_still_leaves_a_complete_log(tmp_path):
     assert proc.returncode == 1 and "the session crashed" in proc.stderr
     reader = LogReader(path)
     assert reader.complete and [r.stamp_ns for r in reader.records()] == [1, 2, 3]
+    assert reader.partial is not None           # nobody closed it: the finalizer marks it partial
