@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip decoding the messages (faster; bad frames, and damaged chunks of a log "
                              "that has a summary, are then not found)")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 when any problem is found")
+    from vtloc.fusion.cli.options import add_force
+
+    add_force(parser)
 
 
 def expected_topics(rig) -> list[str]:
@@ -58,12 +61,16 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
             records[type(rec).__name__] += 1
     span = reader.time_range_ns
     problems = list(reader.problems)
+    partial = reader.partial
+    if partial is not None:
+        problems.insert(0, "partial: " + ", ".join(f"{k} {v}" for k, v in partial.items()))
     problems += [f"missing expected topic {t}" for t in missing]
     problems += [f"{n} bad message(s) skipped on {t}" for t, n in sorted(reader.skipped.items())]
     return {
         "path": str(path),
         "size_bytes": Path(path).stat().st_size,
-        "complete": reader.complete,
+        "complete": reader.complete and partial is None,
+        "partial": partial,
         "messages": reader.message_count,
         "time_range_ns": list(span) if span else None,
         "duration_s": (span[1] - span[0]) / 1e9 if span else 0.0,
@@ -89,7 +96,9 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
 def format_report(report: dict) -> str:
     from vtloc.fusion.eval.report import markdown_table
 
-    state = "complete" if report["complete"] else "INCOMPLETE (truncated or damaged)"
+    partial = report.get("partial")
+    state = ("complete" if report["complete"] else
+             f"PARTIAL ({partial.get('reason', 'unknown')})" if partial else "INCOMPLETE (truncated or damaged)")
     lines = [f"log: {report['path']} ({report['size_bytes']} bytes, {state})"]
     span = report["time_range_ns"]
     if span:
@@ -125,21 +134,23 @@ def format_report(report: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from vtloc.frontends.core.outputs import check_outputs
     from vtloc.fusion.eval.report import write_json
 
     if (args.log is None) == (args.example is None):
         print("vtloc inspect: error: give LOG.mcap, or --example OUT.mcap to write a sample log and inspect it "
               "(not both)", file=sys.stderr)
         return 2
+    check_outputs((args.example, args.json), (args.log,), force=args.force)
     if args.example is not None:
         from vtloc.fusion.log.example import write_example_log
 
-        path = write_example_log(args.example)
+        path = write_example_log(args.example, overwrite=args.force)
     else:
         path = args.log
     report = inspect_log(path, decode=not args.no_decode, require=args.require)
     if args.json != "-":
         print(format_report(report))
     if args.json:
-        write_json(args.json, report)
+        write_json(args.json, report, inputs=(path,), overwrite=args.force)
     return 1 if args.strict and report["problems"] else 0

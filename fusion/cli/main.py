@@ -2,9 +2,14 @@
 
 Commands and benches are registered lazily by module name, so ``vtloc --help`` stays fast and heavy
 imports happen only inside a command's ``run``. A command module defines
-``add_arguments(parser) -> None`` and ``run(args) -> int``. Exit codes: 0 ok, 1 a vtloc error (one line
-``vtloc: error: ...`` on stderr, a traceback only with ``-v``), 2 usage, 130 interrupted, 141 when stdout is
-closed early.
+``add_arguments(parser) -> None`` and ``run(args) -> int``; one that sets ``HARD_EXIT = True`` (the online
+session) ends the process with ``os._exit`` once its cleanup is done, so that a client library blocked on
+a dead socket cannot hold up the exit in the interpreter's teardown.
+
+Every failure ends in one line on stderr and an exit code: 0 ok; 1 a vtloc error (``vtloc: error: ...``,
+naming the file or the cause), a write error (a full disk, a read-only or unwritable path, a closed
+stream) or an internal error; 2 usage; 130 SIGINT and 143 SIGTERM (``vtloc: interrupted by ...``); 141
+when the reader of stdout goes away. ``-v`` adds the chain of causes, ``-vv`` the traceback.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 import traceback
 
@@ -115,7 +121,80 @@ def _list_benches() -> int:
     return 0
 
 
+def _causes(exc: BaseException) -> list[str]:
+    out, seen = [], {id(exc)}
+    cause = exc.__cause__ or exc.__context__
+    while cause is not None and id(cause) not in seen:
+        seen.add(id(cause))
+        out.append(f"vtloc:   caused by {type(cause).__name__}: {cause}")
+        cause = cause.__cause__ or cause.__context__
+    return out
+
+
+def _say(verbose: int, line: str, exc: BaseException | None = None) -> None:
+    """The one line of a failure; ``-v`` adds the causes, ``-vv`` the traceback."""
+    if exc is not None and verbose >= 2:
+        traceback.print_exception(exc)
+    print(line, file=sys.stderr)
+    if exc is not None and verbose == 1:
+        for cause in _causes(exc):
+            print(cause, file=sys.stderr)
+    sys.stderr.flush()
+
+
+def _os_error_line(exc: OSError) -> str:
+    where = exc.filename if exc.filename is not None else "output"
+    if isinstance(exc, BrokenPipeError) or exc.errno is None:
+        return f"vtloc: error: {where}: {exc}"
+    return f"vtloc: error: {where}: {exc.strerror or exc}"
+
+
+def _quiet_stdout() -> None:
+    """stdout failed (a closed pipe, a full disk): point it at /dev/null so that the interpreter's final
+    flush does not fail again with a second message."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _run(args) -> int:
+    from vtloc.frontends.core.errors import VtlocError
+
+    verbose = args.verbose
+    try:
+        code = int(importlib.import_module(args._module).run(args))
+        if sys.stdout is not None:
+            sys.stdout.flush()          # a full disk under `> out.txt` shows here, not at exit
+        return code
+    except VtlocError as exc:
+        _say(verbose, f"vtloc: error: {exc}", exc)
+        return 1
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", int(signal.SIGINT))
+        _say(verbose, f"vtloc: {exc}" if str(exc) else "vtloc: interrupted by SIGINT", exc)
+        return 128 + signum
+    except BrokenPipeError:
+        # the reader of our stdout went away (`vtloc inspect LOG | head`): stop quietly, as SIGPIPE would
+        _quiet_stdout()
+        return 141
+    except OSError as exc:
+        if exc.filename is None:
+            _quiet_stdout()
+        _say(verbose, _os_error_line(exc), exc)
+        return 1
+    except (MemoryError, RecursionError) as exc:
+        _say(verbose, f"vtloc: error: out of {'memory' if isinstance(exc, MemoryError) else 'stack'} "
+                      f"({type(exc).__name__})", exc)
+        return 1
+    except Exception as exc:
+        _say(max(verbose, 0), f"vtloc: error: internal error: {type(exc).__name__}: {exc} "
+                              f"(please report it; -vv shows where)", exc)
+        return 1
+
+
 def main(argv: list[str] | None = None) -> int:
+    as_program = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)
@@ -127,22 +206,27 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.command == "bench" and getattr(args, "_module", None) is None:
         return _list_benches()
-    from vtloc.frontends.core.errors import VtlocError
+    from vtloc.frontends.core import interrupts
 
-    try:
-        return int(importlib.import_module(args._module).run(args))
-    except VtlocError as exc:
-        if args.verbose:
-            traceback.print_exc()
-        print(f"vtloc: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("vtloc: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        # the reader of our stdout went away (`vtloc inspect LOG | head`): stop quietly, as SIGPIPE would
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
+    interrupts.install()        # SIGINT and SIGTERM raise Interrupted: exits 130 and 143, files finished
+    code = _run(args)
+    if as_program and getattr(importlib.import_module(args._module), "HARD_EXIT", False):
+        _hard_exit(code)
+    return code
+
+
+def _hard_exit(code: int) -> None:
+    """End now, skipping the interpreter's teardown (see the module docstring); output flushed first."""
+    import logging
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):
+            pass
+    logging.shutdown()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,9 @@ out-of-order records) and, when the log holds ground truth, the errors (``trans_
 
 The estimator and pipeline settings come from the log's ``vtloc_session`` metadata when a fused session
 wrote it (so a replay reproduces the live run), else from ``configs/session/replay.yaml``.
+
+``--out`` and ``--json`` must not be the input (whatever the path's spelling) nor each other; an existing
+one is replaced only with ``--force``. Ctrl-C or SIGTERM leaves OUT.mcap marked partial (exit 130 or 143).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vtloc.fusion.cli.options import add_force, positive_int
 from vtloc.fusion.session.replay import COMPRESSIONS, DEFAULT_COMPRESSION
 
 
@@ -28,22 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma list of estimator modes to run, fused among them (default: "
                              "vision,sequential,fused); without sequential the paper's edge pose and tactile "
                              "aligner are skipped")
-    parser.add_argument("--heading-workers", type=_positive_int, default=None, metavar="N",
+    parser.add_argument("--heading-workers", type=positive_int, default=None, metavar="N",
                         help="threads computing the POE headings ahead (default: one per CPU core, at most 4); "
                              "the estimate does not depend on it")
     parser.add_argument("--compression", choices=COMPRESSIONS, default=DEFAULT_COMPRESSION,
                         help="chunk compression of OUT (default lz4: about 3x less CPU than zstd when copying "
                              "the inputs, for files about 25%% larger)")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+    add_force(parser)
 
 
 def parse_modes(text: str) -> tuple[str, ...]:
@@ -59,11 +54,15 @@ def parse_modes(text: str) -> tuple[str, ...]:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from vtloc.frontends.core.outputs import check_outputs
     from vtloc.fusion.eval.report import write_json
     from vtloc.fusion.session.replay import replay_log
 
+    inputs = (args.log, args.object)
+    check_outputs((args.out, args.json), inputs, force=args.force)     # before the replay, not after it
     result = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
-                        modes=args.modes, heading_workers=args.heading_workers, compression=args.compression)
+                        modes=args.modes, heading_workers=args.heading_workers, compression=args.compression,
+                        overwrite=args.force)
     summary = result.to_json()
     if args.json != "-":
         T = np.asarray(summary["world_T_obj"])
@@ -78,5 +77,5 @@ def run(args: argparse.Namespace) -> int:
         for line in summary["diagnostics"]["missing"]:
             print(f"  diagnostic: {line}")
     if args.json:
-        write_json(args.json, summary)
+        write_json(args.json, summary, inputs=(args.log, args.out), overwrite=args.force)
     return 0

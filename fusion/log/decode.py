@@ -51,13 +51,25 @@ def _parse_proto(schema_name: str, data: bytes, expected: tuple[str, ...]):
     return msg
 
 
+# Stamps are host-clock (or sim-clock) nanoseconds: anything past 2^62 ns (the year 2116) or negative is
+# damage, and would overflow the int64 arithmetic downstream.
+MAX_PLAUSIBLE_STAMP_NS = 1 << 62
+
+
+def plausible_stamp(ns: int, what: str = "stamp") -> int:
+    """``ns``, or ``BadMessageError`` when it lies outside [0, 2^62) ns."""
+    if not 0 <= ns < MAX_PLAUSIBLE_STAMP_NS:
+        raise BadMessageError(f"{what} {ns} ns lies outside the plausible range [0, 2^62) ns")
+    return int(ns)
+
+
 def _stamp_ns(msg, log_time: int) -> int:
     """The message's own stamp; foreign recorders that leave it empty fall back to the log time."""
     if msg.HasField("timestamp"):
         ns = msg.timestamp.seconds * 1_000_000_000 + msg.timestamp.nanos
         if ns > 0:
-            return ns
-    return int(log_time)
+            return plausible_stamp(ns, "timestamp")
+    return plausible_stamp(int(log_time), "log time")
 
 
 _RAW_ENCODINGS = {  # encoding -> (dtype, channels)
@@ -158,7 +170,7 @@ def json_stamp(obj: dict) -> int:
     stamp = json_field(obj, "stamp_ns")
     if isinstance(stamp, bool) or not isinstance(stamp, int):
         raise BadMessageError(f"stamp_ns must be an integer, got {stamp!r}")
-    return stamp
+    return plausible_stamp(stamp, "stamp_ns")
 
 
 def json_matrix(obj: dict, key: str, shape: tuple[int, ...]) -> np.ndarray:

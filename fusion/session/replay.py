@@ -6,7 +6,11 @@ scheduled on that thread and computed ahead on workers (``pipeline.headings``). 
 pose and covariance per update, POE overlays, the mesh at the final estimate) are written beside the
 inputs, for Foxglove. The estimator and pipeline settings come from the log's ``vtloc_session``
 metadata when a fused session wrote it (so a replay reproduces the live run), else from the ``replay``
-session profile (``configs/session/replay.yaml``).
+session profile (``configs/session/replay.yaml``); a damaged entry is reported and the profile's used.
+
+The output never replaces the input (``LogWriter``'s ``inputs``) and appears at ``out`` only when finished.
+A replay stopped by SIGINT or SIGTERM (``errors.Interrupted``) finishes what it copied, marks it partial
+(``vtloc_partial``: the reason and how much of the input it holds) and raises ``Interrupted`` again.
 """
 
 from __future__ import annotations
@@ -18,8 +22,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from vtloc.frontends.core import typed_config
+from vtloc.frontends.core.errors import ConfigError, Interrupted
 from vtloc.frontends.core.rig import load_rig
 from vtloc.frontends.objects.library import load_object
+from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.estimator import MODES, Estimate
 from vtloc.fusion.eval.metrics import score_estimates
 from vtloc.fusion.log.prefetch import Prefetch
@@ -76,26 +83,57 @@ class ReplayResult:
         return out
 
 
-def settings_from(metadata: dict):
-    """(EstimatorConfig, PipelineSettings) of a log: those it records, else the ``replay`` profile's."""
+def settings_from(metadata: dict, problems: list[str] | None = None):
+    """(EstimatorConfig, PipelineSettings) of a log: those it records, else the ``replay`` profile's.
+
+    The metadata comes from a file and carries no checksum: an entry that does not parse or holds an
+    unknown or impossible setting is logged as a warning, appended to ``problems`` and replaced by the
+    profile's, never raised.
+    """
     session = metadata.get("vtloc_session", {})
     profile = load_session_profile("replay")
     base = profile.estimator_config()
-    if "estimator_config" in session:
-        est = dataclasses.replace(base, **_tuples(json.loads(session["estimator_config"])))
-    else:
+    est = _logged(EstimatorConfig, base, session, "estimator_config", problems)
+    if est is None:
         est = base
+        if "estimator_config" not in session:
+            est = _scenario_play(metadata, est, problems)
+    settings = _logged(PipelineSettings, profile.pipeline, session, "pipeline_settings", problems)
+    return est, settings or profile.pipeline
+
+
+def _bad_entry(where: str, why, problems: list[str] | None) -> None:
+    text = f"log metadata {where} is invalid ({why}); using the replay profile's settings instead"
+    log.warning("%s", text)
+    if problems is not None:
+        problems.append(text)
+
+
+def _logged(cls, base, session: dict, key: str, problems: list[str] | None):
+    """``cls`` from the JSON text at ``session[key]`` over ``base``; None when absent or invalid."""
+    if key not in session:
+        return None
+    try:
+        data = json.loads(session[key])
+        if not isinstance(data, dict):
+            raise ConfigError(f"expected a JSON object, got {type(data).__name__}")
+        return typed_config.from_dict(cls, {**typed_config.to_dict(base), **data}, source="")
+    except (ValueError, TypeError, RecursionError) as exc:
+        _bad_entry(f"vtloc_session.{key}", str(exc).removeprefix(": "), problems)
+        return None
+
+
+def _scenario_play(metadata: dict, est: EstimatorConfig, problems: list[str] | None) -> EstimatorConfig:
+    """A sim log without session settings: the estimator's wrist play is the scenario's."""
+    try:
         scen = json.loads(metadata.get("sim", {}).get("scenario_config", "{}") or "{}")
-        if scen.get("play", {}).get("play_deg"):
-            est = dataclasses.replace(est, play_deg=float(scen["play"]["play_deg"]))
-    settings = (PipelineSettings(**_tuples(json.loads(session["pipeline_settings"])))
-                if "pipeline_settings" in session else profile.pipeline)
-    return est, settings
-
-
-def _tuples(d: dict) -> dict:
-    """JSON lists back to the tuples the frozen configs hold."""
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        play = scen.get("play", {}).get("play_deg") if isinstance(scen, dict) else None
+        if not play:
+            return est
+        return dataclasses.replace(est, play_deg=float(play))
+    except (ValueError, TypeError, AttributeError, RecursionError) as exc:
+        _bad_entry("sim.scenario_config", exc, problems)
+        return est
 
 
 def _object_name(metadata: dict, override: str | None) -> str:
@@ -108,25 +146,28 @@ def _object_name(metadata: dict, override: str | None) -> str:
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
                progress: bool = False, settings: PipelineSettings | None = None,
                modes: tuple[str, ...] | None = None, heading_workers: int | None = None,
-               compression: str = DEFAULT_COMPRESSION) -> ReplayResult:
+               compression: str = DEFAULT_COMPRESSION, overwrite: bool = True) -> ReplayResult:
     """Replay a log through the pipeline into ``out``.
 
     ``settings`` overrides the pipeline settings the log's metadata names; ``modes`` (default: all, and it
     must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
-    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks.
+    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks; ``overwrite=False``
+    refuses an existing ``out``.
     """
     t0 = time.perf_counter()
+    log_problems: list[str] = []
     with LogReader(log_path) as reader:
         metadata = reader.metadata
         rig = reader.rig or load_rig()
         model = load_object(_object_name(metadata, object_name))
-        est_cfg, logged = settings_from(metadata)
+        est_cfg, logged = settings_from(metadata, log_problems)
         settings = settings or logged
         ahead = HeadingsAhead(rig, settings.heading_every_m, heading_workers) if settings.poe else None
         pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
                             headings_ahead=ahead)
         first = last = None
-        with LogWriter(out, rig=rig, compression=compression) as writer:
+        consumed = 0
+        with LogWriter(out, rig=rig, compression=compression, inputs=(log_path,), overwrite=overwrite) as writer:
             # One pass over the input, on a background thread: each message is copied into the output as
             # it is read, and decoded into a record for the pipeline (see ``prefetch``).
             copy = writer.copier(reader)
@@ -142,6 +183,9 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                         first = record.stamp_ns if first is None else first
                         last = record.stamp_ns
                         sink(record)
+                        consumed += 1
+            except Interrupted as stop:
+                raise _stopped_partial(writer, reader, stop, first, last, consumed) from None
             finally:
                 if ahead is not None:
                     ahead.close()
@@ -158,6 +202,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                              model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
     diagnostics = pipeline.diagnostics()
     diagnostics["reader_skipped"] = skipped
+    diagnostics["log_problems"] = log_problems
     diagnostics["missing"] = missing_inputs(diagnostics)
     ahead_info = None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
                                              "workers": ahead.workers,
@@ -180,7 +225,22 @@ def missing_inputs(diag: dict) -> list[str]:
         out.append(f"{s}: {n} out-of-order record(s) dropped")
     if diag["counts"].get("undecodable_frames"):
         out.append(f"{diag['counts']['undecodable_frames']} color frame(s) could not be decoded (skipped)")
+    out += diag.get("log_problems", [])
     return out
+
+
+def _stopped_partial(writer: LogWriter, reader: LogReader, stop: Interrupted, first: int | None,
+                     last: int | None, records: int) -> Interrupted:
+    """Finish an interrupted replay's output as partial; the ``Interrupted`` to raise, saying so."""
+    span = reader.time_range_ns
+    total_s = 0.0 if span is None else (span[1] - span[0]) / 1e9
+    covered_s = 0.0 if first is None else (last - first) / 1e9
+    reason = str(stop).split(";")[0]
+    writer.close(partial={"reason": reason, "input_covered_s": f"{covered_s:.3f}",
+                          "input_duration_s": f"{total_s:.3f}", "records": str(records),
+                          "final_estimate": "none"})
+    return Interrupted(stop.signum, f"partial output {writer.path} holds {covered_s:.1f} s of the input's "
+                                    f"{total_s:.1f} s, marked partial")
 
 
 class _EstimateOnly:
@@ -218,4 +278,5 @@ class _Waited:
 def _progress(it, enabled: bool):
     from tqdm import tqdm
 
-    return tqdm(it, desc="replay", unit="rec", disable=not enabled, leave=False)
+    # disable=None: a bar only on an interactive stderr, never in pipes or CI logs
+    return tqdm(it, desc="replay", unit="rec", disable=None if enabled else True, leave=False)

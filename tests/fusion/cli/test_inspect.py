@@ -40,7 +40,9 @@ def test_usage_errors_exit_two_and_vtloc_errors_exit_one(capsys, tmp_path):
     lines = err.strip().splitlines()
     assert lines == [lines[0]] and lines[0].startswith("vtloc: error: ") and "absent.mcap" in lines[0]
     code, _out, err = run_cli(capsys, "-v", "inspect", str(tmp_path / "absent.mcap"))
-    assert code == 1 and "Traceback" in err                         # -v shows where it failed
+    assert code == 1 and "caused by FileNotFoundError" in err and "Traceback" not in err   # -v: the causes
+    code, _out, err = run_cli(capsys, "-vv", "inspect", str(tmp_path / "absent.mcap"))
+    assert code == 1 and "Traceback" in err                         # -vv shows where it failed
 
 
 def test_bench_lists_what_is_registered(capsys):
