@@ -7,12 +7,21 @@ in its ``device`` field (an OpenCV index, a device path, a video file, or ``real
 With ``realsense``, a rig camera with depth and no device is the RealSense. The session itself is
 ``vtloc.fusion.session.online.run_online``; its settings are ``configs/session/online.yaml``, recorded in
 the log so that ``vtloc replay`` reproduces the run.
+
+Every way out ends the process within seconds with one line and the documented exit code: 0 done; 1 a
+lost or frozen controller, a protective stop or any other error, named; 130 Ctrl-C; 143 SIGTERM. stopL is
+sent first and the log finished (marked partial when the session ended early). The process then ends at
+once (``HARD_EXIT``): ur-rtde's threads, blocked on a dead socket, cannot hold up the exit.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+
+from vtloc.fusion.cli.options import add_force, float_list, nonnegative_int, positive_float, positive_int
+
+HARD_EXIT = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,38 +35,68 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "'usb:rgbd=0,wide=/dev/video2,gelsight=4' (index, device path or video file; "
                              "'realsense' for a D400)")
     parser.add_argument("--scenario", default="paper", help="sim scenario (object placement, goal error, noise)")
-    parser.add_argument("--goal", metavar="X,Y,Z", help="initial goal in world metres (required for real cameras)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated scene")
-    parser.add_argument("--waypoints", type=int, default=100, help="waypoints of the approach")
-    parser.add_argument("--approach-height", type=float, default=0.6, metavar="M",
+    parser.add_argument("--goal", metavar="X,Y,Z", type=float_list(3, "X,Y,Z"),
+                        help="initial goal in world metres (required for real cameras)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the simulated scene")
+    parser.add_argument("--waypoints", type=positive_int, default=100, help="waypoints of the approach")
+    parser.add_argument("--approach-height", type=positive_float, default=0.6, metavar="M",
                         help="start this far above the goal (m)")
-    parser.add_argument("--speed", type=float, default=0.1, metavar="M/S", help="approach speed (m/s)")
+    parser.add_argument("--speed", type=positive_float, default=0.1, metavar="M/S", help="approach speed (m/s)")
     parser.add_argument("--dry-run", action="store_true", help="read and estimate, never command the arm")
     parser.add_argument("--out", required=True, metavar="LOG.mcap", help="the log to record")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate as JSON ('-' for stdout)")
+    add_force(parser)
+
+
+def _tty() -> bool:
+    return sys.stderr is not None and sys.stderr.isatty()
 
 
 def _status(line: str) -> None:
-    sys.stderr.write("\r" + line[:110].ljust(110))
-    sys.stderr.flush()
+    """The live status line, on a terminal only (never into a log file or a pipe)."""
+    if _tty():
+        sys.stderr.write("\r" + line[:110].ljust(110))
+        sys.stderr.flush()
+
+
+def _stuck(cause: BaseException) -> None:
+    """The way out blocked past its deadline: the one line, then the cause's exit code, at once."""
+    import os
+
+    from vtloc.fusion.robot.safety import exit_code
+
+    code = exit_code(cause)
+    head = f"vtloc: {cause}" if code != 1 else f"vtloc: error: {cause}"
+    try:
+        out = sys.stderr
+        out.write(("\n" if _tty() else "") + head + "\n")
+        out.flush()
+    except Exception:  # stderr itself may be what is broken
+        os.write(2, (head + "\n").encode(errors="replace"))
+    os._exit(code)
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from vtloc.fusion.cli.native_stderr import native_stderr_as_debug
+
+    with native_stderr_as_debug():
+        return _run(args, np)
+
+
+def _run(args: argparse.Namespace, np) -> int:
     from vtloc.frontends.core.errors import ConfigError
+    from vtloc.frontends.core.outputs import check_outputs
     from vtloc.frontends.core.rig import load_rig
     from vtloc.frontends.objects.library import load_object
     from vtloc.fusion.eval.report import write_json
     from vtloc.fusion.session.online import OnlineRequest, run_online
 
+    check_outputs((args.out, args.json), (args.rig, args.object), force=args.force)
     rig = load_rig(args.rig)
     obj = load_object(args.object)
-    goal = None
-    if args.goal:
-        goal = np.array([float(v) for v in args.goal.split(",")], dtype=np.float64)
-        if goal.shape != (3,):
-            raise ConfigError(f"--goal {args.goal!r}: expected X,Y,Z")
+    goal = None if args.goal is None else np.asarray(args.goal, dtype=np.float64)
     world = sensors = None
     try:
         if args.cameras == "sim":
@@ -76,9 +115,14 @@ def run(args: argparse.Namespace) -> int:
                                 approach_height_m=args.approach_height, speed_mps=args.speed)
         try:
             report = run_online(request, rig, obj, sensors=sensors, world=world,
-                                sim_metadata=world.metadata() if world is not None else None, status=_status)
+                                sim_metadata=world.metadata() if world is not None else None, status=_status,
+                                on_stuck=_stuck, force=args.force)
         finally:
-            sys.stderr.write("\n")
+            if _tty():
+                sys.stderr.write("\n")
+    except BaseException:
+        world = None        # the process ends at once (HARD_EXIT): the renderer is not worth the wait
+        raise
     finally:
         if world is not None:
             world.close()
@@ -93,5 +137,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"fused error against the simulator's truth: {summary['error']['trans_mm']:.2f} mm, "
               f"{summary['error']['rot_deg']:.2f} deg")
     if args.json:
-        write_json(args.json, summary)
+        write_json(args.json, summary, inputs=(args.out,), overwrite=args.force)
     return 0

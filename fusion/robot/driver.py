@@ -46,13 +46,28 @@ def _call_within(call, what: str, timeout_s: float | None):
     return not worker.is_alive(), out.get("result"), out.get("error")
 
 
-def _bounded(call, what: str, timeout_s: float = SHUTDOWN_CALL_TIMEOUT_S) -> None:
-    """Run ``call()`` on a daemon thread and wait at most ``timeout_s``; log, never raise."""
+def _bounded(call, what: str, timeout_s: float = SHUTDOWN_CALL_TIMEOUT_S) -> bool:
+    """Run ``call()`` on a daemon thread and wait at most ``timeout_s``; log, never raise. True if it
+    returned in time."""
     done, _, error = _call_within(call, what, timeout_s)
     if error is not None:
-        log.error("%s failed: %s", what, error)
+        log.info("%s failed: %s", what, error)
     if not done:
-        log.error("%s did not return within %.1f s (connection lost?); going on without it", what, timeout_s)
+        log.info("%s did not return within %.1f s (connection lost?); going on without it", what, timeout_s)
+    return done
+
+
+def _bounded_together(calls: dict, timeout_s: float) -> None:
+    """Run each ``what -> call`` on its own daemon thread; wait for all of them ``timeout_s`` in total."""
+    threads = []
+    for what, call in calls.items():
+        t = threading.Thread(target=lambda c=call, w=what: _bounded(c, w, timeout_s), name="vtloc-close",
+                             daemon=True)
+        t.start()
+        threads.append(t)
+    deadline = time.monotonic() + timeout_s
+    for t in threads:
+        t.join(max(0.0, deadline - time.monotonic()) + 0.05)
 
 RECEIVE_VARIABLES = ["timestamp", "actual_TCP_pose", "actual_q", "actual_TCP_force", "safety_status_bits",
                      "runtime_state"]
@@ -90,10 +105,19 @@ class RobotDriver:
                 raise ConnectionLostError(f"cannot open robot control at {host}: {exc}") from exc
         self._last_stamp = None
         self._last_change = time.monotonic()
+        self._stopped = False        # stopL went out and returned since the last motion command
+        self._unresponsive = False   # the controller stopped answering: the way out waits for it no longer
 
     # ----- reading ---------------------------------------------------------------------------------------
     def check_connection(self) -> None:
         """Raise if the stream is stale, the connection is gone or the controller is protective-stopped."""
+        try:
+            self._check_connection()
+        except ConnectionLostError:
+            self._unresponsive = True
+            raise
+
+    def _check_connection(self) -> None:
         if not self._recv.isConnected():
             raise ConnectionLostError(f"lost the RTDE connection to the robot at {self.host}")
         stamp = self._recv.getTimestamp()
@@ -146,10 +170,12 @@ class RobotDriver:
             log.debug("dry run: moveL to %s not sent", poses.to_rtde(world_T_hand))
             return
         ctrl, target = self._control(), poses.to_rtde(world_T_hand)
+        self._stopped = False
         # a blocking moveL lasts the whole motion: only the asynchronous one is held to the timeout
         done, accepted, error = _call_within(lambda: ctrl.moveL(target, speed_mps, accel_mps2, asynchronous),
                                              f"moveL to {self.host}", COMMAND_TIMEOUT_S if asynchronous else None)
         if not done:
+            self._unresponsive = True
             raise ConnectionLostError(f"lost the robot at {self.host}: moveL did not return within "
                                       f"{COMMAND_TIMEOUT_S:.0f} s")
         if error is not None:
@@ -165,6 +191,7 @@ class RobotDriver:
         self.check_connection()
         if self.dry_run:
             return
+        self._stopped = False
         self._control().servoL(poses.to_rtde(world_T_hand), speed_mps, accel_mps2, time_s, lookahead_s, gain)
 
     def is_moving(self) -> bool:
@@ -174,7 +201,8 @@ class RobotDriver:
         return progress >= 0
 
     def stop(self, decel_mps2: float = 1.0) -> None:
-        """stopL, best effort: called on every way out, so it never raises."""
+        """stopL, best effort: called on every way out, so it never raises. Sent even to a controller that
+        stopped answering (it may be back), but waited for at most ``SHUTDOWN_CALL_TIMEOUT_S``."""
         ctrl = self._ctrl
         if ctrl is None:
             return
@@ -183,14 +211,22 @@ class RobotDriver:
             if ctrl.isConnected():
                 ctrl.stopL(decel_mps2)
 
-        _bounded(stop_l, f"stopL to {self.host}")
+        done = _bounded(stop_l, f"stopL to {self.host}")
+        self._stopped = done
+        self._unresponsive = self._unresponsive or not done
 
     def close(self) -> None:
-        self.stop()
-        for iface in (self._ctrl, self._recv):
-            if iface is None:
-                continue
-            _bounded(iface.disconnect, f"disconnect from {self.host}")
+        """Stop (unless stopL was just sent) and disconnect. After a lost or frozen controller the
+        disconnects run side by side and are given up on after ``SHUTDOWN_CALL_TIMEOUT_S`` in total."""
+        if not self._stopped and not self._unresponsive:
+            self.stop()
+        calls = {f"disconnect {name} from {self.host}": iface.disconnect
+                 for name, iface in (("control", self._ctrl), ("receive", self._recv)) if iface is not None}
+        if self._unresponsive:
+            _bounded_together(calls, SHUTDOWN_CALL_TIMEOUT_S / 2)
+        else:
+            for what, call in calls.items():
+                _bounded(call, what)
         self._ctrl = None
 
     def __enter__(self) -> RobotDriver:

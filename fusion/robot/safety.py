@@ -7,16 +7,18 @@ SIGTERM, lost connection, protective stop) stop the arm first, then flush the lo
 
 from __future__ import annotations
 
-import faulthandler
 import logging
-import signal
 from collections.abc import Callable
 
 import numpy as np
 
-from vtloc.frontends.core.errors import SafetyError
+from vtloc.frontends.core import interrupts
+from vtloc.frontends.core.errors import Interrupted, SafetyError
 from vtloc.frontends.core.rig import SafetyConfig
 from vtloc.frontends.gelsight.reconstruct import departure_dn
+from vtloc.fusion.robot.watchdog import ExitDeadline
+
+__all__ = ["ContactMonitor", "Interrupted", "StopGuard", "check_motion", "check_target"]
 
 log = logging.getLogger(__name__)
 
@@ -72,57 +74,69 @@ class ContactMonitor:
         return False
 
 
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM arrived during the online session."""
+def exit_code(cause: BaseException) -> int:
+    """The process's exit code for a way out: 128 + the signal for ``Interrupted`` (130, 143), else 1."""
+    if isinstance(cause, Interrupted):
+        return 128 + cause.signum
+    return 130 if isinstance(cause, KeyboardInterrupt) else 1
+
+
+def _exit_now(cause: BaseException) -> None:
+    """The default end at the exit deadline: the cause on stderr, and the cause's exit code."""
+    import os
+
+    os.write(2, f"vtloc: online session: {cause}; stopping took too long\n".encode(errors="replace"))
+    os._exit(exit_code(cause))
 
 
 class StopGuard:
     """Context manager: on any way out, call ``stop_motion`` first, then ``flush``; re-raise the cause.
 
-    Inside the guard SIGINT and SIGTERM raise ``Interrupted`` in the main thread, so a Ctrl-C or a kill
-    takes the same path as an exception. The previous handlers are restored on exit.
+    Inside the guard SIGINT and SIGTERM raise ``Interrupted`` in the main thread (held while a log write
+    is under way: ``interrupts.deferred``), so a Ctrl-C or a kill takes the same path as an exception. The
+    previous handlers are restored on exit. ``cause`` is the exception the guard is leaving on (None on a
+    normal exit), for ``flush`` to record.
 
-    When the way out is an error, the cause is logged first and, with ``exit_deadline_s`` (for a process
-    that is about to end: the CLI), a watchdog is armed: if stopping, flushing and the caller's cleanup
-    have not ended the process ``exit_deadline_s`` later (a client call blocked on
-    a dead socket, possibly holding the GIL), faulthandler dumps every thread's stack and exits with 1.
-    It runs in C, so a blocked interpreter cannot hold it up.
+    With ``exit_deadline_s`` (for a process that is about to end: the command line), an ``ExitDeadline`` is
+    armed when the way out is an error: if stopping, flushing and the caller's cleanup have not ended the
+    process that much later (a client call blocked on a dead socket), ``on_deadline(cause)`` ends it (by
+    default: one line on stderr and the cause's exit code). It is never cancelled on that path: the caller
+    is on its way out.
     """
 
     def __init__(self, stop_motion: Callable[[], None], flush: Callable[[], None],
-                 exit_deadline_s: float | None = None):
+                 exit_deadline_s: float | None = None, on_deadline: Callable[[BaseException], None] | None = None):
         self.stop_motion = stop_motion
         self.flush = flush
         self.exit_deadline_s = exit_deadline_s
-        self._previous: dict[int, object] = {}
-
-    def _handler(self, signum, _frame):
-        raise Interrupted(f"received {signal.Signals(signum).name}")
+        self.on_deadline = on_deadline or _exit_now
+        self.cause: BaseException | None = None
+        self._signals = interrupts.handle_signals()
 
     def __enter__(self) -> StopGuard:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._previous[sig] = signal.signal(sig, self._handler)
-            except ValueError:  # not the main thread: signals stay with the caller
-                pass
+        self._signals.__enter__()
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
+        self.cause = exc
         if exc is not None:
-            log.error("online session stopping: %s", exc)
+            log.info("online session stopping: %s", exc)     # the caller reports the cause (one line)
             if self.exit_deadline_s is not None:
-                # Not cancelled on this path: the process is on its way out, the caller's cleanup included.
-                faulthandler.dump_traceback_later(self.exit_deadline_s, exit=True)
+                ExitDeadline(self.exit_deadline_s, self.on_deadline).arm(exc)
         try:
-            try:
-                self.stop_motion()
-            except Exception:
-                log.exception("stopping the arm failed")
-            try:
-                self.flush()
-            except Exception:
-                log.exception("flushing the log failed")
+            with interrupts.deferred():          # a second Ctrl-C does not cut the stop or the flush short
+                try:
+                    self.stop_motion()
+                except Exception:
+                    log.exception("stopping the arm failed")
+                try:
+                    self.flush()
+                except Exception as flush_error:
+                    log.error("flushing the log failed: %s", flush_error)
+        except Interrupted:
+            if exc is None:                      # a signal during the final flush: now it is the way out
+                raise
+            # already on the way out: the first cause is the one to report
         finally:
-            for sig, prev in self._previous.items():
-                signal.signal(sig, prev)
+            self._signals.__exit__(None, None, None)
         return False

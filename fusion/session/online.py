@@ -30,8 +30,9 @@ from vtloc.fusion.session.robot import OnlineResult, OnlineSession, OnlineSettin
 from vtloc.fusion.session.servo import final_replans
 
 # After an error (a lost connection, Ctrl-C, a protective stop) the process ends at most this long after
-# the stop starts, even if a client call blocks (see safety.StopGuard).
-EXIT_DEADLINE_S = 2.0
+# the stop starts, even if a client call blocks (see safety.StopGuard): stopL is waited for 1 s at most,
+# the disconnects 0.5 s, and the log is finished in between.
+EXIT_DEADLINE_S = 2.5
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,12 @@ def online_settings(request: OnlineRequest) -> OnlineSettings:
 
 
 def run_online(request: OnlineRequest, rig: RigConfig, obj: ObjectModel, *, sensors=None, world=None,
-               sim_metadata: dict | None = None, status: Callable[[str], None] | None = None) -> OnlineReport:
-    """Run one online session; the arm is stopped and the log flushed on every way out."""
+               sim_metadata: dict | None = None, status: Callable[[str], None] | None = None,
+               on_stuck: Callable[[BaseException], None] | None = None, force: bool = True) -> OnlineReport:
+    """Run one online session; the arm is stopped and the log flushed on every way out.
+
+    ``on_stuck(cause)`` ends the process when the way out itself blocks (see ``safety.StopGuard``);
+    ``force=False`` refuses an existing log file."""
     if request.cameras == "sim":
         if sensors is None:
             raise ConfigError("--cameras sim needs the simulated sensors")
@@ -100,10 +105,11 @@ def run_online(request: OnlineRequest, rig: RigConfig, obj: ObjectModel, *, sens
                              sim_truth=request.cameras == "sim")
         if request.cameras != "sim":
             readers = open_cameras(request.cameras, rig)   # opened last: frames start with the session
-        writer = LogWriter(request.out, rig=rig, metadata=metadata)
+        writer = LogWriter(request.out, rig=rig, metadata=metadata, overwrite=force,
+                           inputs=(getattr(obj, "source_path", None),))
         session = OnlineSession(driver, writer, pipeline, rig, np.asarray(request.goal_world_xyz, dtype=np.float64),
                                 obj.config.contact_point_m, sensors=sensors, world=world, cameras=readers,
-                                settings=online_settings(request), status=status)
+                                settings=online_settings(request), status=status, on_stuck=on_stuck)
         result = session.run()
     finally:
         if driver is not None:

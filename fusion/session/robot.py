@@ -22,7 +22,6 @@ With ``cameras`` (``robot.cameras.FrameReader``s) real frames are drained from t
 
 from __future__ import annotations
 
-import faulthandler
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -35,7 +34,8 @@ from vtloc.frontends.core.rig import RigConfig
 from vtloc.fusion.estimator.state_buffer import StampOrder
 from vtloc.fusion.pipeline.worker import PipelineWorker
 from vtloc.fusion.robot.driver import RobotDriver
-from vtloc.fusion.robot.safety import ContactMonitor, StopGuard
+from vtloc.fusion.robot.safety import ContactMonitor, StopGuard, exit_code
+from vtloc.fusion.robot.watchdog import Heartbeat, cancel_backstop
 from vtloc.fusion.session.servo import LATE_REPLAN_MAX_MOVE_M, final_replans, late_replan_move
 
 log = logging.getLogger(__name__)
@@ -85,6 +85,14 @@ class OnlineResult:
     loop: dict = field(default_factory=dict)
 
 
+def _exit_with(cause: BaseException) -> None:
+    import os
+
+    cancel_backstop()
+    os.write(2, f"vtloc: online session: {cause}\n".encode(errors="replace"))
+    os._exit(exit_code(cause))
+
+
 def _position_std_mm(estimate) -> float:
     """The largest 1σ of the estimate's translation (mm): how far the object may still be off."""
     return 1e3 * float(np.sqrt(np.max(np.linalg.eigvalsh(estimate.cov[3:, 3:]))))
@@ -116,8 +124,12 @@ def _hand_down(position) -> np.ndarray:
 class OnlineSession:
     def __init__(self, driver: RobotDriver, writer, pipeline, rig: RigConfig, goal_world_xyz, contact_point_obj,
                  *, sensors=None, world=None, cameras: Sequence = (), settings: OnlineSettings = OnlineSettings(),
-                 status: Callable[[str], None] | None = None):
+                 status: Callable[[str], None] | None = None,
+                 on_stuck: Callable[[BaseException], None] | None = None):
         self.driver = driver
+        self.on_stuck = on_stuck         # ends the process when the way out blocks (with exit_deadline_s)
+        self._guard: StopGuard | None = None
+        self._heart: Heartbeat | None = None
         self.writer = writer
         self.pipeline = pipeline
         self.rig = rig
@@ -149,7 +161,11 @@ class OnlineSession:
         if self.settings.threaded:
             self.worker = PipelineWorker(self.pipeline)
         try:
-            with StopGuard(self.driver.stop, self._flush, exit_deadline_s=self.settings.exit_deadline_s):
+            self._guard = StopGuard(self.driver.stop, self._flush, exit_deadline_s=self.settings.exit_deadline_s,
+                                    on_deadline=self.on_stuck)
+            if self.settings.exit_deadline_s is not None:
+                self._heart = Heartbeat(STALL_EXIT_S, self._stalled)
+            with self._guard:
                 self._poll()
                 s = self.settings
                 start = self.goal + np.array([0.0, 0.0, s.approach_height_m])
@@ -170,13 +186,15 @@ class OnlineSession:
                 self._emit(self.order.flush())
                 if self.worker is not None:
                     self.worker.wait(tick=lambda: (self._heartbeat(), self.driver.check_connection()))
-                if self.settings.exit_deadline_s is not None:
-                    faulthandler.cancel_dump_traceback_later()   # the final solve may take its time
+                if self._heart is not None:
+                    self._heart.stop()                          # the final solve may take its time
                 estimates = self.pipeline.finish()
                 fused = estimates.get("fused") or next(iter(estimates.values()))
                 self.writer.write_estimate(self._last_stamp + 1, fused.world_T_obj, fused.cov,
                                            {"final": True, "mode": fused.mode, "constrained": fused.constrained})
         finally:
+            if self._heart is not None:
+                self._heart.stop()
             if self.worker is not None:
                 self.worker.close(drain=False)
         truth = None if self.world is None else self.world.world_T_obj
@@ -184,11 +202,25 @@ class OnlineSession:
                             self.goal_history, truth, self.loop_stats())
 
     def _heartbeat(self) -> None:
-        """With ``exit_deadline_s`` (the CLI): end the process, stacks dumped, if the control loop does not
-        come back here within ``STALL_EXIT_S``. A client call that blocks on a dead controller raises
-        nothing, and may hold the GIL; faulthandler's timer runs in C all the same."""
-        if self.settings.exit_deadline_s is not None:
-            faulthandler.dump_traceback_later(STALL_EXIT_S, exit=True)
+        """With ``exit_deadline_s`` (the CLI): the control loop is alive. One that does not come back here
+        within ``STALL_EXIT_S`` is blocked in a client call that raises nothing (see ``_stalled``)."""
+        if self._heart is not None:
+            self._heart.beat()
+
+    def _stalled(self) -> None:
+        """On the heartbeat's thread, the main one being stuck in a client call: stop the arm, finish the log
+        (marked partial) and end the process through ``on_stuck``."""
+        from vtloc.frontends.core.errors import ConnectionLostError
+
+        cause = ConnectionLostError(f"the robot at {self.driver.host} stopped answering: the control loop has "
+                                    f"been blocked in a robot call for {STALL_EXIT_S:.0f} s")
+        self._guard.cause = cause
+        self._guard.stop_motion()
+        try:
+            self._flush()
+        except Exception as exc:
+            log.error("flushing the log failed: %s", exc)
+        (self.on_stuck or _exit_with)(cause)
 
     def loop_stats(self) -> dict:
         """How fast the control loop ran (from the start to the lift-off) and how far the pipeline fell
@@ -204,12 +236,18 @@ class OnlineSession:
                 "late_records": self.order.late, "readers": readers}
 
     def _flush(self) -> None:
-        """On every way out: what is still held goes to the log (not to the pipeline), then the log closes."""
+        """On every way out: what is still held goes to the log (not to the pipeline), then the log closes,
+        marked partial with the cause when the session ended early."""
+        cause = None if self._guard is None else self._guard.cause
         try:
             for record in self.order.flush():
                 self.writer.write(record)
         finally:
-            self.writer.close()
+            if cause is None:
+                self.writer.close()
+            else:
+                self.writer.close(partial={"reason": f"the online session ended early: {cause}",
+                                           "waypoint": str(self._waypoint)})
 
     def _end_position(self) -> np.ndarray:
         return self.goal + np.array([0.0, 0.0, self.settings.standoff_mm / 1000.0])

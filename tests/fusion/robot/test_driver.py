@@ -143,7 +143,7 @@ def test_sigint_sends_stopl_and_flushes(controller):
 
 def test_stop_guard_deadline_ends_a_process_whose_stop_blocks():
     """A stop that never returns (a client call on a dead socket) cannot keep the process alive: the
-    guard's watchdog dumps the stacks and exits 1 at the deadline, after logging the cause."""
+    guard's watchdog ends it with exit 1 at the deadline and one line naming the cause, no stack dump."""
     import subprocess
     import sys
 
@@ -158,4 +158,5 @@ def test_stop_guard_deadline_ends_a_process_whose_stop_blocks():
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=30)
     assert r.returncode == 1
     assert time.monotonic() - t0 < 20.0     # the 60 s stop did not run out (interpreter start-up included)
-    assert "connection to 127.0.0.9 lost" in r.stderr and "Timeout" in r.stderr
+    assert r.stderr.strip().splitlines() == ["vtloc: online session: connection to 127.0.0.9 lost; "
+                                             "stopping took too long"]
