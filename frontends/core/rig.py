@@ -1,7 +1,10 @@
 """The rig: cameras and GelSight on the hand, as typed configs.
 
 Loaded from ``configs/rig/*.yaml``. Extrinsics are ``hand_T_<sensor>``; optical frames follow OpenCV
-(x right, y down, z forward).
+(x right, y down, z forward). Every number is checked at load: finite (``typed_config``), and with the sign
+and range that the physics allows. The safety block is checked hardest, since a bad value there would
+quietly switch a check off: the workspace box must have a positive volume, the table must lie inside it
+with room above, and the speed, acceleration and force caps must be positive and modest.
 """
 
 from __future__ import annotations
@@ -15,7 +18,26 @@ from scipy.spatial.transform import Rotation
 
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.calibration_uncertainty import CalibrationUncertainty
+from vtloc.frontends.core.errors import ConfigError
 from vtloc.frontends.core.poses import make_pose
+from vtloc.frontends.core.typed_config import check_number, check_numbers
+
+MAX_IMAGE_SIDE_PX = 16384           # per side; and at most MAX_IMAGE_PIXELS in all
+MAX_IMAGE_PIXELS = 8000 * 8000
+MAX_MOUNT_OFFSET_M = 2.0            # a sensor mounted farther than this from the flange is a unit mistake
+MAX_RATE_HZ = 1000.0
+# Safety caps no rig may raise: the UR e-Series' own limits are above these, but an approach to a touch
+# needs nothing close to them, and a typo (25 for 0.25) must be refused rather than obeyed.
+MAX_TCP_SPEED_MPS = 2.0
+MAX_TCP_ACCEL_MPS2 = 20.0
+MAX_CONTACT_FORCE_N = 250.0
+
+
+def _check_image_size(obj) -> None:
+    for key in ("width", "height"):
+        check_number(obj, key, 1, MAX_IMAGE_SIDE_PX)
+    if obj.width * obj.height > MAX_IMAGE_PIXELS:
+        raise ValueError(f"width/height: {obj.width}x{obj.height} is over the {MAX_IMAGE_PIXELS:,}-pixel cap")
 
 
 @dataclass(frozen=True)
@@ -24,6 +46,10 @@ class PoseConfig:
 
     translation_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        check_number(self, "translation_m", -MAX_MOUNT_OFFSET_M, MAX_MOUNT_OFFSET_M)
+        check_number(self, "rpy_deg", -360.0, 360.0)
 
     def matrix(self) -> np.ndarray:
         R = Rotation.from_euler("xyz", self.rpy_deg, degrees=True).as_matrix()
@@ -54,19 +80,21 @@ class CameraConfig:
     device: str | None = None
 
     def __post_init__(self):
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"width/height: image size must be positive, got {self.width}x{self.height}")
-        for key in ("fx", "fy"):
-            if not getattr(self, key) > 0:
-                raise ValueError(f"{key}: focal length must be positive, got {getattr(self, key)}")
-        if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
-            raise ValueError(f"cx/cy: principal point ({self.cx}, {self.cy}) lies outside the image")
+        _check_image_size(self)
+        check_numbers(self, ("fx", "fy"), 0, 1e6, lo_open=True)
+        check_number(self, "cx", 0, self.width)
+        check_number(self, "cy", 0, self.height)
         if len(self.distortion) not in (4, 5, 8):
             raise ValueError(f"distortion: expected 4, 5 or 8 coefficients, got {len(self.distortion)}")
-        if self.rate_hz <= 0:
-            raise ValueError(f"rate_hz: must be positive, got {self.rate_hz}")
-        if not 0 <= self.depth_min_range_m < self.depth_max_range_m:
-            raise ValueError("depth_min_range_m/depth_max_range_m: need 0 <= min < max")
+        check_number(self, "distortion", -1e3, 1e3)
+        check_number(self, "rate_hz", 0, MAX_RATE_HZ, lo_open=True)
+        check_number(self, "color_min_range_m", 0, 10.0)
+        check_number(self, "depth_min_range_m", 0, 100.0)
+        check_number(self, "depth_max_range_m", 0, 100.0, lo_open=True)
+        if not self.depth_min_range_m < self.depth_max_range_m:
+            raise ValueError(f"depth_min_range_m: must be below depth_max_range_m ({self.depth_max_range_m:g}), "
+                             f"got {self.depth_min_range_m:g}")
+        check_number(self, "depth_noise_m", 0, 1.0)
 
     @property
     def K(self) -> np.ndarray:
@@ -107,15 +135,14 @@ class GelSightConfig:
     device: str | None = None         # the GelSight Mini's UVC source for `vtloc run` (like CameraConfig.device)
 
     def __post_init__(self):
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"width/height: image size must be positive, got {self.width}x{self.height}")
-        if not self.pixmm > 0:
-            raise ValueError(f"pixmm: must be positive, got {self.pixmm}")
-        if not self.gel_distance_mm > 0:
-            raise ValueError(f"gel_distance_mm: must be positive, got {self.gel_distance_mm}")
-        for key in ("systematic_rot_deg", "systematic_trans_mm", "systematic_depth_mm"):
-            if not getattr(self, key) >= 0:
-                raise ValueError(f"{key}: must be non-negative, got {getattr(self, key)}")
+        _check_image_size(self)
+        check_number(self, "pixmm", 0, 1.0, lo_open=True)
+        check_number(self, "gel_distance_mm", 0, 1000.0, lo_open=True)
+        if not self.calibration.strip():
+            raise ValueError("calibration: must be 'default' or the path of a calibration file, got ''")
+        check_number(self, "rate_hz", 0, MAX_RATE_HZ, lo_open=True)
+        check_number(self, "systematic_rot_deg", 0, 180.0)
+        check_numbers(self, ("systematic_trans_mm", "systematic_depth_mm"), 0, 100.0)
 
     @property
     def field_mm(self) -> tuple[float, float]:
@@ -140,10 +167,21 @@ class SafetyConfig:
     contact_force_n: float = 15.0
 
     def __post_init__(self):
-        if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
-            raise ValueError("workspace_min_m/workspace_max_m: every min must be below its max")
-        if not (self.max_speed_mps > 0 and self.max_accel_mps2 > 0):
-            raise ValueError("max_speed_mps/max_accel_mps2: caps must be positive")
+        check_numbers(self, ("workspace_min_m", "workspace_max_m"), -10.0, 10.0)
+        for axis, lo, hi in zip("xyz", self.workspace_min_m, self.workspace_max_m):
+            if not lo < hi:
+                raise ValueError(f"workspace_min_m: the box needs a positive volume, but its {axis} min {lo:g} m "
+                                 f"is not below the max {hi:g} m")
+        z_lo, z_hi = self.workspace_min_m[2], self.workspace_max_m[2]
+        check_number(self, "table_z_m", z_lo, z_hi)     # the table lies inside the box's z range
+        check_number(self, "min_table_clearance_m", 0, 1.0)
+        if not self.table_z_m + self.min_table_clearance_m < z_hi:
+            raise ValueError(f"min_table_clearance_m: table_z_m + clearance = "
+                             f"{self.table_z_m + self.min_table_clearance_m:g} m leaves no room below the "
+                             f"workspace top {z_hi:g} m")
+        check_number(self, "max_speed_mps", 0, MAX_TCP_SPEED_MPS, lo_open=True)
+        check_number(self, "max_accel_mps2", 0, MAX_TCP_ACCEL_MPS2, lo_open=True)
+        check_number(self, "contact_force_n", 0, MAX_CONTACT_FORCE_N, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -155,6 +193,8 @@ class RigConfig:
     calibration_uncertainty: CalibrationUncertainty = field(default_factory=CalibrationUncertainty)
 
     def __post_init__(self):
+        if not self.name.strip():
+            raise ValueError("name: must not be empty")
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise ValueError(f"cameras: duplicate camera names {names}")
@@ -178,5 +218,13 @@ class RigConfig:
 
 
 def load_rig(name_or_path: str | Path = "ur5e_collocated") -> RigConfig:
-    """Load a rig by name from ``configs/rig/`` or from a YAML path."""
-    return typed_config.load_yaml(RigConfig, typed_config.resolve_config("rig", name_or_path))
+    """Load a rig by name from ``configs/rig/`` or from a YAML path; the GelSight calibration it names must
+    exist (a rig read back from a log's metadata is not held to this: the file stays on the recording
+    machine)."""
+    path = typed_config.resolve_config("rig", name_or_path)
+    rig = typed_config.load_yaml(RigConfig, path)
+    calibration = rig.gelsight.calibration
+    if calibration != "default" and not Path(calibration).is_file():
+        raise ConfigError(f"{path}: gelsight.calibration: no calibration file {calibration!r} (relative paths "
+                          f"are from the working folder; 'default' is the shipped calibration)")
+    return rig

@@ -1,14 +1,20 @@
 """Strict YAML → dataclass loading shared by every config type.
 
-Unknown keys, wrong types and impossible values fail at load with the file and the dotted key named.
-Dataclasses validate their own values in ``__post_init__`` by raising ``ValueError("key: why")``.
+Unknown keys, wrong types and impossible values fail at load with the file, the dotted key (once) and the
+value named. Every number must be finite: NaN and infinities are refused here, for every config. Dataclasses
+check signs and ranges in ``__post_init__`` by raising ``ValueError("key: why")`` (``check_number`` words
+it); the loader prefixes the key's path unless the message already starts with it, so a key is named
+once however deep it sits, and values are shown as plain numbers (never ``np.float64(...)``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 import types
 import typing
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -64,7 +70,13 @@ def _convert(value: Any, tp, where: str, source: str):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{source}: {where}: expected a number, got {type(value).__name__} {value!r}")
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise ConfigError(f"{source}: {where}: expected a finite number, got {fmt(value)}")
+        return number
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{source}: {where}: expected an integer, got {type(value).__name__} {value!r}")
@@ -102,14 +114,90 @@ def _from_mapping(cls, data, where: str, source: str):
         return cls(**kwargs)
     except ConfigError:
         raise
-    except (ValueError, TypeError) as exc:
-        prefix = f"{where}." if where else ""
-        raise ConfigError(f"{source}: {prefix}{exc}") from exc
+    except (ValueError, TypeError, OverflowError) as exc:
+        raise ConfigError(f"{source}: {_keyed(where, plain_numbers(str(exc)))}") from exc
 
 
-def from_dict(cls: type[T], data: dict, source: str = "<dict>") -> T:
-    """Build dataclass ``cls`` from a plain mapping, strictly."""
-    return _from_mapping(cls, data, "", source)
+_NUMPY_SCALAR = re.compile(r"np\.(?:float|int|uint|bool_?)\w*\(([^()]*)\)")
+
+
+def plain_numbers(text: str) -> str:
+    """``np.float64(130.0)`` -> ``130.0`` in a message (numpy 2 shows scalars with their type)."""
+    return _NUMPY_SCALAR.sub(r"\1", text)
+
+
+def _keyed(where: str, message: str) -> str:
+    """``where`` + the message's own key, without naming a key twice: a dataclass that already words its
+    message from its parent's key (``play.play_deg: ...`` inside ``play``) is not prefixed again."""
+    if not where:
+        return message
+    key = message.split(":", 1)[0]
+    last = re.sub(r"\[\d+\]$", "", where.rsplit(".", 1)[-1])
+    parent = where.rsplit(".", 1)[0] if "." in where else ""
+    if key == last or key.startswith(f"{last}.") or key.startswith(f"{last}["):
+        return f"{parent}.{message}" if parent else message
+    return f"{where}.{message}"
+
+
+def fmt(value) -> str:
+    """A value as a message shows it: plain numbers, lists for sequences."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(fmt(v) for v in value) + "]"
+    try:
+        number = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return plain_numbers(repr(value))
+    if number.is_integer() and abs(number) < 1e15 and not isinstance(value, float):
+        return str(int(number))
+    return repr(number)
+
+
+def _interval(lo, hi, lo_open: bool, hi_open: bool) -> str:
+    if lo == 0:
+        sign = "positive" if lo_open else "non-negative"
+        return sign if hi is None else f"{sign} and {'below' if hi_open else 'at most'} {hi:g}"
+    if hi is None:
+        return f"{'above' if lo_open else 'at least'} {lo:g}"
+    if lo is None:
+        return f"{'below' if hi_open else 'at most'} {hi:g}"
+    return f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def check_number(obj, key: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
+                 hi_open: bool = False, label: str | None = None) -> None:
+    """``obj.<key>`` (a number, or each number of a sequence) must be finite and inside the interval; else
+    ``ValueError("<label or key>: must be ..., got <value>")``, which the loader turns into a ``ConfigError``
+    naming the file and the key path."""
+    value = getattr(obj, key)
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
+    name = label or key
+    for v in values:
+        if v is None:
+            continue
+        bad = isinstance(v, bool) or (not isinstance(v, (int, float)) and not hasattr(v, "__float__"))
+        try:
+            x = float(v)
+        except (TypeError, ValueError, OverflowError):
+            bad, x = True, math.nan
+        if bad or not math.isfinite(x):
+            raise ValueError(f"{name}: must be a finite number, got {fmt(value)}")
+        below = lo is not None and (x <= lo if lo_open else x < lo)
+        above = hi is not None and (x >= hi if hi_open else x > hi)
+        if below or above:
+            raise ValueError(f"{name}: must be {_interval(lo, hi, lo_open, hi_open)}, got {fmt(value)}")
+
+
+def check_numbers(obj, keys: Iterable[str], lo: float | None = None, hi: float | None = None, **kw) -> None:
+    """``check_number`` for each key."""
+    for key in keys:
+        check_number(obj, key, lo, hi, **kw)
+
+
+def from_dict(cls: type[T], data: dict, source: str = "<dict>", where: str = "") -> T:
+    """Build dataclass ``cls`` from a plain mapping, strictly; ``where`` is its key path in a larger file."""
+    return _from_mapping(cls, data, where, source)
 
 
 def load_yaml(cls: type[T], path: str | Path) -> T:

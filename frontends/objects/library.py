@@ -120,7 +120,7 @@ def _check_bbox(config: ObjectConfig, mesh: trimesh.Trimesh, tol: float = 0.01) 
     """The config's bbox_m must describe the mesh within ``tol`` (relative), or units/frames are off."""
     expected = np.asarray(config.bbox_m)
     if not np.allclose(mesh.extents, expected, rtol=tol, atol=0.0):
-        raise ConfigError(f"object {config.name!r}: bbox_m {list(expected)} does not match the mesh's "
+        raise ConfigError(f"object {config.name!r}: bbox_m {expected.tolist()} does not match the mesh's "
                           f"extents {np.round(mesh.extents, 5).tolist()} (tolerance {tol:.0%})")
 
 

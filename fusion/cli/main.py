@@ -209,10 +209,21 @@ def main(argv: list[str] | None = None) -> int:
     from vtloc.frontends.core import interrupts
 
     interrupts.install()        # SIGINT and SIGTERM raise Interrupted: exits 130 and 143, files finished
+    _plain_numpy_scalars()
     code = _run(args)
     if as_program and getattr(importlib.import_module(args._module), "HARD_EXIT", False):
         _hard_exit(code)
     return code
+
+
+def _plain_numpy_scalars() -> None:
+    """Messages show numpy scalars as numbers (``130.0``), not as numpy 2 writes them (``np.float64(130.0)``)."""
+    import numpy as np
+
+    try:
+        np.set_printoptions(legacy="1.25")
+    except (ValueError, TypeError):  # numpy 1.x prints scalars plainly already
+        pass
 
 
 def _hard_exit(code: int) -> None:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vtloc.frontends.core.typed_config import check_number, check_numbers
+
 
 @dataclass(frozen=True)
 class PipelineSettings:
@@ -39,5 +41,13 @@ class PipelineSettings:
     sequential_prior: str = "paper"
 
     def __post_init__(self):
+        check_numbers(self, ("heading_every_m", "edge_every_m", "edge_max_range_m", "edge_agree_m", "edge_gate_m",
+                             "flip_check_range_m"), 0, 10.0, lo_open=True)
+        check_numbers(self, ("edge_up_sigma_deg", "edge_agree_deg", "edge_gate_deg"), 0, 180.0, lo_open=True)
+        check_number(self, "edge_cov_inflation", 0, 1e6, lo_open=True)
+        check_number(self, "touch_departure_dn", 0, 255.0, lo_open=True)
+        check_numbers(self, ("depth_median_px", "paper_iterations"), 0, 10_000)
+        check_numbers(self, ("edge_min_consistent", "flip_votes", "update_every_keyframes"), 1, 10_000)
+        check_number(self, "paper_levels", 0, 16)
         if self.sequential_prior not in ("paper", "vision"):
             raise ValueError(f"sequential_prior must be 'paper' or 'vision', got {self.sequential_prior!r}")

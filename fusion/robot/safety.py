@@ -29,18 +29,20 @@ def check_target(world_T_hand: np.ndarray, limits: SafetyConfig) -> None:
     if not np.all(np.isfinite(p)):
         raise SafetyError(f"target position {p.tolist()} is not finite")
     lo, hi = np.asarray(limits.workspace_min_m), np.asarray(limits.workspace_max_m)
+    floor = limits.table_z_m + limits.min_table_clearance_m
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.isfinite(floor)):
+        raise SafetyError("the safety limits are not finite: every target is refused")   # never a check off
     for axis, value, a, b in zip("xyz", p, lo, hi):
         if not a <= value <= b:
             raise SafetyError(
                 f"target {axis} = {value:.4f} m lies outside the workspace box [{a:.3f}, {b:.3f}] m"
             )
-    floor = limits.table_z_m + limits.min_table_clearance_m
     if p[2] < floor:
         raise SafetyError(f"target z = {p[2]:.4f} m is below the table clearance {floor:.4f} m")
 
 
 def check_motion(speed_mps: float, accel_mps2: float, limits: SafetyConfig) -> None:
-    """Refuse a speed or acceleration above the caps (or a non-positive one)."""
+    """Refuse a speed or acceleration above the caps (or a non-positive one; NaN fails every comparison)."""
     if not 0 < speed_mps <= limits.max_speed_mps:
         raise SafetyError(f"speed {speed_mps} m/s is outside (0, {limits.max_speed_mps}] m/s")
     if not 0 < accel_mps2 <= limits.max_accel_mps2:

@@ -31,12 +31,17 @@ class SessionProfile:
         if unknown:
             raise ValueError(f"estimator.{unknown[0]}: not an estimator setting (known: {', '.join(sorted(known))})")
 
-    def estimator_config(self, base: EstimatorConfig | None = None) -> EstimatorConfig:
+    def estimator_config(self, base: EstimatorConfig | None = None,
+                         source: str = "session profile") -> EstimatorConfig:
         """``base`` (default: ``configs/estimator/default.yaml``) with this profile's overrides, checked."""
         data = {**typed_config.to_dict(base or load_estimator_config()), **self.estimator}
-        return typed_config.from_dict(EstimatorConfig, data, "session profile estimator")
+        return typed_config.from_dict(EstimatorConfig, data, source, where="estimator")
 
 
 def load_session_profile(name_or_path: str | Path = "demo") -> SessionProfile:
-    """A profile by name (``configs/session/<name>.yaml``) or by path."""
-    return typed_config.load_yaml(SessionProfile, typed_config.resolve_config("session", name_or_path))
+    """A profile by name (``configs/session/<name>.yaml``) or by path; its estimator overrides are checked
+    at load too, naming the file and the key."""
+    path = typed_config.resolve_config("session", name_or_path)
+    profile = typed_config.load_yaml(SessionProfile, path)
+    profile.estimator_config(source=str(path))
+    return profile

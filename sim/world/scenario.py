@@ -28,6 +28,10 @@ class Placement:
     y_m: float = 0.0
     yaw_deg: float = 0.0
 
+    def __post_init__(self):
+        typed_config.check_numbers(self, ("x_m", "y_m"), -10.0, 10.0)
+        typed_config.check_number(self, "yaw_deg", -360.0, 360.0)
+
 
 @dataclass(frozen=True)
 class TableConfig:
@@ -41,8 +45,10 @@ class TableConfig:
     texture_tile_m: float = 0.5     # the texture repeats every this many metres (0.5 mm texels by default)
 
     def __post_init__(self):
+        typed_config.check_number(self, "center_m", -10.0, 10.0, label="table.center_m")
+        typed_config.check_number(self, "z_m", -2.0, 2.0, label="table.z_m")
         if any(not s > 0 for s in self.size_m):
-            raise ValueError(f"table.size_m: sizes must be positive, got {list(self.size_m)}")
+            raise ValueError(f"table.size_m: sizes must be positive, got {typed_config.fmt(self.size_m)}")
         if not self.texture_tile_m > 0:
             raise ValueError(f"table.texture_tile_m: must be positive, got {self.texture_tile_m}")
         if not 64 <= self.texture_px <= 8192:
