@@ -14,6 +14,7 @@ A calibration is tied to its resolution: applying it to another raises ``InputEr
 
 from __future__ import annotations
 
+import io
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from vtloc.frontends.core.errors import InputError
+from vtloc.frontends.core.outputs import write_bytes
 from vtloc.frontends.gelsight.mlp import MLP, fit_mlp
 from vtloc.frontends.gelsight.presses import BallPresses
 
@@ -121,7 +123,9 @@ class GelCalibration:
         ang = np.clip(ang, -MAX_SLOPE_ANGLE_RAD, MAX_SLOPE_ANGLE_RAD)
         return np.tan(ang[..., 0]), np.tan(ang[..., 1])
 
-    def save(self, path: str | Path) -> None:
+    def save(self, path: str | Path, *, inputs: tuple = (), overwrite: bool = True) -> None:
+        """Write the calibration (npz) through ``outputs.AtomicFile``: never onto one of ``inputs``, never
+        half-written; ``overwrite=False`` refuses an existing file."""
         arrays = {"format_version": np.array(FORMAT_VERSION), "method": np.array(self.method),
                   "width": np.array(self.width), "height": np.array(self.height),
                   "smooth_px": np.array(self.smooth_px)}
@@ -131,10 +135,9 @@ class GelCalibration:
             arrays.update(self.mlp.to_arrays())
         if self.lut is not None:
             arrays.update({"lut_table": self.lut.table, "lut_span": np.array(self.lut.span)})
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("wb") as f:
-            np.savez_compressed(f, **arrays)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        write_bytes(path, buf.getvalue(), inputs=inputs, overwrite=overwrite)
 
 
 def _smooth(img: np.ndarray, sigma_px: float) -> np.ndarray:

@@ -3,12 +3,21 @@
 vtloc works in metres. The most common mistake with a mesh file is its unit: a CAD export in mm read
 as metres is 1000× too large, and a mesh converted twice is 1000× too small. Both are caught from the
 bounding box before anything renders, and the message names the file and the likely mistake.
+
+Meshes are capped: one with more than ``max_faces`` triangles (``VTLOC_MAX_MESH_FACES``, default 1 M) is
+decimated to that many with a warning, since rendering, the edge model and the log's mesh scale with it
+(a 5 M-face scan took 7 GB for a short replay); a file that declares more than ``HARD_MAX_FACES`` is
+refused before it is read. Vertices are checked before trimesh processes the mesh, which would otherwise
+drop the faces of non-finite vertices silently.
 """
 
 from __future__ import annotations
 
 import hashlib
 import logging
+import os
+import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +30,62 @@ log = logging.getLogger(__name__)
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".glb", ".gltf", ".off")
 MAX_EXTENT_M = 2.0     # larger than any object a UR5e hand localizes on a table
 MIN_EXTENT_M = 0.005   # smaller than a GelSight's footprint
+DEFAULT_MAX_FACES = 1_000_000
+HARD_MAX_FACES = 20_000_000       # declared in a file's header: refused unread (about 1 GB of STL)
+
+
+def max_faces_default() -> int:
+    """The face cap: ``VTLOC_MAX_MESH_FACES`` when set, else 1 M."""
+    text = os.environ.get("VTLOC_MAX_MESH_FACES", "")
+    try:
+        value = int(text) if text else DEFAULT_MAX_FACES
+    except ValueError:
+        raise MeshError(f"VTLOC_MAX_MESH_FACES={text!r}: expected a whole number of faces") from None
+    if value < 12:
+        raise MeshError(f"VTLOC_MAX_MESH_FACES={text!r}: needs at least 12 faces")
+    return value
+
+
+def declared_faces(path: Path) -> int | None:
+    """The face count a binary STL or a PLY states in its header (read without loading the mesh)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+            size = os.fstat(f.fileno()).st_size
+    except OSError:
+        return None
+    suffix = path.suffix.lower()
+    if suffix == ".stl" and len(head) >= 84 and not head[:5].lower() == b"solid":
+        (n,) = struct.unpack("<I", head[80:84])
+        return n if 84 + 50 * n == size else None
+    if suffix == ".ply":
+        m = re.search(rb"element\s+face\s+(\d+)", head)
+        return int(m.group(1)) if m else None
+    return None
+
+
+def decimate(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
+    """At most ``max_faces`` faces by vertex clustering: vertices on a grid merge into their mean, and the
+    faces they collapse are dropped. The cell starts where the area allows ``max_faces`` / 2 faces and grows
+    until the count fits; the shape keeps its extents to within one cell."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    lo = vertices.min(axis=0)
+    cell = max(float(np.sqrt(max(mesh.area, 1e-12) / (max_faces / 2))), 1e-6)
+    for _ in range(40):
+        keys = np.floor((vertices - lo) / cell).astype(np.int64)
+        _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        cluster = cluster.ravel()
+        merged = np.zeros((counts.size, 3))
+        np.add.at(merged, cluster, vertices)
+        merged /= counts[:, None]
+        f = cluster[faces]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+        f = f[np.unique(np.sort(f, axis=1), axis=0, return_index=True)[1]]
+        if len(f) <= max_faces:
+            return trimesh.Trimesh(merged, f, process=True)
+        cell *= 1.25
+    raise MeshError(f"could not decimate the mesh to {max_faces} faces")
 
 
 def file_sha256(path: str | Path) -> str:
@@ -45,12 +110,13 @@ def check_extents(mesh: trimesh.Trimesh, where: str) -> None:
             f"was probably scaled to metres twice (or is in km); vtloc expects metres (rescale it by 1000)")
 
 
-def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
+def load_mesh(path: str | Path, scale: float = 1.0, max_faces: int | None = None) -> trimesh.Trimesh:
     """Load one triangle mesh in metres from ``path``, times ``scale`` (e.g. 0.001 for a mesh in mm).
 
     Scenes (GLB, multi-object OBJ) are flattened into one mesh in their scene frame. Raises MeshError,
     naming the file, for a missing, unreadable or empty file, a scene with no triangles, non-finite
-    vertices, or a bounding box over 2 m or under 5 mm.
+    vertices, a bounding box over 2 m or under 5 mm, or a header that declares over ``HARD_MAX_FACES``
+    faces. Over ``max_faces`` (default ``max_faces_default()``) the mesh is decimated, with a warning.
     """
     p = Path(path)
     if not p.is_file():
@@ -59,10 +125,15 @@ def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
         raise MeshError(f"{p}: unsupported mesh format {p.suffix!r} (supported: {', '.join(MESH_SUFFIXES)})")
     if p.stat().st_size == 0:
         raise MeshError(f"{p}: mesh file is empty")
-    if not scale > 0:
-        raise MeshError(f"{p}: scale must be positive, got {scale}")
+    if not (scale > 0 and np.isfinite(scale)):
+        raise MeshError(f"{p}: scale must be positive and finite, got {scale}")
+    cap = max_faces_default() if max_faces is None else int(max_faces)
+    declared = declared_faces(p)
+    if declared is not None and declared > HARD_MAX_FACES:
+        raise MeshError(f"{p}: the file declares {declared:,} faces, over the {HARD_MAX_FACES:,} that vtloc reads; "
+                        f"decimate it first")
     try:
-        loaded = trimesh.load(p, process=True)
+        loaded = trimesh.load(p, process=False)
     except Exception as exc:  # trimesh raises many types for corrupt files; all mean the same here
         raise MeshError(f"{p}: cannot read mesh: {type(exc).__name__}: {exc}") from exc
 
@@ -77,10 +148,18 @@ def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
         raise MeshError(f"{p}: not a triangle mesh (got {type(loaded).__name__})")
     if len(loaded.faces) == 0 or len(loaded.vertices) == 0:
         raise MeshError(f"{p}: mesh has no triangles")
-    if not np.all(np.isfinite(loaded.vertices)):
-        raise MeshError(f"{p}: mesh has non-finite vertex coordinates")
-
-    mesh = loaded
+    bad = ~np.all(np.isfinite(loaded.vertices), axis=1)
+    if bad.any():
+        raise MeshError(f"{p}: {int(bad.sum())} of {len(bad)} vertices have non-finite coordinates (NaN or "
+                        f"infinity)")
+    mesh = trimesh.Trimesh(loaded.vertices, loaded.faces, process=True)
+    if len(mesh.faces) == 0:
+        raise MeshError(f"{p}: mesh has no triangles that are not degenerate")
+    if len(mesh.faces) > cap:
+        n = len(mesh.faces)
+        mesh = decimate(mesh, cap)
+        log.warning("%s: %s faces, over the cap of %s (VTLOC_MAX_MESH_FACES): decimated to %s", p, f"{n:,}",
+                    f"{cap:,}", f"{len(mesh.faces):,}")
     if scale != 1.0:
         mesh = mesh.copy()
         mesh.apply_scale(scale)

@@ -3,13 +3,30 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
+
+from vtloc.fusion.cli.options import float_list, nonnegative_float, nonnegative_int
+
+
+def loopback_ipv4(text: str) -> str:
+    """``--address``: an IPv4 loopback address (127.x.x.x), the only kind the simulator serves on."""
+    try:
+        address = ipaddress.ip_address(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an IP address: {text!r}") from None
+    if address.version != 4 or not address.is_loopback:
+        raise argparse.ArgumentTypeError(f"the simulator serves on IPv4 loopback only (127.x.x.x), not {text!r}")
+    return text
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--address", default="127.0.0.2", help="loopback address to serve on (127.0.0.x)")
-    parser.add_argument("--start", metavar="X,Y,Z,RX,RY,RZ", help="start TCP pose, ur-rtde axis-angle (m, rad)")
-    parser.add_argument("--play-deg", type=float, default=0.0, help="wrist play applied to the true pose (deg)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the play")
+    parser.add_argument("--address", type=loopback_ipv4, default="127.0.0.2",
+                        help="loopback address to serve on (127.0.0.x)")
+    parser.add_argument("--start", metavar="X,Y,Z,RX,RY,RZ", type=float_list(6, "X,Y,Z,RX,RY,RZ"),
+                        help="start TCP pose, ur-rtde axis-angle (m, rad)")
+    parser.add_argument("--play-deg", type=nonnegative_float, default=0.0,
+                        help="wrist play applied to the true pose (deg)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the play")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -20,16 +37,13 @@ def run(args: argparse.Namespace) -> int:
     from vtloc.frontends.core.errors import ConfigError
     from vtloc.sim.ur.controller import ControllerSim
 
-    start = (0.0, -0.4, 1.0, np.pi, 0.0, 0.0)
-    if args.start:
-        start = tuple(float(v) for v in args.start.split(","))
-        if len(start) != 6:
-            raise ConfigError(f"--start {args.start!r}: expected six values X,Y,Z,RX,RY,RZ")
+    start = args.start or (0.0, -0.4, 1.0, np.pi, 0.0, 0.0)
     try:
         sim = ControllerSim(args.address, start_pose6=start, play_deg=args.play_deg, seed=args.seed)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from exc
-    with sim:
+        sim.start()
+    except (ValueError, RuntimeError) as exc:
+        raise ConfigError(f"controller simulator on {args.address}: {exc}") from exc
+    try:
         print(f"UR controller simulator serving RTDE, dashboard and script ports on {args.address}; Ctrl-C stops it",
               flush=True)
         try:
@@ -37,4 +51,6 @@ def run(args: argparse.Namespace) -> int:
                 time.sleep(1.0)
         except KeyboardInterrupt:
             print("stopping")
+    finally:
+        sim.stop()
     return 0

@@ -50,8 +50,9 @@ SAFETY_BIT_NORMAL, SAFETY_BIT_PROTECTIVE_STOPPED = rp.SAFETY_BIT_NORMAL, rp.SAFE
 
 
 def check_loopback(address: str) -> str:
-    if not ipaddress.ip_address(address).is_loopback:
-        raise ValueError(f"controller simulator binds to loopback only, not {address!r}")
+    ip = ipaddress.ip_address(address)
+    if ip.version != 4 or not ip.is_loopback:
+        raise ValueError(f"controller simulator binds to IPv4 loopback (127.x.x.x) only, not {address!r}")
     return address
 
 
@@ -286,9 +287,13 @@ class ControllerCore(ProtocolServers):
     # ----- the simulator process -------------------------------------------------------------------------
     def serve_forever(self, control) -> None:
         """Run until the parent says stop; ``control`` is the child end of a multiprocessing Pipe."""
-        listeners = [(_listener(self.address, RTDE_PORT), self.serve_rtde),
-                     (_listener(self.address, DASHBOARD_PORT), self.serve_dashboard),
-                     (_listener(self.address, SCRIPT_PORT), self.serve_script)]
+        try:
+            listeners = [(_listener(self.address, RTDE_PORT), self.serve_rtde),
+                         (_listener(self.address, DASHBOARD_PORT), self.serve_dashboard),
+                         (_listener(self.address, SCRIPT_PORT), self.serve_script)]
+        except OSError as exc:      # say so at once rather than let the parent wait for "ready"
+            control.send((f"cannot listen on {self.address}: {exc.strerror or exc}", None))
+            return
         for lst, handler in listeners:
             self.sockets.append(lst)
             threading.Thread(target=self._accept_loop, args=(lst, handler), daemon=True).start()
