@@ -82,10 +82,3 @@ def handle_signals() -> Iterator[None]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def install() -> None:
-    """Make SIGINT and SIGTERM raise ``Interrupted`` for the rest of the process (the command line)."""
-    if _in_main_thread():
-        for sig in SIGNALS:
-            signal.signal(sig, _handler)

@@ -65,6 +65,7 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
     if partial is not None:
         problems.insert(0, "partial: " + ", ".join(f"{k} {v}" for k, v in partial.items()))
     problems += [f"missing expected topic {t}" for t in missing]
+    problems += _settings_problems(reader.metadata)
     problems += [f"{n} bad message(s) skipped on {t}" for t, n in sorted(reader.skipped.items())]
     return {
         "path": str(path),
@@ -91,6 +92,15 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
         "missing_topics": missing,
         "problems": problems,
     }
+
+
+def _settings_problems(metadata: dict) -> list[str]:
+    """What is wrong with the session settings the log records (a replay would fall back to its profile)."""
+    from vtloc.fusion.session.logged_settings import settings_from
+
+    problems: list[str] = []
+    settings_from(metadata, problems)
+    return problems
 
 
 def format_report(report: dict) -> str:

@@ -208,9 +208,9 @@ def main(argv: list[str] | None = None) -> int:
         return _list_benches()
     from vtloc.frontends.core import interrupts
 
-    interrupts.install()        # SIGINT and SIGTERM raise Interrupted: exits 130 and 143, files finished
     _plain_numpy_scalars()
-    code = _run(args)
+    with interrupts.handle_signals():   # SIGINT and SIGTERM raise Interrupted: exits 130 and 143, files finished
+        code = _run(args)
     if as_program and getattr(importlib.import_module(args._module), "HARD_EXIT", False):
         _hard_exit(code)
     return code

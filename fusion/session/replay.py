@@ -15,18 +15,14 @@ A replay stopped by SIGINT or SIGTERM (``errors.Interrupted``) finishes what it 
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from vtloc.frontends.core import typed_config
-from vtloc.frontends.core.errors import ConfigError, Interrupted
+from vtloc.frontends.core.errors import Interrupted
 from vtloc.frontends.core.rig import load_rig
 from vtloc.frontends.objects.library import load_object
-from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.estimator import MODES, Estimate
 from vtloc.fusion.eval.metrics import score_estimates
 from vtloc.fusion.log.prefetch import Prefetch
@@ -35,7 +31,7 @@ from vtloc.fusion.log.writer import LogWriter
 from vtloc.fusion.pipeline.headings import HeadingsAhead
 from vtloc.fusion.pipeline.pipeline import Pipeline
 from vtloc.fusion.pipeline.settings import PipelineSettings
-from vtloc.fusion.session.profile import load_session_profile
+from vtloc.fusion.session.logged_settings import settings_from
 from vtloc.fusion.session.recording import RecordingSink, estimate_json
 
 log = logging.getLogger(__name__)
@@ -83,59 +79,6 @@ class ReplayResult:
         return out
 
 
-def settings_from(metadata: dict, problems: list[str] | None = None):
-    """(EstimatorConfig, PipelineSettings) of a log: those it records, else the ``replay`` profile's.
-
-    The metadata comes from a file and carries no checksum: an entry that does not parse or holds an
-    unknown or impossible setting is logged as a warning, appended to ``problems`` and replaced by the
-    profile's, never raised.
-    """
-    session = metadata.get("vtloc_session", {})
-    profile = load_session_profile("replay")
-    base = profile.estimator_config()
-    est = _logged(EstimatorConfig, base, session, "estimator_config", problems)
-    if est is None:
-        est = base
-        if "estimator_config" not in session:
-            est = _scenario_play(metadata, est, problems)
-    settings = _logged(PipelineSettings, profile.pipeline, session, "pipeline_settings", problems)
-    return est, settings or profile.pipeline
-
-
-def _bad_entry(where: str, why, problems: list[str] | None) -> None:
-    text = f"log metadata {where} is invalid ({why}); using the replay profile's settings instead"
-    log.warning("%s", text)
-    if problems is not None:
-        problems.append(text)
-
-
-def _logged(cls, base, session: dict, key: str, problems: list[str] | None):
-    """``cls`` from the JSON text at ``session[key]`` over ``base``; None when absent or invalid."""
-    if key not in session:
-        return None
-    try:
-        data = json.loads(session[key])
-        if not isinstance(data, dict):
-            raise ConfigError(f"expected a JSON object, got {type(data).__name__}")
-        return typed_config.from_dict(cls, {**typed_config.to_dict(base), **data}, source="")
-    except (ValueError, TypeError, RecursionError) as exc:
-        _bad_entry(f"vtloc_session.{key}", str(exc).removeprefix(": "), problems)
-        return None
-
-
-def _scenario_play(metadata: dict, est: EstimatorConfig, problems: list[str] | None) -> EstimatorConfig:
-    """A sim log without session settings: the estimator's wrist play is the scenario's."""
-    try:
-        scen = json.loads(metadata.get("sim", {}).get("scenario_config", "{}") or "{}")
-        play = scen.get("play", {}).get("play_deg") if isinstance(scen, dict) else None
-        if not play:
-            return est
-        return dataclasses.replace(est, play_deg=float(play))
-    except (ValueError, TypeError, AttributeError, RecursionError) as exc:
-        _bad_entry("sim.scenario_config", exc, problems)
-        return est
-
-
 def _object_name(metadata: dict, override: str | None) -> str:
     if override:
         return override
@@ -161,6 +104,8 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         rig = reader.rig or load_rig()
         model = load_object(_object_name(metadata, object_name))
         est_cfg, logged = settings_from(metadata, log_problems)
+        for problem in log_problems:
+            log.warning("%s: %s", log_path, problem)
         settings = settings or logged
         ahead = HeadingsAhead(rig, settings.heading_every_m, heading_workers) if settings.poe else None
         pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
@@ -225,7 +170,6 @@ def missing_inputs(diag: dict) -> list[str]:
         out.append(f"{s}: {n} out-of-order record(s) dropped")
     if diag["counts"].get("undecodable_frames"):
         out.append(f"{diag['counts']['undecodable_frames']} color frame(s) could not be decoded (skipped)")
-    out += diag.get("log_problems", [])
     return out
 
 
