@@ -170,8 +170,8 @@ class SafetyConfig:
         check_numbers(self, ("workspace_min_m", "workspace_max_m"), -10.0, 10.0)
         for axis, lo, hi in zip("xyz", self.workspace_min_m, self.workspace_max_m):
             if not lo < hi:
-                raise ValueError(f"workspace_min_m: the box needs a positive volume, but its {axis} min {lo:g} m "
-                                 f"is not below the max {hi:g} m")
+                raise ValueError(f"workspace_max_m: the box needs a positive volume, but its {axis} max {hi:g} m "
+                                 f"is not above the {axis} min {lo:g} m of workspace_min_m")
         z_lo, z_hi = self.workspace_min_m[2], self.workspace_max_m[2]
         check_number(self, "table_z_m", z_lo, z_hi)     # the table lies inside the box's z range
         check_number(self, "min_table_clearance_m", 0, 1.0)

@@ -37,15 +37,15 @@ def _convert(value: Any, tp, where: str, source: str):
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
+        candidates = [a for a in args if a is not type(None)]
+        if len(candidates) == 1:            # ``X | None``: X's own error names the element that is wrong
+            return _convert(value, candidates[0], where, source)
+        for arg in candidates:
             try:
                 return _convert(value, arg, where, source)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(f"{source}: {where}: value {value!r} matches none of {[_type_name(a) for a in args]}")
+            except ConfigError:
+                continue
+        raise ConfigError(f"{source}: {where}: value {fmt(value)} matches none of {[_type_name(a) for a in args]}")
     if origin is typing.Literal:
         if value not in args:
             raise ConfigError(f"{source}: {where}: {value!r} is not one of {list(args)}")
