@@ -286,3 +286,14 @@ def test_replay_draws_no_progress_bar_on_a_non_terminal(log, capsys):
     path, _ = log
     code, _, err = _cli(capsys, *_replay(path, "--out", path.parent / "o.mcap"))
     assert code == 0 and "rec/s" not in err and "replay:" not in err, err
+
+
+def test_an_internal_error_is_one_line_too(capsys, monkeypatch):
+    from vtloc.fusion.cli import inspect as inspect_command
+
+    def broken(*_args, **_kwargs):
+        raise TypeError("a bug")
+
+    monkeypatch.setattr(inspect_command, "inspect_log", broken)
+    code, _, err = _cli(capsys, "inspect", "x.mcap")
+    assert code == 1 and "internal error: TypeError: a bug" in _one_line(err)
