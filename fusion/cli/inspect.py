@@ -46,7 +46,7 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
     """The inspection report of one log, as a JSON-ready dict."""
     from vtloc.fusion.log.reader import LogReader
 
-    reader = LogReader(path)
+    reader = LogReader(path, warn=False)     # the report lists the problems: no warnings beside it
     rig = reader.rig
     expected = list(require) + (expected_topics(rig) if rig is not None else [])
     have = set(reader.topics())

@@ -80,11 +80,14 @@ class LogReader:
     """Read a vtloc log (or a compatible one). ``records()`` streams it.
 
     ``use_summary=False`` scans the whole file on open even when it has a summary, so that damage inside
-    chunks is reported before any record is read.
+    chunks is reported before any record is read. ``warn=False`` logs the problems at debug level only, for
+    a caller that reports ``problems`` and ``skipped`` itself (``vtloc inspect``), so nothing is said twice.
     """
 
-    def __init__(self, path: str | Path, *, max_reorder_bytes: int = 256 << 20, use_summary: bool = True):
+    def __init__(self, path: str | Path, *, max_reorder_bytes: int = 256 << 20, use_summary: bool = True,
+                 warn: bool = True):
         self.path = Path(path)
+        self._warning = logging.WARNING if warn else logging.DEBUG
         self.max_reorder_bytes = int(max_reorder_bytes)
         self.metadata: dict[str, dict[str, str]] = {}
         self.problems: list[str] = []
@@ -142,7 +145,7 @@ class LogReader:
             self._topic_info_for(channel.id)
         if self.problems:
             what = "truncated or damaged" if not self.complete else "damaged"
-            log.warning("%s: log is %s; reading what is intact (%d problem%s): %s", self.path, what,
+            log.log(self._warning, "%s: log is %s; reading what is intact (%d problem%s): %s", self.path, what,
                         len(self.problems), "" if len(self.problems) == 1 else "s", "; ".join(self.problems[:5]))
 
     def _use_summary(self, summary) -> None:
@@ -220,7 +223,7 @@ class LogReader:
                     self._rig = typed_config.from_dict(RigConfig, data, source=f"{self.path} rig metadata")
                 except Exception as exc:  # any damage to the text leaves the log usable without a rig
                     self.problems.append(f"rig metadata is invalid: {exc}")
-                    log.warning("%s: rig metadata is invalid, ignoring it: %s", self.path, exc)
+                    log.log(self._warning, "%s: rig metadata is invalid, ignoring it: %s", self.path, exc)
         return self._rig
 
     def require(self, required: Iterable[str]) -> None:
@@ -254,7 +257,7 @@ class LogReader:
                     text = ev.text if ev.kind is EventKind.PROBLEM else f"incomplete: {ev.text}"
                     if text not in self.problems:
                         self.problems.append(text)
-                        log.warning("%s: %s; reading what is intact", self.path, text)
+                        log.log(self._warning, "%s: %s; reading what is intact", self.path, text)
             elif ev.kind is EventKind.UNIT:
                 bound = int(later_min[ev.unit]) if ev.unit < later_min.size else ev.start_ns
                 while heap and heap[0][0] < bound:
@@ -275,7 +278,7 @@ class LogReader:
                 while buffered > self.max_reorder_bytes and len(heap) > 1:
                     if not warned_order:
                         warned_order = True
-                        log.warning("%s: messages are out of time order beyond the %d-byte reorder buffer; "
+                        log.log(self._warning, "%s: messages are out of time order beyond the %d-byte reorder buffer; "
                                     "some are yielded out of order", self.path, self.max_reorder_bytes)
                     item = heapq.heappop(heap)
                     buffered -= len(item[2].data)
@@ -286,7 +289,7 @@ class LogReader:
     def _skip(self, topic: str, reason: str) -> None:
         n = self.skipped.get(topic, 0) + 1
         self.skipped[topic] = n
-        level = logging.WARNING if n <= _WARN_PER_TOPIC else logging.DEBUG
+        level = self._warning if n <= _WARN_PER_TOPIC else logging.DEBUG
         log.log(level, "%s: skipped a bad message on %s: %s", self.path, topic, reason)
 
     def records(self, require: Iterable[str] = (), estimates: bool = False,
@@ -354,7 +357,8 @@ class LogReader:
                 yield out
         yield from self._finish_groups(pending, before_ns=None)
         if self.skipped:
-            log.warning("%s: skipped %d bad message(s): %s", self.path, sum(self.skipped.values()), self.skipped)
+            log.log(self._warning, "%s: skipped %d bad message(s): %s", self.path, sum(self.skipped.values()),
+                    self.skipped)
 
     def _image_sizes(self) -> dict[tuple[str, str | None], tuple[int, int]]:
         """(role, sensor) -> (height, width) that the log's rig prescribes; empty without a rig."""

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from vtloc.frontends.core.errors import MeshError
-from vtloc.frontends.objects.mesh_io import decimate, load_mesh
+from vtloc.frontends.objects.mesh_io import load_mesh
 
 pytestmark = pytest.mark.reliability
 
@@ -41,6 +41,8 @@ def test_a_mesh_over_the_face_cap_is_decimated_with_a_warning(tmp_path, caplog, 
 
 
 def test_decimation_keeps_the_surface_closed_enough_to_render():
+    from vtloc.frontends.objects.mesh_io import decimate
+
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
     small = decimate(sphere, 800)
     assert len(small.faces) <= 800

@@ -21,7 +21,6 @@ import time
 import pytest
 import trimesh
 
-from vtloc.frontends.core.outputs import AtomicFile
 from vtloc.fusion.cli.main import main
 from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.log.reader import LogReader
@@ -134,6 +133,8 @@ def test_inspect_example_and_json_do_not_overwrite_without_force(tmp_path, capsy
 
 
 def test_a_second_writer_of_one_output_is_refused(log, capsys):
+    from vtloc.frontends.core.outputs import AtomicFile
+
     path, digest = log
     out = path.parent / "o.mcap"
     holder = AtomicFile(out)                     # another replay writing this output right now

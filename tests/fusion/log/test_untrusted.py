@@ -88,3 +88,16 @@ def test_a_log_closed_as_partial_says_so_in_inspect(tmp_path, log_kit):
     assert not report["complete"] and report["partial"]["reason"] == "interrupted by SIGINT"
     assert report["problems"][0].startswith("partial: reason interrupted by SIGINT")
     assert LogReader(path).complete                     # the file itself is whole: only its content is short
+
+
+def test_inspect_says_each_problem_once(tmp_path, log_kit, capsys):
+    from vtloc.fusion.cli.main import main
+
+    rig = log_kit.tiny_rig()
+    path = log_kit.write_log(tmp_path / "t.mcap", log_kit.make_records(rig, 4), rig=rig)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size * 2 // 3])
+    assert main(["inspect", str(cut)]) == 0
+    out = capsys.readouterr()
+    assert out.err == ""                                   # no warning beside the report ...
+    assert out.out.count("incomplete:") == 1               # ... which lists the problem, once
