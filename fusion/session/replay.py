@@ -112,7 +112,8 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                             headings_ahead=ahead)
         first = last = None
         consumed = 0
-        with LogWriter(out, rig=rig, compression=compression, inputs=(log_path,), overwrite=overwrite) as writer:
+        inputs = (log_path, getattr(model, "source_path", None))
+        with LogWriter(out, rig=rig, compression=compression, inputs=inputs, overwrite=overwrite) as writer:
             # One pass over the input, on a background thread: each message is copied into the output as
             # it is read, and decoded into a record for the pipeline (see ``prefetch``).
             copy = writer.copier(reader)
