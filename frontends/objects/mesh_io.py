@@ -66,22 +66,29 @@ def declared_faces(path: Path) -> int | None:
 
 def decimate(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     """At most ``max_faces`` faces by vertex clustering: vertices on a grid merge into their mean, and the
-    faces they collapse are dropped. The cell starts where the area allows ``max_faces`` / 2 faces and grows
-    until the count fits; the shape keeps its extents to within one cell."""
+    faces they collapse are dropped. The cell starts where the area allows ``max_faces`` / 3 cells and grows
+    until the count fits; the shape keeps its extents to within one cell. Grid cells and faces are keyed as
+    single integers, so millions of faces take seconds."""
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     lo = vertices.min(axis=0)
-    cell = max(float(np.sqrt(max(mesh.area, 1e-12) / (max_faces / 2))), 1e-6)
+    span = float(np.max(vertices.max(axis=0) - lo))
+    area = float(np.sum(np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
+                                                vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1))) / 2
+    cell = max(np.sqrt(max(area, 1e-12) / (max_faces / 3)), span / (1 << 20), 1e-9)
     for _ in range(40):
-        keys = np.floor((vertices - lo) / cell).astype(np.int64)
-        _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        grid = np.floor((vertices - lo) / cell).astype(np.int64)          # < 2^21 per axis: one int64 key
+        _, cluster, counts = np.unique((grid[:, 0] << 42) | (grid[:, 1] << 21) | grid[:, 2],
+                                       return_inverse=True, return_counts=True)
         cluster = cluster.ravel()
-        merged = np.zeros((counts.size, 3))
-        np.add.at(merged, cluster, vertices)
-        merged /= counts[:, None]
+        merged = np.column_stack([np.bincount(cluster, weights=vertices[:, i], minlength=counts.size)
+                                  for i in range(3)]) / counts[:, None]
         f = cluster[faces]
         f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
-        f = f[np.unique(np.sort(f, axis=1), axis=0, return_index=True)[1]]
+        if counts.size < (1 << 21):                                       # the same face, whatever its order
+            s = np.sort(f, axis=1)
+            _, first = np.unique((s[:, 0] << 42) | (s[:, 1] << 21) | s[:, 2], return_index=True)
+            f = f[np.sort(first)]
         if len(f) <= max_faces:
             return trimesh.Trimesh(merged, f, process=True)
         cell *= 1.25
@@ -152,14 +159,15 @@ def load_mesh(path: str | Path, scale: float = 1.0, max_faces: int | None = None
     if bad.any():
         raise MeshError(f"{p}: {int(bad.sum())} of {len(bad)} vertices have non-finite coordinates (NaN or "
                         f"infinity)")
-    mesh = trimesh.Trimesh(loaded.vertices, loaded.faces, process=True)
-    if len(mesh.faces) == 0:
-        raise MeshError(f"{p}: mesh has no triangles that are not degenerate")
-    if len(mesh.faces) > cap:
-        n = len(mesh.faces)
-        mesh = decimate(mesh, cap)
+    n = len(loaded.faces)
+    if n > cap:     # decimated before trimesh's processing, which costs seconds and gigabytes on millions
+        mesh = decimate(loaded, cap)
         log.warning("%s: %s faces, over the cap of %s (VTLOC_MAX_MESH_FACES): decimated to %s", p, f"{n:,}",
                     f"{cap:,}", f"{len(mesh.faces):,}")
+    else:
+        mesh = trimesh.Trimesh(loaded.vertices, loaded.faces, process=True)
+    if len(mesh.faces) == 0:
+        raise MeshError(f"{p}: mesh has no triangles that are not degenerate")
     if scale != 1.0:
         mesh = mesh.copy()
         mesh.apply_scale(scale)

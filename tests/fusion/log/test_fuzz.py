@@ -286,7 +286,7 @@ def test_mutated_logs_never_crash_inspect_or_replay(batch, base, tmp_path, capsy
         assert hashlib.sha256(path.read_bytes()).hexdigest() == digest, (k, op)
     leftovers = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("."))
     assert leftovers == [], leftovers                       # no temporary or lock file stays behind
-    print(f"batch {batch}: {outcomes}")
+    print(f"\nbatch {batch}: {outcomes}")
     assert outcomes["inspect_ok"] > 0 and outcomes["replay_ok"] > 0   # the mutants exercise the success path too
 
 
