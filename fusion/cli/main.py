@@ -188,28 +188,33 @@ def _run(args) -> int:
                       f"({type(exc).__name__})", exc)
         return 1
     except Exception as exc:
-        _say(max(verbose, 0), f"vtloc: error: internal error: {type(exc).__name__}: {exc} "
+        _say(verbose, f"vtloc: error: internal error: {type(exc).__name__}: {exc} "
                               f"(please report it; -vv shows where)", exc)
         return 1
 
 
 def main(argv: list[str] | None = None) -> int:
-    as_program = argv is None
-    argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
-    from vtloc.fusion.cli import log_setup
-
-    log_setup.configure(args.verbose)
-    if args.command is None:
-        parser.print_help(sys.stderr)
-        return 2
-    if args.command == "bench" and getattr(args, "_module", None) is None:
-        return _list_benches()
     from vtloc.frontends.core import interrupts
 
-    _plain_numpy_scalars()
-    with interrupts.handle_signals():   # SIGINT and SIGTERM raise Interrupted: exits 130 and 143, files finished
+    as_program = argv is None
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # SIGINT and SIGTERM raise Interrupted from here on: exits 130 and 143, with the files finished
+    with interrupts.handle_signals():
+        try:
+            parser = build_parser(argv)        # imports the command's module: a Ctrl-C may land here too
+            args = parser.parse_args(argv)
+        except KeyboardInterrupt as exc:
+            print(f"vtloc: {exc}" if str(exc) else "vtloc: interrupted by SIGINT", file=sys.stderr)
+            return 128 + getattr(exc, "signum", int(signal.SIGINT))
+        from vtloc.fusion.cli import log_setup
+
+        log_setup.configure(args.verbose)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return 2
+        if args.command == "bench" and getattr(args, "_module", None) is None:
+            return _list_benches()
+        _plain_numpy_scalars()
         code = _run(args)
     if as_program and getattr(importlib.import_module(args._module), "HARD_EXIT", False):
         _hard_exit(code)
