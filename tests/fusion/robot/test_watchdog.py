@@ -8,9 +8,16 @@ import time
 
 import pytest
 
+from vtloc.fusion.robot import watchdog
 from vtloc.fusion.robot.watchdog import ExitDeadline, Heartbeat
 
 pytestmark = pytest.mark.reliability
+
+
+@pytest.fixture(autouse=True)
+def no_backstop(monkeypatch):
+    """faulthandler's last-resort exit would end the test process itself: only the Python timers here."""
+    monkeypatch.setattr(watchdog, "arm_backstop", lambda after_s: None)
 
 
 def test_a_stalled_loop_is_reported_once_and_a_beating_one_never():
