@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip decoding the messages (faster; bad frames, and damaged chunks of a log "
                              "that has a summary, are then not found)")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 when any problem is found")
+    from vtloc.fusion.cli.options import add_force
+
+    add_force(parser)
 
 
 def expected_topics(rig) -> list[str]:
@@ -47,7 +50,7 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
     """The inspection report of one log or bag, as a JSON-ready dict."""
     from vtloc.fusion.log.source import open_log
 
-    reader = open_log(path, topic_map)
+    reader = open_log(path, topic_map, warn=False)     # the report lists the problems: no warnings beside it
     rig = reader.rig
     expected = list(require) + reader.expected_topics()
     have = set(reader.topic_info())
@@ -63,17 +66,23 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
             records[type(rec).__name__] += 1
     span = reader.time_range_ns
     problems = list(reader.problems)
+    partial = getattr(reader, "partial", None)      # a vtloc log that was not finished (a bag has no mark)
+    if partial is not None:
+        problems.insert(0, "partial: " + ", ".join(f"{k} {v}" for k, v in partial.items()))
     problems += [f"cannot replay: {line}" for line in refused]
     problems += [f"missing expected topic {t}" for t in missing]
     bag = "ros2_bag" in reader.metadata
     if bag:      # a vtloc log's inputs are its expected topics, reported above
         problems += [f"missing input: {i.line()}" for i in reader.inputs if not i.ok and not i.required]
+    else:
+        problems += _settings_problems(reader.metadata)
     problems += [f"{n} bad message(s) skipped on {t}" for t, n in sorted(reader.skipped.items())]
     return {
         "path": str(path),
         "kind": "ros2 bag" if bag else "vtloc log",
         "size_bytes": _size(Path(path)),
-        "complete": reader.complete,
+        "complete": reader.complete and partial is None,
+        "partial": partial,
         "messages": reader.message_count,
         "time_range_ns": list(span) if span else None,
         "duration_s": (span[1] - span[0]) / 1e9 if span else 0.0,
@@ -98,10 +107,21 @@ def inspect_log(path: str | Path, decode: bool = True, require: list[str] | tupl
     }
 
 
+def _settings_problems(metadata: dict) -> list[str]:
+    """What is wrong with the session settings the log records (a replay would fall back to its profile)."""
+    from vtloc.fusion.session.logged_settings import settings_from
+
+    problems: list[str] = []
+    settings_from(metadata, problems)
+    return problems
+
+
 def format_report(report: dict) -> str:
     from vtloc.fusion.eval.report import markdown_table
 
-    state = "complete" if report["complete"] else "INCOMPLETE (truncated or damaged)"
+    partial = report.get("partial")
+    state = ("complete" if report["complete"] else
+             f"PARTIAL ({partial.get('reason', 'unknown')})" if partial else "INCOMPLETE (truncated or damaged)")
     what = "bag" if report.get("kind") == "ros2 bag" else "log"
     lines = [f"{what}: {report['path']} ({report['size_bytes']} bytes, {state})"]
     span = report["time_range_ns"]
@@ -146,21 +166,23 @@ def format_report(report: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from vtloc.frontends.core.outputs import check_outputs
     from vtloc.fusion.eval.report import write_json
 
     if (args.log is None) == (args.example is None):
         print("vtloc inspect: error: give LOG.mcap, or --example OUT.mcap to write a sample log and inspect it "
               "(not both)", file=sys.stderr)
         return 2
+    check_outputs((args.example, args.json), (args.log,), force=args.force)
     if args.example is not None:
         from vtloc.fusion.log.example import write_example_log
 
-        path = write_example_log(args.example)
+        path = write_example_log(args.example, overwrite=args.force)
     else:
         path = args.log
     report = inspect_log(path, decode=not args.no_decode, require=args.require, topic_map=args.map)
     if args.json != "-":
         print(format_report(report))
     if args.json:
-        write_json(args.json, report)
+        write_json(args.json, report, inputs=(path,), overwrite=args.force)
     return 1 if args.strict and report["problems"] else 0

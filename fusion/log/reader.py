@@ -10,7 +10,11 @@ streams the file again and yields ``frontends.records`` objects in log-time orde
 - a truncated or damaged file is read up to its last intact chunk, with a warning;
 - bad frames (a size that does not fit the data or differs from the log's rig, undecodable JPEG, bad
   JSON) are skipped with a warning and counted in ``reader.skipped``; unknown topics are ignored;
-- a missing required topic raises ``MissingTopicError`` naming the topics the file has.
+- a missing required topic raises ``MissingTopicError`` naming the topics the file has;
+- a log that a writer finished early (an interrupted replay, a failed session) says so: ``partial``.
+
+Everything in the file is untrusted: metadata is parsed defensively (``rig`` is None, with a problem, when
+it is damaged), and messages whose log times lie outside the plausible range are counted as a problem.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from vtloc.frontends.core.errors import MissingTopicError
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.fusion.log import decode, topics
 from vtloc.fusion.log.codec import BadMessageError, SchemaDef
-from vtloc.fusion.log.decode import ImagePart
+from vtloc.fusion.log.decode import MAX_PLAUSIBLE_STAMP_NS, ImagePart
 from vtloc.fusion.log.estimates import decode_estimate
 from vtloc.fusion.log.inputs import Input, log_inputs
 from vtloc.fusion.log.stream import EventKind, iter_events
@@ -44,6 +48,13 @@ _JSON_ROLES = {"robot_state", "truth_state", "estimate_diagnostics"}
 _RECORD_ROLES = {"camera_color", "camera_depth", "gelsight_image", "robot_state", "truth_state",
                  "truth_gelsight_depth", "truth_gelsight_normals", "truth_gelsight_mask"}
 _WARN_PER_TOPIC = 3          # individual warnings per topic before they go to debug level
+PARTIAL_METADATA = "vtloc_partial"   # the metadata entry of a log finished before its input or session ended
+
+
+def _implausible(count: int | None, topics_: list[str] = ()) -> str:
+    where = f" on {', '.join(sorted(topics_))}" if topics_ else ""
+    what = f"{count} messages have" if count is not None else "messages have"
+    return f"{what} implausible log times{where} (past 2^62 ns, the year 2116)"
 
 
 @dataclass
@@ -70,11 +81,14 @@ class LogReader:
     """Read a vtloc log (or a compatible one). ``records()`` streams it.
 
     ``use_summary=False`` scans the whole file on open even when it has a summary, so that damage inside
-    chunks is reported before any record is read.
+    chunks is reported before any record is read. ``warn=False`` logs the problems at debug level only, for
+    a caller that reports ``problems`` and ``skipped`` itself (``vtloc inspect``), so nothing is said twice.
     """
 
-    def __init__(self, path: str | Path, *, max_reorder_bytes: int = 256 << 20, use_summary: bool = True):
+    def __init__(self, path: str | Path, *, max_reorder_bytes: int = 256 << 20, use_summary: bool = True,
+                 warn: bool = True):
         self.path = Path(path)
+        self._warning = logging.WARNING if warn else logging.DEBUG
         self.max_reorder_bytes = int(max_reorder_bytes)
         self.metadata: dict[str, dict[str, str]] = {}
         self.problems: list[str] = []
@@ -96,7 +110,7 @@ class LogReader:
     # ------------------------------------------------------------ scan
 
     def _scan(self) -> None:
-        undeclared = 0
+        undeclared = implausible = 0
         for ev in iter_events(self.path):
             if ev.kind is EventKind.SCHEMA:
                 self._schemas.setdefault(ev.record.id, ev.record)
@@ -113,6 +127,8 @@ class LogReader:
                 if info is None:
                     undeclared += 1
                     continue
+                if msg.log_time >= MAX_PLAUSIBLE_STAMP_NS:
+                    implausible += 1
                 info.messages += 1
                 info.first_ns = msg.log_time if info.first_ns is None else min(info.first_ns, msg.log_time)
                 info.last_ns = msg.log_time if info.last_ns is None else max(info.last_ns, msg.log_time)
@@ -124,11 +140,13 @@ class LogReader:
                     self.problems.append(f"incomplete: {ev.text}")
         if undeclared:
             self.problems.append(f"{undeclared} messages on channels that are never declared were skipped")
+        if implausible:
+            self.problems.append(_implausible(implausible))
         for channel in self._channels.values():   # declared channels without messages still count as present
             self._topic_info_for(channel.id)
         if self.problems:
             what = "truncated or damaged" if not self.complete else "damaged"
-            log.warning("%s: log is %s; reading what is intact (%d problem%s): %s", self.path, what,
+            log.log(self._warning, "%s: log is %s; reading what is intact (%d problem%s): %s", self.path, what,
                         len(self.problems), "" if len(self.problems) == 1 else "s", "; ".join(self.problems[:5]))
 
     def _use_summary(self, summary) -> None:
@@ -145,6 +163,9 @@ class LogReader:
                 lo, hi = summary.first_last[channel.id]
                 info.first_ns = lo if info.first_ns is None else min(info.first_ns, lo)
                 info.last_ns = hi if info.last_ns is None else max(info.last_ns, hi)
+        late = [i for i in self._info.values() if i.last_ns is not None and i.last_ns >= MAX_PLAUSIBLE_STAMP_NS]
+        if late:
+            self.problems.append(_implausible(None, [i.topic for i in late]))
 
     def _topic_info_for(self, channel_id: int) -> TopicInfo | None:
         channel = self._channels.get(channel_id)
@@ -158,6 +179,15 @@ class LogReader:
         return info
 
     # ------------------------------------------------------------ summary
+
+    @property
+    def partial(self) -> dict[str, str] | None:
+        """The ``vtloc_partial`` entry (``reason`` and what was covered) of a log that its writer finished
+        before the input or session ended, else None."""
+        entry = self.metadata.get(PARTIAL_METADATA)
+        if entry is None:
+            return None
+        return dict(entry) if isinstance(entry, dict) and entry else {"reason": "unknown"}
 
     @property
     def truncated(self) -> bool:
@@ -194,7 +224,7 @@ class LogReader:
                     self._rig = typed_config.from_dict(RigConfig, data, source=f"{self.path} rig metadata")
                 except Exception as exc:  # any damage to the text leaves the log usable without a rig
                     self.problems.append(f"rig metadata is invalid: {exc}")
-                    log.warning("%s: rig metadata is invalid, ignoring it: %s", self.path, exc)
+                    log.log(self._warning, "%s: rig metadata is invalid, ignoring it: %s", self.path, exc)
         return self._rig
 
     @property
@@ -240,7 +270,7 @@ class LogReader:
                     text = ev.text if ev.kind is EventKind.PROBLEM else f"incomplete: {ev.text}"
                     if text not in self.problems:
                         self.problems.append(text)
-                        log.warning("%s: %s; reading what is intact", self.path, text)
+                        log.log(self._warning, "%s: %s; reading what is intact", self.path, text)
             elif ev.kind is EventKind.UNIT:
                 bound = int(later_min[ev.unit]) if ev.unit < later_min.size else ev.start_ns
                 while heap and heap[0][0] < bound:
@@ -261,7 +291,7 @@ class LogReader:
                 while buffered > self.max_reorder_bytes and len(heap) > 1:
                     if not warned_order:
                         warned_order = True
-                        log.warning("%s: messages are out of time order beyond the %d-byte reorder buffer; "
+                        log.log(self._warning, "%s: messages are out of time order beyond the %d-byte reorder buffer; "
                                     "some are yielded out of order", self.path, self.max_reorder_bytes)
                     item = heapq.heappop(heap)
                     buffered -= len(item[2].data)
@@ -272,7 +302,7 @@ class LogReader:
     def _skip(self, topic: str, reason: str) -> None:
         n = self.skipped.get(topic, 0) + 1
         self.skipped[topic] = n
-        level = logging.WARNING if n <= _WARN_PER_TOPIC else logging.DEBUG
+        level = self._warning if n <= _WARN_PER_TOPIC else logging.DEBUG
         log.log(level, "%s: skipped a bad message on %s: %s", self.path, topic, reason)
 
     def records(self, require: Iterable[str] = (), estimates: bool = False,
@@ -340,7 +370,8 @@ class LogReader:
                 yield out
         yield from self._finish_groups(pending, before_ns=None)
         if self.skipped:
-            log.warning("%s: skipped %d bad message(s): %s", self.path, sum(self.skipped.values()), self.skipped)
+            log.log(self._warning, "%s: skipped %d bad message(s): %s", self.path, sum(self.skipped.values()),
+                    self.skipped)
 
     def _image_sizes(self) -> dict[tuple[str, str | None], tuple[int, int]]:
         """(role, sensor) -> (height, width) that the log's rig prescribes; empty without a rig."""

@@ -38,12 +38,16 @@ def is_ros2_bag(path: str | Path) -> bool:
     return p.suffix == ".mcap" and mcap_profile(p) == "ros2"
 
 
-def open_log(path: str | Path, topic_map=None):
+def open_log(path: str | Path, topic_map=None, warn: bool = True):
     """A reader for ``path``: a ``Ros2Bag`` (read through ``topic_map``, default ``configs/ros2/default``)
-    or a ``LogReader``. A topic map given for a vtloc log is refused: its topics are vtloc's own."""
+    or a ``LogReader``. A topic map given for a vtloc log is refused: its topics are vtloc's own.
+    ``warn=False``: a vtloc log's problems are not logged as warnings (``inspect`` lists them)."""
     p = Path(path)
     if not p.exists():
-        raise LogError(f"{p}: no such log or bag")
+        try:
+            p.stat()
+        except OSError as exc:     # the cause, kept for -v
+            raise LogError(f"{p}: no such log or bag") from exc
     if is_ros2_bag(p):
         from vtloc.fusion.log.ros2.bag import Ros2Bag
 
@@ -54,4 +58,4 @@ def open_log(path: str | Path, topic_map=None):
         raise ConfigError(f"{p}: a topic map applies to ROS 2 bags; this is a vtloc log")
     from vtloc.fusion.log.reader import LogReader
 
-    return LogReader(p)
+    return LogReader(p, warn=warn)

@@ -31,8 +31,9 @@ from vtloc.fusion.session.robot import OnlineResult, OnlineSession, OnlineSettin
 from vtloc.fusion.session.servo import final_replans
 
 # After an error (a lost connection, Ctrl-C, a protective stop) the process ends at most this long after
-# the stop starts, even if a client call blocks (see safety.StopGuard).
-EXIT_DEADLINE_S = 2.0
+# the stop starts, even if a client call blocks (see safety.StopGuard): stopL is waited for 1 s at most,
+# the disconnects 0.5 s, and the log is finished in between.
+EXIT_DEADLINE_S = 2.5
 
 
 @dataclass(frozen=True)
@@ -79,8 +80,12 @@ def online_settings(request: OnlineRequest) -> OnlineSettings:
 
 
 def run_online(request: OnlineRequest, rig: RigConfig, obj: ObjectModel, *, sensors=None, world=None,
-               sim_metadata: dict | None = None, status: Callable[[str], None] | None = None) -> OnlineReport:
-    """Run one online session; the arm is stopped and the log flushed on every way out."""
+               sim_metadata: dict | None = None, status: Callable[[str], None] | None = None,
+               on_stuck: Callable[[BaseException], None] | None = None, force: bool = True) -> OnlineReport:
+    """Run one online session; the arm is stopped and the log flushed on every way out.
+
+    ``on_stuck(cause)`` ends the process when the way out itself blocks (see ``safety.StopGuard``);
+    ``force=False`` refuses an existing log file."""
     if request.cameras == "sim":
         if sensors is None:
             raise ConfigError("--cameras sim needs the simulated sensors")
@@ -108,7 +113,8 @@ def run_online(request: OnlineRequest, rig: RigConfig, obj: ObjectModel, *, sens
 
             stream = LiveStream(request.foxglove, rig, pipeline, obj.visual_mesh)
         try:
-            writer = LogWriter(request.out, rig=rig, metadata=metadata)
+            writer = LogWriter(request.out, rig=rig, metadata=metadata, overwrite=force,
+                               inputs=(getattr(obj, "source_path", None),))
         except BaseException:
             if stream is not None:
                 stream.close(linger_s=0.0)
@@ -117,7 +123,7 @@ def run_online(request: OnlineRequest, rig: RigConfig, obj: ObjectModel, *, sens
             writer = LiveWriter(writer, stream)
         session = OnlineSession(driver, writer, pipeline, rig, np.asarray(request.goal_world_xyz, dtype=np.float64),
                                 obj.config.contact_point_m, sensors=sensors, world=world, cameras=readers,
-                                settings=online_settings(request), status=status)
+                                settings=online_settings(request), status=status, on_stuck=on_stuck)
         result = session.run()
     finally:
         if driver is not None:
