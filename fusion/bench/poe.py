@@ -75,7 +75,11 @@ def make_world(args, seed: int, scenario, rig):
 
     from vtloc.sim.world.world import SimWorld
 
-    one_camera = dataclasses.replace(rig, cameras=[rig.camera(args.camera)])   # render only what is used
+    # render only what is used; the rig refuses uncertainty entries for cameras it no longer has
+    unc = rig.calibration_uncertainty
+    kept = {k: v for k, v in unc.cameras.items() if k == args.camera}
+    one_camera = dataclasses.replace(rig, cameras=[rig.camera(args.camera)],
+                                     calibration_uncertainty=dataclasses.replace(unc, cameras=kept))
     return SimWorld(scenario, one_camera, args.object or scenario.object, seed=seed)
 
 

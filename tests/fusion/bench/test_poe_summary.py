@@ -31,3 +31,20 @@ def test_bench_arguments_parse_with_choices():
     p = argparse.ArgumentParser()
     bench_poe.add_arguments(p)
     assert p.parse_args([]).trials == 2
+
+
+def test_sim_world_renders_one_camera_of_a_rig_with_calibration_uncertainty():
+    """The one-camera rig keeps only that camera's calibration uncertainty (the rig refuses the others)."""
+    from types import SimpleNamespace
+
+    from vtloc.frontends.core.rig import load_rig
+    from vtloc.sim.world.scenario import load_scenario
+
+    rig = load_rig()
+    assert set(rig.calibration_uncertainty.cameras) - {"rgbd"}       # the default rig names other cameras
+    world = bench_poe.make_world(SimpleNamespace(world="sim", camera="rgbd", object=None), 0, load_scenario("paper"),
+                                 rig)
+    try:
+        assert [c.name for c in world.rig.cameras] == ["rgbd"]
+    finally:
+        world.close()
