@@ -3,6 +3,7 @@ demo) that return result objects, the MCAP logs, the robot and camera drivers, e
 benchmarks and the command line.
 
 Layers, top to bottom (``lint-imports`` checks them): ``cli`` → ``bench`` → ``session`` →
-``pipeline`` | ``robot`` | ``log`` → ``estimator`` → ``eval``. May import ``frontends`` and
+``pipeline`` | ``robot`` | ``log`` → ``estimator`` | ``sweep`` → ``eval``; ``sweep`` runs many trials, in
+this process or on Ray, for the benchmarks and the many-log replay. May import ``frontends`` and
 ``factors``; only the sessions that simulate, the benchmarks and the command line import ``sim``.
 """

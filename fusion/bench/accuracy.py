@@ -7,7 +7,10 @@ frame (``world_T_obj``) and in the contact frame (the object seen from the GelSi
 floor is the GelSight's displacement/rotation caused by the wrist play at contact, from the same trials.
 
 The default is reduced (one object, one placement, one repeat: 25–60 s per trial on a 2-core machine,
-with all three modes); ``--full`` runs the whole protocol. Each trial uses the demo's decimation.
+with all three modes); ``--full`` runs the whole protocol. Each trial uses the demo's decimation. A trial
+is a pure function of its plan entry (``accuracy_trial``: object, placement, seed and the contact drawn
+for it when the plan is made), so ``--workers N`` runs them as Ray tasks with the same results, and
+``--json`` is rewritten as each finishes (``--resume`` skips those an interrupted run kept).
 
 JSON per mode: ``median_trans_mm``, ``median_rot_deg``, ``p95_trans_mm``, ``worst_trans_mm`` (world),
 ``contact_median_trans_mm``, ``contact_median_rot_deg`` (the contact frame: the object's origin seen from
@@ -28,6 +31,8 @@ import logging
 
 import numpy as np
 
+from vtloc.fusion.sweep.options import add_sweep_arguments
+
 log = logging.getLogger(__name__)
 
 MODES = ("vision", "sequential", "fused")
@@ -43,6 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default="paper")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
+    add_sweep_arguments(parser)
 
 
 def _plan(args) -> list[tuple[str, int, int]]:
@@ -127,38 +133,77 @@ def summarize(trials: list[dict]) -> dict:
     return out
 
 
-def run(args: argparse.Namespace) -> int:
+def plan_trials(args) -> list[dict]:
+    """Every trial's arguments for ``accuracy_trial``, the random contacts drawn here in plan order."""
     import random
 
-    from tqdm import tqdm
-
     from vtloc.frontends.objects.library import load_object
-    from vtloc.fusion.eval.report import markdown_table, write_json
+
+    rng = random.Random(args.seed)
+    plan = []
+    for obj, placement, seed in _plan(args):
+        config = load_object(obj).config
+        contact = rng.choice(config.contacts) if (args.random_contacts and config.contacts) else None
+        kind = contact.kind if contact else (config.contacts[0].kind if config.contacts else "textured")
+        plan.append({"object_name": obj, "placement": placement, "seed": seed, "scenario": args.scenario,
+                     "contact": contact.name if contact else None, "kind": kind})
+    return plan
+
+
+def accuracy_trial(object_name: str, placement: int, seed: int, scenario: str, contact: str | None,
+                   kind: str) -> dict:
+    """One fused session of the demo's profile: the trial's scores and servo figures."""
     from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
     from vtloc.fusion.session.profile import load_session_profile
 
     profile = load_session_profile("demo")
-    options = FusedOptions.from_profile(profile)
-    rng = random.Random(args.seed)
-    trials = []
-    for obj, placement, seed in tqdm(_plan(args), desc="accuracy", unit="trial"):
-        config = load_object(obj).config
-        contact = rng.choice(config.contacts) if (args.random_contacts and config.contacts) else None
-        try:
-            trial = SimTrial(obj, args.scenario, seed, placement, dict(profile.scenario_overrides),
-                             contact_name=contact.name if contact else None)
-            r = run_fused_session(trial, options)
-        except Exception as exc:   # one failed trial is reported, not fatal to the bench
-            log.error("trial %s/%d/%d failed: %s", obj, placement, seed, exc)
-            trials.append({"object": obj, "placement": placement, "seed": seed, "error": str(exc), "scores": {},
-                           "contact": None, "kind": None})
+    trial = SimTrial(object_name, scenario, seed, placement, dict(profile.scenario_overrides), contact_name=contact)
+    r = run_fused_session(trial, FusedOptions.from_profile(profile))
+    return {"object": object_name, "placement": placement, "seed": seed, "scores": r.scores,
+            "contact": contact or "default", "kind": kind,
+            "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"}}
+
+
+def trial_records(plan: list[dict], outcomes) -> list[dict]:
+    """The JSON's ``trials``: each finished trial's result, or for a failed one its cause, in plan order."""
+    by_key = {o.key: o for o in outcomes}
+    out = []
+    for spec in plan:
+        o = by_key.get(trial_key(spec))
+        if o is None:
             continue
-        kind = contact.kind if contact else (config.contacts[0].kind if config.contacts else "textured")
-        trials.append({"object": obj, "placement": placement, "seed": seed, "scores": r.scores,
-                       "contact": contact.name if contact else "default", "kind": kind, "wall_s": r.wall_s,
-                       "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"}})
-    out = summarize(trials)
-    out["trials"] = trials
+        out.append(o.result if o.ok else {"object": spec["object_name"], "placement": spec["placement"],
+                                          "seed": spec["seed"], "error": o.cause, "scores": {}, "contact": None,
+                                          "kind": None})
+    return out
+
+
+def trial_key(spec: dict) -> str:
+    return f"{spec['object_name']}/placement{spec['placement']}/seed{spec['seed']}"
+
+
+def plan_arguments(args) -> dict:
+    """What shapes the plan and its results (a resumed run must match them)."""
+    return {"bench": "accuracy", "objects": args.objects, "placements": args.placements, "repeats": args.repeats,
+            "full": bool(args.full), "random_contacts": bool(args.random_contacts), "scenario": args.scenario,
+            "seed": args.seed}
+
+
+def run(args: argparse.Namespace) -> int:
+    from vtloc.fusion.eval.report import markdown_table
+    from vtloc.fusion.sweep.document import write_document
+    from vtloc.fusion.sweep.engine import Trial, final_document
+    from vtloc.fusion.sweep.options import sweep_from_args
+
+    plan = plan_trials(args)
+    trials = [Trial(trial_key(spec), accuracy_trial, spec, spec["seed"]) for spec in plan]
+    plan_args = plan_arguments(args)
+    result = sweep_from_args(args, trials, plan_args, desc="accuracy",
+                             document=lambda outcomes: {"trials": trial_records(plan, outcomes)})
+    trials_out = trial_records(plan, result.outcomes)
+    out = summarize(trials_out)
+    out["trials"] = trials_out
+    out["failures"] = [{"key": o.key, "seed": o.seed, "cause": o.cause} for o in result.failures]
     columns = ("median_trans_mm", "median_rot_deg", "p95_trans_mm", "worst_trans_mm", "contact_median_trans_mm",
                "contact_median_rot_deg", "touch_point_median_mm")
     rows = [[m, out[m].get("trials", 0), *(_fmt(out[m].get(k)) for k in columns)] for m in MODES]
@@ -172,6 +217,9 @@ def run(args: argparse.Namespace) -> int:
               f"(sequential's prior): {_fmt(out['paper_vision_median_trans_mm'])} mm, "
               f"{_fmt(out['paper_vision_median_rot_deg'])} deg median over {out['paper_vision_trials']} of "
               f"{out['fused'].get('trials', 0)} trials (in the others it failed)")
+        for f in out["failures"]:
+            print(f"failed: {f['key']} (seed {f['seed']}): {f['cause']}")
+        print(result.describe())
     if args.json:
-        write_json(args.json, out)
+        write_document(args.json, final_document(result, out, plan_args, len(trials)))
     return 0

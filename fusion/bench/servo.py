@@ -25,6 +25,8 @@ import sys
 
 import numpy as np
 
+from vtloc.fusion.sweep.options import add_sweep_arguments
+
 log = logging.getLogger(__name__)
 
 ESTIMATORS = ("poe", "fused")
@@ -60,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fused: waypoints after the last window where the fused goal alone replans "
                              "(comma-separated; default: vtloc's, 90 of 100; 'none': the paper's schedule)")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
+    add_sweep_arguments(parser)
 
 
 # The final error's two parts (medians): the FK goal's error, which the servo controls, and the wrist
@@ -125,13 +128,52 @@ def run_trial(world_kind: str, scenario, rig, obj, method: str, seed: int, **cor
     return out
 
 
-def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from vtloc.frontends.core.rig import load_rig
-    from vtloc.fusion.bench.servo_fused import summarize
-    from vtloc.fusion.eval.report import markdown_table, write_json
+def load_bench_scenario(name: str, play_deg: float | None):
+    """The scenario with ``--play-deg`` applied."""
     from vtloc.sim.world.scenario import load_scenario
+
+    scenario = load_scenario(name)
+    if play_deg is not None:
+        import dataclasses
+
+        scenario = scenario.with_overrides(play=dataclasses.replace(scenario.play, play_deg=play_deg))
+    return scenario
+
+
+def poe_trial(world_kind: str, scenario: str, play_deg: float | None, obj: str | None, method: str, seed: int,
+              options: dict) -> dict:
+    """One seeded POE-servo approach from plain arguments (a sweep's trial)."""
+    from vtloc.frontends.core.rig import load_rig
+
+    return run_trial(world_kind, load_bench_scenario(scenario, play_deg), load_rig(), obj, method, seed, **options)
+
+
+def fused_trial(**kwargs) -> dict:
+    """One seeded fused-servo approach (a sweep's trial); its wall time is the sweep's to report."""
+    from vtloc.fusion.bench.servo_fused import run_fused_trial
+
+    out = run_fused_trial(**kwargs)
+    out.pop("wall_s", None)
+    return out
+
+
+def _per_group(plan: list[tuple[str, str]], outcomes) -> dict[str, list]:
+    """Finished results by group (method), in plan order; failures are left to the sweep's report."""
+    by_key = {o.key: o for o in outcomes}
+    groups: dict[str, list] = {}
+    for key, group in plan:
+        o = by_key.get(key)
+        if o is not None and o.ok:
+            groups.setdefault(group, []).append(o.result)
+    return groups
+
+
+def run(args: argparse.Namespace) -> int:
+    from vtloc.fusion.bench.servo_fused import summarize
+    from vtloc.fusion.eval.report import markdown_table
+    from vtloc.fusion.sweep.document import write_document
+    from vtloc.fusion.sweep.engine import Trial, final_document
+    from vtloc.fusion.sweep.options import sweep_from_args
 
     if args.trials < 1:
         print("vtloc bench servo: --trials must be at least 1", file=sys.stderr)
@@ -140,16 +182,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"vtloc bench servo: --paper-max-scale must be above 1 (or 0: off), got {args.paper_max_scale}",
               file=sys.stderr)
         return 2
-    scenario = load_scenario(args.scenario)
-    if args.play_deg is not None:
-        import dataclasses
-
-        scenario = scenario.with_overrides(play=dataclasses.replace(scenario.play, play_deg=args.play_deg))
+    scenario = load_bench_scenario(args.scenario, args.play_deg)
     if args.estimator == "fused":
         return run_fused(args, scenario)
     from vtloc.fusion.session.servo import IMPROVED_STRIDE, PAPER_MAX_SCALE, PAPER_SPAN_M
 
-    rig = load_rig()
     methods = ("paper", "improved") if args.method == "both" else (args.method,)
     options = {}
     if args.paper_span_cm is not None:
@@ -164,29 +201,43 @@ def run(args: argparse.Namespace) -> int:
            "paper_span_cm": None if span_m is None else span_m * 100.0,
            "paper_max_scale": options.get("paper_max_scale", PAPER_MAX_SCALE),
            "improved_stride": options.get("improved_stride", IMPROVED_STRIDE), "methods": {}}
-    rows = []
+    plan_args = {"bench": "servo", "estimator": "poe", "methods": list(methods), "world": args.world,
+                 "scenario": args.scenario, "play_deg": args.play_deg, "object": args.object, "trials": args.trials,
+                 "seed": args.seed, "options": options}
+    trials, plan = [], []
     for method in methods:
-        trials = [run_trial(args.world, scenario, rig, args.object, method, args.seed + i, **options)
-                  for i in tqdm(range(args.trials), desc=f"servo {method}", file=sys.stderr)]
-        summary = summarize(trials)
+        for i in range(args.trials):
+            seed = args.seed + i
+            trials.append(Trial(f"{method}/seed{seed}", poe_trial,
+                                {"world_kind": args.world, "scenario": args.scenario, "play_deg": args.play_deg,
+                                 "obj": args.object, "method": method, "seed": seed, "options": options}, seed))
+            plan.append((trials[-1].key, method))
+    result = sweep_from_args(args, trials, plan_args, desc="servo",
+                             document=lambda outcomes: {**out, "partial": _per_group(plan, outcomes)})
+    rows = []
+    for method, done in _per_group(plan, result.outcomes).items():
+        summary = summarize(done)
         out["methods"][method] = summary
-        rows.append([f"{args.estimator}/{method}", summary["median_mm"], summary["max_mm"], len(trials),
+        rows.append([f"{args.estimator}/{method}", summary["median_mm"], summary["max_mm"], len(done),
                      *_split(summary), "≤ 5 mm"])
+    out["failures"] = [{"key": o.key, "seed": o.seed, "cause": o.cause} for o in result.failures]
     print(f"Servo final contact error ({args.world} world, scenario {scenario.name}, "
           f"play {scenario.play.play_deg}°, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")
     print(markdown_table(["estimator", "median mm", "max mm", "trials", *SPLIT_HEADERS, "paper"], rows))
+    print("\n".join([*result.failure_lines(), result.describe()]))
     if args.json:
-        write_json(args.json, out)
+        write_document(args.json, final_document(result, out, plan_args, len(trials)))
     return 0
 
 
 def run_fused(args: argparse.Namespace, scenario) -> int:
     """``--estimator fused``: seeded fused sessions (sim world only), the same figures and JSON keys."""
-    from tqdm import tqdm
-
-    from vtloc.fusion.bench.servo_fused import run_fused_trial, summarize
-    from vtloc.fusion.eval.report import markdown_table, write_json
+    from vtloc.fusion.bench.servo_fused import summarize
+    from vtloc.fusion.eval.report import markdown_table
     from vtloc.fusion.session.servo import final_replans
+    from vtloc.fusion.sweep.document import write_document
+    from vtloc.fusion.sweep.engine import Trial, final_document
+    from vtloc.fusion.sweep.options import sweep_from_args
 
     if args.world != "sim":
         print("vtloc bench servo: --estimator fused needs --world sim", file=sys.stderr)
@@ -199,24 +250,30 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
         overrides["hand_speed_mps"] = args.hand_speed
     est_overrides = None if args.keyframe_travel is None else {"keyframe_travel_m": args.keyframe_travel}
     replans = args.replan_at
-    trials = []
-    bar = tqdm(range(args.trials), desc="servo fused", file=sys.stderr)
-    for i in bar:
-        trials.append(run_fused_trial(args.scenario, args.seed + i, obj=args.object, modes=modes,
-                                      scenario_overrides=overrides or None, estimator_overrides=est_overrides,
-                                      hook_replans=replans))
-        bar.set_postfix(last_mm=trials[-1]["final_error_mm"])
-    summary = summarize(trials)
     hand_speed = args.hand_speed if args.hand_speed is not None else scenario.hand_speed_mps
     out = {"bench": "servo", "estimator": "fused", "world": "sim", "scenario": scenario.name,
            "play_deg": scenario.play.play_deg, "hand_speed_mps": hand_speed, "modes": list(modes),
-           "hook_replans": list(final_replans(scenario.waypoints) if replans is None else replans),
-           "methods": {"fused": summary}}
+           "hook_replans": list(final_replans(scenario.waypoints) if replans is None else replans)}
+    plan_args = {"bench": "servo", "estimator": "fused", "scenario": args.scenario, "object": args.object,
+                 "trials": args.trials, "seed": args.seed, "modes": list(modes), "scenario_overrides": overrides,
+                 "estimator_overrides": est_overrides, "replan_at": None if replans is None else list(replans)}
+    trials = [Trial(f"fused/seed{args.seed + i}", fused_trial,
+                    {"scenario": args.scenario, "seed": args.seed + i, "obj": args.object, "modes": modes,
+                     "scenario_overrides": overrides or None, "estimator_overrides": est_overrides,
+                     "hook_replans": replans}, args.seed + i) for i in range(args.trials)]
+    plan = [(t.key, "fused") for t in trials]
+    result = sweep_from_args(args, trials, plan_args, desc="servo fused",
+                             document=lambda outcomes: {**out, "partial": _per_group(plan, outcomes)})
+    done = _per_group(plan, result.outcomes).get("fused", [])
+    summary = summarize(done) if done else {"median_mm": None, "max_mm": None, "trials": 0}
+    out["methods"] = {"fused": summary}
+    out["failures"] = [{"key": o.key, "seed": o.seed, "cause": o.cause} for o in result.failures]
     print(f"Servo final contact error (fused, sim world, scenario {scenario.name}, play {scenario.play.play_deg}°, "
           f"hand {hand_speed} m/s, ±{scenario.goal_error.random_max_m * 100:.0f} cm initial goal error)\n")
     print(markdown_table(["estimator", "median mm", "max mm", "trials", *SPLIT_HEADERS, "target"],
                          [["fused", summary["median_mm"], summary["max_mm"], summary["trials"], *_split(summary),
                            "≤ 1 mm, max ≤ 3 mm"]]))
+    print("\n".join([*result.failure_lines(), result.describe()]))
     if args.json:
-        write_json(args.json, out)
+        write_document(args.json, final_document(result, out, plan_args, len(trials)))
     return 0

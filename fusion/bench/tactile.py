@@ -22,18 +22,25 @@ information is honest), ``within_gate_rate`` (the share the estimator's χ² gat
 - for repetitive patches, whether the truth is among the candidates.
 The paper's method runs on fewer trials and a shorter pyramid (levels 2–4; level 0 and 1 renders make
 one of its finite-difference iterations cost seconds here); both are reported in the JSON.
+
+Each trial draws its touch from its own generator, seeded by (seed, class, trial index), so it is a pure
+function of those (``tactile_trial``): the paper's trial i meets the same touch as the improved one's, and
+``--workers N`` runs the trials as Ray tasks with the same results (the timings aside: trials that run
+side by side share the cores).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
-import os
 import sys
 import time
 from collections import Counter
 
 import numpy as np
+
+from vtloc.fusion.sweep.options import add_sweep_arguments
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calib", default="default", help="calibration for --source gelsight (default: shipped)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
+    add_sweep_arguments(parser)
 
 
 def random_prior(T_true: np.ndarray, rng: np.random.Generator, max_mm: float, max_deg: float) -> np.ndarray:
@@ -151,14 +159,55 @@ def summarize(kind: str, trials: list[dict]) -> dict:
     return s
 
 
-def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+@functools.lru_cache(maxsize=8)
+def _patch(kind: str, seed: int):
+    from vtloc.sim.standins.tactile_patches import make_patch
+
+    return make_patch(kind, seed=seed)
+
+
+@functools.lru_cache(maxsize=4)
+def _chain(seed: int, calib: str):
+    """(GelSightSimulator, calibration) for ``--source gelsight``; its noise depends on (seed, stamp) only."""
+    import dataclasses
+
+    from vtloc.frontends.core.rig import load_rig
+    from vtloc.frontends.gelsight.calibration import calibration_for
+    from vtloc.sim.world.gelsight import GelSightSimulator
+
+    gel_cfg = load_rig().gelsight
+    return (GelSightSimulator(gel_cfg, seed=seed), calibration_for(dataclasses.replace(gel_cfg, calibration=calib)))
+
+
+def tactile_trial(cls: str, method: str, index: int, seed: int, max_trans_mm: float, max_rot_deg: float,
+                  source: str, calib: str, paper_levels: tuple[int, ...], paper_iterations: int) -> dict:
+    """Trial ``index`` of a class and method: its own touch, drawn from (seed, class, index)."""
+    from types import SimpleNamespace
 
     from vtloc.frontends.core.rig import load_rig
     from vtloc.frontends.tactile.align import align
     from vtloc.frontends.tactile.paper import PaperSettings, align_paper
-    from vtloc.fusion.eval.report import markdown_table, write_json
-    from vtloc.sim.standins.tactile_patches import make_patch
+
+    kind = CLASSES[cls]
+    if method == "paper":
+        settings = PaperSettings(levels=tuple(paper_levels), max_iterations=paper_iterations)
+
+        def fn(*a):
+            return align_paper(*a, settings=settings)
+    else:
+        fn = align
+    rng = np.random.default_rng([seed, list(CLASSES).index(cls), index])
+    bounds = SimpleNamespace(max_trans_mm=max_trans_mm, max_rot_deg=max_rot_deg)
+    chain = _chain(seed, calib) if source == "gelsight" else None
+    return run_trial(fn, kind, _patch(kind, seed + 1), load_rig().gelsight, rng, bounds, chain)
+
+
+def run(args: argparse.Namespace) -> int:
+    from vtloc.frontends.core.rig import load_rig
+    from vtloc.fusion.eval.report import markdown_table
+    from vtloc.fusion.sweep.document import write_document
+    from vtloc.fusion.sweep.engine import Trial, final_document
+    from vtloc.fusion.sweep.options import sweep_from_args
 
     gel_cfg = load_rig().gelsight
     classes = [c.strip() for c in args.classes.split(",") if c.strip()]
@@ -166,56 +215,65 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         print(f"bench tactile: unknown classes {unknown}; choose from {list(CLASSES)}", file=sys.stderr)
         return 2
-    paper_st = PaperSettings(levels=tuple(int(v) for v in args.paper_levels.split(",")),
-                             max_iterations=args.paper_iterations)
+    paper_levels = tuple(int(v) for v in args.paper_levels.split(","))
+    common = {"seed": args.seed, "max_trans_mm": args.max_trans_mm, "max_rot_deg": args.max_rot_deg,
+              "source": args.source, "calib": args.calib, "paper_levels": paper_levels,
+              "paper_iterations": args.paper_iterations}
+    trials, groups = [], {}
+    for cls in classes:
+        for method, n in (("improved", args.trials), ("paper", args.paper_trials)):
+            for i in range(max(0, n)):
+                trials.append(Trial(f"{cls}/{method}/{i}", tactile_trial,
+                                    {"cls": cls, "method": method, "index": i, **common}, args.seed))
+                groups[trials[-1].key] = (cls, method)
+    plan_args = {"bench": "tactile", "classes": classes, "trials": args.trials, "paper_trials": args.paper_trials,
+                 **common}
 
-    def paper_fn(*a):
-        return align_paper(*a, settings=paper_st)
+    def grouped(outcomes) -> dict[tuple[str, str], list[dict]]:
+        by_key = {o.key: o for o in outcomes}
+        out: dict[tuple[str, str], list[dict]] = {}
+        for t in trials:
+            o = by_key.get(t.key)
+            if o is not None and o.ok:
+                out.setdefault(groups[t.key], []).append(o.result)
+        return out
 
-    chain = None
-    if args.source == "gelsight":
-        import dataclasses
-
-        from vtloc.frontends.gelsight.calibration import calibration_for
-        from vtloc.sim.world.gelsight import GelSightSimulator
-
-        chain = (GelSightSimulator(gel_cfg, seed=args.seed),
-                 calibration_for(dataclasses.replace(gel_cfg, calibration=args.calib)))
-
+    result = sweep_from_args(args, trials, plan_args, desc="tactile",
+                             document=lambda outcomes: {"partial": {f"{c}/{m}": v
+                                                                    for (c, m), v in grouped(outcomes).items()}})
     results: dict[str, dict] = {}
     rows = []
+    done = grouped(result.outcomes)
     for cls in classes:
         kind = CLASSES[cls]
-        mesh = make_patch(kind, seed=args.seed + 1)
         results[cls] = {}
-        for method, fn, n in (("improved", align, args.trials), ("paper", paper_fn, args.paper_trials)):
-            if n <= 0:
+        for method, n in (("improved", args.trials), ("paper", args.paper_trials)):
+            if n <= 0 or (cls, method) not in done:
                 continue
-            rng = np.random.default_rng([args.seed, list(CLASSES).index(cls)])
-            trials = [run_trial(fn, kind, mesh, gel_cfg, rng, args, chain)
-                      for _ in tqdm(range(n), desc=f"{cls}/{method}", file=sys.stderr, leave=False)]
-            summ = summarize(kind, trials)
+            summ = summarize(kind, done[(cls, method)])
             results[cls][method] = summ
             extra = {"flat": "measured_within_0.1mm_0.3deg", "ridge": "along_ridge_no_farther_than_prior",
                      "teeth": "truth_in_candidates_rate"}.get(kind)
-            rows.append([cls, method, n, summ.get("median_trans_mm"), summ.get("median_rot_deg"),
+            rows.append([cls, method, summ["trials"], summ.get("median_trans_mm"), summ.get("median_rot_deg"),
                          summ.get("success_rate"), summ.get("median_ms"), summ.get("rank"),
                          summ.get("median_chi2"), summ.get("within_gate_rate"),
                          f"{extra}={summ.get(extra, float('nan')):.2f}" if extra else ""])
     print(markdown_table(["class", "method", "trials", "median_trans_mm", "median_rot_deg", "success_rate",
                           "median_ms", "rank", "median_chi2", "within_gate", "class check"], rows))
-    if "flat" in results:
+    if "improved" in results.get("flat", {}):
         f = results["flat"]["improved"]
         print(f"\nflat, improved: unobserved directions no farther than the prior in "
               f"{f.get('unobserved_no_farther_than_prior', float('nan')):.0%} of trials; "
               f"max distance error {f.get('max_distance_mm', float('nan')):.3f} mm, "
               f"max tilt error {f.get('max_tilt_deg', float('nan')):.3f} deg")
-    report = {"classes": results, "source": args.source, "calib": args.calib if chain else None,
+    print("\n".join([*result.failure_lines(), result.describe()]))
+    report = {"classes": results, "source": args.source, "calib": args.calib if args.source == "gelsight" else None,
               "systematic": {"rot_deg": gel_cfg.systematic_rot_deg, "trans_mm": gel_cfg.systematic_trans_mm,
                              "depth_mm": gel_cfg.systematic_depth_mm},
               "prior": {"max_trans_mm": args.max_trans_mm, "max_rot_deg": args.max_rot_deg},
-              "paper_settings": {"levels": list(paper_st.levels), "max_iterations": paper_st.max_iterations},
-              "seed": args.seed, "load_average": list(os.getloadavg())}
+              "paper_settings": {"levels": list(paper_levels), "max_iterations": args.paper_iterations},
+              "seed": args.seed, "failures": [{"key": o.key, "seed": o.seed, "cause": o.cause}
+                                              for o in result.failures]}
     if args.json:
-        write_json(args.json, report)
+        write_document(args.json, final_document(result, report, plan_args, len(trials)))
     return 0
