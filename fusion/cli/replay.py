@@ -8,19 +8,27 @@ out-of-order records) and, when the log holds ground truth, the errors (``trans_
 
 The estimator and pipeline settings come from the log's ``vtloc_session`` metadata when a fused session
 wrote it (so a replay reproduces the live run), else from ``configs/session/replay.yaml``.
+
+Several logs, or a folder of them, with ``--out-dir DIR`` replay as a batch (``replay_many``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from vtloc.fusion.session.replay import COMPRESSIONS, DEFAULT_COMPRESSION
+from vtloc.fusion.sweep.options import add_sweep_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="the recorded MCAP log")
-    parser.add_argument("--out", type=Path, required=True, help="output MCAP: the inputs plus the estimates")
+    parser.add_argument("log", type=Path, help="the recorded MCAP log (with --out-dir: or a folder of logs)")
+    parser.add_argument("more_logs", nargs="*", type=Path, metavar="LOG",
+                        help="more logs or folders: replayed as a batch into --out-dir, with a summary over them")
+    parser.add_argument("--out", type=Path, default=None, help="output MCAP: the inputs plus the estimates")
+    parser.add_argument("--out-dir", type=Path, default=None,
+                        help="many logs: each replayed into DIR/<name>.replay.mcap (and .json)")
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate and errors as JSON (- = stdout)")
@@ -34,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--compression", choices=COMPRESSIONS, default=DEFAULT_COMPRESSION,
                         help="chunk compression of OUT (default lz4: about 3x less CPU than zstd when copying "
                              "the inputs, for files about 25%% larger)")
+    add_sweep_arguments(parser, "logs")
 
 
 def _positive_int(text: str) -> int:
@@ -57,6 +66,13 @@ def parse_modes(text: str) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out_dir is not None or args.more_logs or args.log.is_dir():
+        from vtloc.fusion.cli.replay_many import run_many
+
+        return run_many(args)
+    if args.out is None:
+        print("vtloc replay: --out OUT.mcap is required (or --out-dir DIR to replay many logs)", file=sys.stderr)
+        return 2
     import numpy as np
 
     from vtloc.fusion.eval.report import write_json

@@ -153,11 +153,13 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                 writer.write_estimate(stamp, fused.world_T_obj, fused.cov, {"final": True, "batch": batch})
                 writer.write_mesh(stamp, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
         skipped = dict(getattr(reader, "skipped", {}) or {})
+        problems = list(getattr(reader, "problems", []) or [])     # truncation, damaged chunks
     wall = time.perf_counter() - t0
     scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
                              model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
     diagnostics = pipeline.diagnostics()
     diagnostics["reader_skipped"] = skipped
+    diagnostics["reader_problems"] = problems
     diagnostics["missing"] = missing_inputs(diagnostics)
     ahead_info = None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
                                              "workers": ahead.workers,
