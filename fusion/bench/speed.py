@@ -9,21 +9,30 @@ One run measures, each on the same seeded inputs for both methods:
 - ``isam``: the iSAM2 update time per keyframe at 100 and 1,000 keyframes (``bench isam``'s synthetic
   descent), and ``flat_ratio`` = the last-100 median at the largest size over the median at the smallest;
 - ``replay``: a sim log (written once into a temp dir, or ``--log``) replayed through ``vtloc replay``'s
-  code path; ``real_time_factor`` = log duration / replay wall time, with the per-frontend breakdown from
-  the pipeline's ``timings_ms``.
+  code path in a process of its own (``replay_probe``), with all modes and then ``fused`` alone;
+  ``real_time_factor`` = log duration / replay wall time, ``cpu_s_per_log_s`` = process CPU (all threads)
+  per second of log, ``peak_rss_mb`` = that process's peak resident memory, with the per-frontend
+  breakdown from the pipeline's ``timings_ms``;
+- ``demo``: ``vtloc demo`` in a child process: wall, CPU and peak resident memory.
+
+The goals' figures are also at the top of the JSON: ``poe_ms`` (improved, wall median) beside
+``poe_paper_ms``, ``replay_rtf``, ``replay_cpu_s_per_log_s``, ``replay_peak_rss_mb``, the same for
+``replay_fused_*``, and ``demo_peak_rss_mb``; ``load_average_start``/``_end`` say how busy the machine was.
 
 The machine may be shared, so every figure is given as wall clock and as this process's CPU time
 (``time.process_time``) side by side; the ratios are improved over paper (below 1: improved is faster).
 The modules replay imports lazily are imported before its clock starts (``import_s``, a one-time cost of
-the CLI). Simulating the default log (the ``paper`` scenario, 10.8 s, replanned toward the truth at waypoint 80
-so that the touch lands on the object) takes minutes on a 2-core machine: ``vtloc sim --oracle-replan-at 80
---out LOG`` once, then ``--log LOG`` reuses it. ``--modes fused`` times replay without the
-vision and sequential estimators (and without the paper's edge pose and tactile aligner at the touch).
+the CLI; the peak RSS includes them). Simulating the default log (the ``paper`` scenario, 10.8 s,
+replanned toward the truth at waypoint 80 so that the touch lands on the object) takes minutes on a
+2-core machine: ``vtloc sim --oracle-replan-at 80 --out LOG`` once, then ``--log LOG`` reuses it.
+``--modes fused`` times replay without the vision and sequential estimators (and without the paper's
+edge pose and tactile aligner at the touch) instead of both.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -32,11 +41,12 @@ from types import SimpleNamespace
 
 import numpy as np
 
-SECTIONS = ("poe", "edges", "isam", "replay")
+SECTIONS = ("poe", "edges", "isam", "replay", "demo")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--only", default=",".join(SECTIONS), help="comma list of poe,edges,isam,replay (default: all)")
+    parser.add_argument("--only", default=",".join(SECTIONS),
+                        help="comma list of poe,edges,isam,replay,demo (default: all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--poe-pairs", type=int, default=20, help="frame pairs timed per POE method (default 20)")
     parser.add_argument("--edge-trials", type=int, default=1,
@@ -53,7 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override the scenario's start height (a shorter log, for a quick check)")
     parser.add_argument("--sim-waypoints", type=int, default=None, help="override the scenario's waypoint count")
     parser.add_argument("--batch", action="store_true", help="replay with the batch solver")
-    parser.add_argument("--modes", type=_replay_modes, default=None, help="replay's --modes (default: all three)")
+    parser.add_argument("--modes", type=_replay_modes, default=None,
+                        help="replay's --modes (default: all three, then fused alone)")
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON (- for stdout)")
 
 
@@ -180,12 +191,6 @@ def write_sim_log(path: Path, object_name: str, scenario: str, seed: int, start_
                           scenario_overrides=overrides or None, progress=True, oracle_replan_at=max(1, int(0.8 * n)))
 
 
-# what replay imports lazily; imported before the clock starts (a one-time cost, reported as import_s)
-REPLAY_MODULES = ("vtloc.fusion.session.replay", "vtloc.fusion.pipeline.pipeline",
-                  "vtloc.fusion.log.reader", "vtloc.fusion.log.writer", "vtloc.fusion.eval.metrics",
-                  "vtloc.frontends.poe.improved", "vtloc.frontends.edges.improved", "vtloc.frontends.tactile.align",
-                  "vtloc.frontends.tactile.paper", "vtloc.frontends.gelsight.reconstruct",
-                  "vtloc.frontends.gelsight.calibration", "vtloc.frontends.objects.library")
 # "tactile" holds align, align_paper and paper_vision
 DISJOINT_STAGES = ("poe", "edge_images", "edges", "tactile", "update")
 
@@ -215,30 +220,70 @@ def replay_figures(summary: dict, wall_s: float, cpu_s: float) -> dict:
             "breakdown_n": {k: int(v.get("n") or 0) for k, v in timings.items()}}
 
 
-def bench_replay(args) -> dict:
-    import importlib
+def run_probe(log_path: Path, out: Path, *, modes=None, batch: bool = False, object_name=None) -> dict:
+    """``replay_probe`` in a child process: the replay's summary, wall, CPU and the process's peak RSS."""
+    import json
+    import subprocess
 
-    with Clock() as imports:
-        for name in REPLAY_MODULES:
-            importlib.import_module(name)
-    from vtloc.fusion.session.replay import replay_log
+    cmd = [sys.executable, "-m", "vtloc.fusion.bench.replay_probe", str(log_path), str(out)]
+    if modes:
+        cmd += ["--modes", ",".join(modes)]
+    if batch:
+        cmd.append("--batch")
+    if object_name:
+        cmd += ["--object", object_name]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"the replay probe failed ({done.returncode}): {done.stderr.strip()[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
+
+def bench_replay(args, log_path: Path, modes=None, sim=None) -> dict:
+    """The replay of ``log_path`` in a child process: ``replay_figures`` plus the peak RSS of that process
+    and the CPU seconds per second of log."""
     with tempfile.TemporaryDirectory(prefix="vtloc_speed_") as tmp:
-        log_path, sim = args.log, None
-        if log_path is None:
-            log_path = Path(tmp) / "sim.mcap"
-            sim = write_sim_log(log_path, args.sim_object, args.sim_scenario, args.seed,
-                                args.sim_start_height_m, args.sim_waypoints)
-        t0, c0 = time.perf_counter(), time.process_time()
-        summary = replay_log(log_path, Path(tmp) / "replay.mcap", batch=args.batch, progress=True, modes=args.modes,
-                             object_name=args.object).to_json()
-        wall_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
-    out = replay_figures(summary, wall_s, cpu_s)
-    out.update(log=str(args.log) if args.log else None, batch=bool(args.batch), import_s=imports.wall_ms / 1e3,
-               modes=sorted(summary["modes"]),
+        probe = run_probe(log_path, Path(tmp) / "replay.mcap", modes=modes, batch=args.batch,
+                          object_name=args.object)
+    summary = probe["summary"]
+    out = replay_figures(summary, probe["wall_s"], probe["cpu_s"])
+    duration = out["log_duration_s"]
+    out.update(log=str(args.log) if args.log else None, batch=bool(args.batch), import_s=probe["import_s"],
+               modes=sorted(summary["modes"]), peak_rss_mb=probe["peak_rss_mb"],
+               cpu_s_per_log_s=_ratio(probe["cpu_s"], duration) if duration else float("nan"),
                sim_wall_s=None if sim is None else sim.wall_s,
                trans_mm=summary.get("trans_mm"), rot_deg=summary.get("rot_deg"))
     return out
+
+
+def bench_demo(command: list[str] | None = None) -> dict:
+    """``vtloc demo`` (or ``command``) in a child process: its wall and CPU time and peak RSS (``os.wait4``'s
+    account of the child)."""
+    import subprocess
+
+    with tempfile.TemporaryDirectory(prefix="vtloc_speed_demo_") as tmp:
+        t0 = time.perf_counter()
+        cmd = command or [sys.executable, "-m", "vtloc.fusion.cli.main", "demo", "--out-dir", tmp]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall_s = time.perf_counter() - t0
+        stderr = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+        proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"vtloc demo failed ({proc.returncode}): {stderr.strip()[-2000:]}")
+    return {"wall_s": wall_s, "cpu_s": usage.ru_utime + usage.ru_stime, "peak_rss_mb": usage.ru_maxrss / 1024.0}
+
+
+def headline(result: dict) -> dict:
+    """The figures the speed goals are stated in, at the top of the JSON (None where a section did not run)."""
+    poe, rep, fused, demo = (result.get(k) or {} for k in ("poe", "replay", "replay_fused", "demo"))
+    return {"poe_ms": poe.get("improved_median_ms"), "poe_cpu_ms": poe.get("improved_median_cpu_ms"),
+            "poe_paper_ms": poe.get("paper_median_ms"), "poe_paper_cpu_ms": poe.get("paper_median_cpu_ms"),
+            "replay_modes": rep.get("modes"), "replay_rtf": rep.get("real_time_factor"),
+            "replay_rtf_cpu": rep.get("real_time_factor_cpu"), "replay_cpu_s_per_log_s": rep.get("cpu_s_per_log_s"),
+            "replay_peak_rss_mb": rep.get("peak_rss_mb"),
+            "replay_fused_rtf": fused.get("real_time_factor"),
+            "replay_fused_cpu_s_per_log_s": fused.get("cpu_s_per_log_s"),
+            "replay_fused_peak_rss_mb": fused.get("peak_rss_mb"), "demo_peak_rss_mb": demo.get("peak_rss_mb")}
 
 
 # ---------------------------------------------------------------------------------------------- command
@@ -265,11 +310,19 @@ def _tables(result: dict) -> str:
               r[k]["last100_median_update_ms"], r[k]["median_update_cpu_ms"], r[k]["p95_update_cpu_ms"]]
              for k in sizes]) + f"\n\nflat ratio (last-100 at {max(sizes, key=int)} / median at "
                                 f"{min(sizes, key=int)}): {r['flat_ratio']:.3g} (CPU {r['flat_ratio_cpu']:.3g})")
+    replays = [(k, result[k]) for k in ("replay", "replay_fused") if k in result]
+    if replays:
+        parts.append(markdown_table(
+            ["replay modes", "log s", "wall s", "CPU s", "real-time factor", "RTF (CPU)", "CPU s per log s",
+             "peak RSS MB"],
+            [[",".join(r["modes"]), r["log_duration_s"], r["wall_s"], r["cpu_s"], r["real_time_factor"],
+              r["real_time_factor_cpu"], r["cpu_s_per_log_s"], r["peak_rss_mb"]] for _, r in replays]))
+    if "demo" in result:
+        d = result["demo"]
+        parts.append(markdown_table(["vtloc demo", "wall s", "CPU s", "peak RSS MB"],
+                                    [["demo", d["wall_s"], d["cpu_s"], d["peak_rss_mb"]]]))
     if "replay" in result:
         r = result["replay"]
-        parts.append(markdown_table(["log s", "replay wall s", "replay CPU s", "real-time factor", "RTF (CPU)"],
-                                    [[r["log_duration_s"], r["wall_s"], r["cpu_s"], r["real_time_factor"],
-                                      r["real_time_factor_cpu"]]]))
         beside = ("copy_inputs", "poe_worker")
         parts.append(markdown_table(["replay stage", "total ms", "calls"],
                                     [[f"{k} (beside)" if k in beside else k, v, r["breakdown_n"].get(k, "")]
@@ -287,7 +340,7 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         print(f"vtloc bench speed: --only takes {','.join(SECTIONS)}, got {sorted(unknown)}", file=sys.stderr)
         return 2
-    result: dict = {"bench": "speed", "seed": args.seed}
+    result: dict = {"bench": "speed", "seed": args.seed, "load_average_start": list(os.getloadavg())}
     if "poe" in only:
         result["poe"] = bench_poe(args.poe_pairs, args.seed)
     if "edges" in only:
@@ -295,7 +348,18 @@ def run(args: argparse.Namespace) -> int:
     if "isam" in only:
         result["isam"] = bench_isam(args.keyframes, args.seed)
     if "replay" in only:
-        result["replay"] = bench_replay(args)
+        with tempfile.TemporaryDirectory(prefix="vtloc_speed_log_") as tmp:
+            log_path, sim = args.log, None
+            if log_path is None:
+                log_path = Path(tmp) / "sim.mcap"
+                sim = write_sim_log(log_path, args.sim_object, args.sim_scenario, args.seed,
+                                    args.sim_start_height_m, args.sim_waypoints)
+            result["replay"] = bench_replay(args, log_path, args.modes, sim)
+            if args.modes is None:
+                result["replay_fused"] = bench_replay(args, log_path, ("fused",))
+    if "demo" in only:
+        result["demo"] = bench_demo()
+    result.update(headline(result), load_average_end=list(os.getloadavg()))
     print(_tables(result))
     if args.json:
         write_json(args.json, result)

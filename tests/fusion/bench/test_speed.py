@@ -78,6 +78,20 @@ def test_replay_section_on_a_small_log(tmp_path):
     assert r["breakdown_n"]["align_paper"] == 0 and b["align_paper"] == 0.0
     accounted = sum(b[k] for k in ("poe", "edge_images", "edges", "tactile", "update", "wait_inputs"))
     assert b["other"] == pytest.approx(max(0.0, 1e3 * r["wall_s"] - accounted))
+    # the replay ran in a process of its own: its peak memory and CPU per second of log, also at the top
+    data = json.loads(out.read_text())
+    assert 50.0 < r["peak_rss_mb"] < 4096.0 and r["cpu_s_per_log_s"] == pytest.approx(r["cpu_s"] / r["log_duration_s"])
+    assert data["replay_rtf"] == r["real_time_factor"] and data["replay_peak_rss_mb"] == r["peak_rss_mb"]
+    assert data["replay_fused_rtf"] is None and "replay_fused" not in data      # --modes given: that replay only
+
+
+def test_demo_section_reports_the_child_process_peak_memory():
+    import sys
+
+    from vtloc.fusion.bench.speed import bench_demo
+
+    d = bench_demo([sys.executable, "-c", "x = bytearray(200 * 2**20); x[::4096] = b'1' * len(x[::4096])"])
+    assert d["peak_rss_mb"] > 200.0 and d["wall_s"] > 0 and d["cpu_s"] >= 0
 
 
 def test_replay_modes_option_needs_fused():
