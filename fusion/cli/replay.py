@@ -9,7 +9,8 @@ out-of-order records) and, when the log holds ground truth, the errors (``trans_
 The estimator and pipeline settings come from the log's ``vtloc_session`` metadata when a fused session
 wrote it (so a replay reproduces the live run), else from ``configs/session/replay.yaml``.
 
-Several logs, or a folder of them, with ``--out-dir DIR`` replay as a batch (``replay_many``).
+Several logs, or a folder of them, with ``--out-dir DIR`` are replayed one by one or on Ray, with a summary
+over them (``replay_many``).
 """
 
 from __future__ import annotations
@@ -25,9 +26,9 @@ from vtloc.fusion.sweep.options import add_sweep_arguments
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", type=Path, help="the recorded MCAP log (with --out-dir: or a folder of logs)")
     parser.add_argument("more_logs", nargs="*", type=Path, metavar="LOG",
-                        help="more logs or folders: replayed as a batch into --out-dir, with a summary over them")
+                        help="more logs or folders: all replayed into --out-dir, with a summary over them")
     parser.add_argument("--out", type=Path, default=None, help="output MCAP: the inputs plus the estimates")
-    parser.add_argument("--out-dir", type=Path, default=None,
+    parser.add_argument("--out-dir", type=Path, default=None, metavar="DIR",
                         help="many logs: each replayed into DIR/<name>.replay.mcap (and .json)")
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
