@@ -7,7 +7,10 @@ frame (``world_T_obj``) and in the contact frame (the object seen from the GelSi
 floor is the GelSight's displacement/rotation caused by the wrist play at contact, from the same trials.
 
 The default is reduced (one object, one placement, one repeat: 25–60 s per trial on a 2-core machine,
-with all three modes); ``--full`` runs the whole protocol. Each trial uses the demo's decimation.
+with all three modes); ``--full`` runs the whole protocol. Each trial uses the demo's decimation. A trial
+is a pure function of its plan entry (``accuracy_trial``: object, placement, seed and the contact drawn
+for it when the plan is made), so ``--workers N`` runs them as Ray tasks with the same results, and
+``--json`` is rewritten as each finishes (``--resume`` skips those an interrupted run kept).
 
 JSON per mode: ``median_trans_mm``, ``median_rot_deg``, ``p95_trans_mm``, ``worst_trans_mm`` (world),
 ``contact_median_trans_mm``, ``contact_median_rot_deg`` (the contact frame: the object's origin seen from
@@ -31,7 +34,9 @@ import logging
 
 import numpy as np
 
+from vtloc.frontends.core.errors import ConfigError
 from vtloc.fusion.bench.cell import cell_summary, trial_cell_figures, write_ablation_png
+from vtloc.fusion.sweep.options import add_sweep_arguments
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="each of the scenario's cell error sources alone, then all together")
     parser.add_argument("--plot", default=None, metavar="PNG", help="with --ablate: the error against the source")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
+    add_sweep_arguments(parser)
 
 
 def _plan(args) -> list[tuple[str, int, int]]:
@@ -136,43 +142,79 @@ def summarize(trials: list[dict]) -> dict:
     return out
 
 
-def run_trials(args, scenario_overrides: dict | None = None, desc: str = "accuracy") -> list[dict]:
-    """The plan's trials (``scenario_overrides`` on top of the demo profile's); a failed trial is
-    reported in its entry, never fatal to the bench."""
-    import dataclasses
+def plan_trials(args, scenario_overrides: dict | None = None) -> list[dict]:
+    """Every trial's arguments for ``accuracy_trial``, the random contacts drawn here in plan order
+    (``scenario_overrides`` go on top of the demo profile's: the ablation's one error source)."""
     import random
 
-    from tqdm import tqdm
-
     from vtloc.frontends.objects.library import load_object
+
+    rng = random.Random(args.seed)
+    plan = []
+    for obj, placement, seed in _plan(args):
+        config = load_object(obj).config
+        contact = rng.choice(config.contacts) if (args.random_contacts and config.contacts) else None
+        kind = contact.kind if contact else (config.contacts[0].kind if config.contacts else "textured")
+        plan.append({"object_name": obj, "placement": placement, "seed": seed, "scenario": args.scenario,
+                     "contact": contact.name if contact else None, "kind": kind,
+                     "scenario_overrides": scenario_overrides})
+    return plan
+
+
+def accuracy_trial(object_name: str, placement: int, seed: int, scenario: str, contact: str | None,
+                   kind: str, scenario_overrides: dict | None = None) -> dict:
+    """One fused session of the demo's profile: the trial's scores, servo and real-cell figures."""
+    import dataclasses
+
     from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
     from vtloc.fusion.session.profile import load_session_profile
 
     profile = load_session_profile("demo")
     # the gate is also asked about wrong copies of each touch (a tooth off, a bad alignment)
     probing = dataclasses.replace(profile.pipeline, probe_wrong_touches=True)
-    options = FusedOptions.from_profile(profile, settings=probing)
-    rng = random.Random(args.seed)
-    trials = []
-    for obj, placement, seed in tqdm(_plan(args), desc=desc, unit="trial"):
-        config = load_object(obj).config
-        contact = rng.choice(config.contacts) if (args.random_contacts and config.contacts) else None
-        try:
-            trial = SimTrial(obj, args.scenario, seed, placement,
-                             {**profile.scenario_overrides, **(scenario_overrides or {})},
-                             contact_name=contact.name if contact else None)
-            r = run_fused_session(trial, options)
-        except Exception as exc:   # one failed trial is reported, not fatal to the bench
-            log.error("trial %s/%d/%d failed: %s", obj, placement, seed, exc)
-            trials.append({"object": obj, "placement": placement, "seed": seed, "error": str(exc), "scores": {},
-                           "contact": None, "kind": None})
+    trial = SimTrial(object_name, scenario, seed, placement,
+                     {**profile.scenario_overrides, **(scenario_overrides or {})}, contact_name=contact)
+    r = run_fused_session(trial, FusedOptions.from_profile(profile, settings=probing))
+    return {"object": object_name, "placement": placement, "seed": seed, "scores": r.scores,
+            "contact": contact or "default", "kind": kind, "wall_s": r.wall_s,
+            "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"},
+            "cell": trial_cell_figures(r.scores, r.diagnostics, r.calibration)}
+
+
+def trial_records(plan: list[dict], outcomes) -> list[dict]:
+    """The JSON's ``trials``: each finished trial's result, or for a failed one its cause, in plan order."""
+    by_key = {o.key: o for o in outcomes}
+    out = []
+    for spec in plan:
+        o = by_key.get(trial_key(spec))
+        if o is None:
             continue
-        kind = contact.kind if contact else (config.contacts[0].kind if config.contacts else "textured")
-        trials.append({"object": obj, "placement": placement, "seed": seed, "scores": r.scores,
-                       "contact": contact.name if contact else "default", "kind": kind, "wall_s": r.wall_s,
-                       "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"},
-                       "cell": trial_cell_figures(r.scores, r.diagnostics, r.calibration)})
-    return trials
+        out.append(o.result if o.ok else {"object": spec["object_name"], "placement": spec["placement"],
+                                          "seed": spec["seed"], "error": o.cause, "scores": {}, "contact": None,
+                                          "kind": None})
+    return out
+
+
+def trial_key(spec: dict) -> str:
+    return f"{spec['object_name']}/placement{spec['placement']}/seed{spec['seed']}"
+
+
+def plan_arguments(args) -> dict:
+    """What shapes the plan and its results (a resumed run must match them)."""
+    return {"bench": "accuracy", "objects": args.objects, "placements": args.placements, "repeats": args.repeats,
+            "full": bool(args.full), "random_contacts": bool(args.random_contacts), "scenario": args.scenario,
+            "seed": args.seed}
+
+
+def _sweep(args, plan: list[dict], desc: str, streamed: bool):
+    from vtloc.fusion.sweep.engine import Trial
+    from vtloc.fusion.sweep.options import sweep_from_args
+
+    trials = [Trial(trial_key(spec), accuracy_trial, spec, spec["seed"]) for spec in plan]
+    if not streamed:   # the ablation's runs share one plan's keys: only its final document is written
+        args = argparse.Namespace(**{**vars(args), "json": None, "resume": False})
+    return sweep_from_args(args, trials, plan_arguments(args), desc=desc,
+                           document=lambda outcomes: {"trials": trial_records(plan, outcomes)})
 
 
 def _ablation(args) -> dict:
@@ -186,7 +228,9 @@ def _ablation(args) -> dict:
     for source in (*cell.active(), "all"):
         only = cell if source == "all" else cell.only(source)
         overrides = {"cell__" + f.name: getattr(only, f.name) for f in dataclasses.fields(only)}
-        trials = run_trials(args, overrides, desc=f"ablate {source}")
+        plan = plan_trials(args, overrides)
+        result = _sweep(args, plan, f"ablate {source}", streamed=False)
+        trials = trial_records(plan, result.outcomes)
         runs[source] = {"summary": summarize(trials), "trials": trials}
     return runs
 
@@ -218,8 +262,12 @@ def _print_summary(out: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from vtloc.fusion.eval.report import markdown_table, write_json
+    from vtloc.fusion.sweep.document import write_document
+    from vtloc.fusion.sweep.engine import final_document
 
     if args.ablate:
+        if args.resume:
+            raise ConfigError("--resume does not apply to --ablate (its runs are not streamed)")
         runs = _ablation(args)
         rows = [(source, r["summary"]["vision"].get("median_trans_mm"), r["summary"]["fused"].get("median_trans_mm"))
                 for source, r in runs.items()]
@@ -232,11 +280,17 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             write_json(args.json, {"ablation": runs})
         return 0
-    trials = run_trials(args)
+    plan = plan_trials(args)
+    result = _sweep(args, plan, "accuracy", streamed=True)
+    trials = trial_records(plan, result.outcomes)
     out = summarize(trials)
     out["trials"] = trials
+    out["failures"] = [{"key": o.key, "seed": o.seed, "cause": o.cause} for o in result.failures]
     if args.json != "-":
         _print_summary(out)
+        for line in result.failure_lines():
+            print(line)
+        print(result.describe())
     if args.json:
-        write_json(args.json, out)
+        write_document(args.json, final_document(result, out, plan_arguments(args), len(plan)))
     return 0

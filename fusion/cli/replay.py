@@ -14,25 +14,34 @@ wrote it (so a replay reproduces the live run), else from ``configs/session/repl
 
 ``--out`` and ``--json`` must not be the input (whatever the path's spelling) nor each other; an existing
 one is replaced only with ``--force``. Ctrl-C or SIGTERM leaves OUT.mcap marked partial (exit 130 or 143).
+Several logs, or a folder of them, with ``--out-dir DIR`` are replayed one by one or on Ray, with a summary
+over them (``replay_many``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from vtloc.fusion.cli.options import add_force, positive_int
 from vtloc.fusion.session.replay import COMPRESSIONS, DEFAULT_COMPRESSION
+from vtloc.fusion.sweep.options import add_sweep_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="the recorded MCAP log, or a ROS 2 bag (folder, .mcap or .db3)")
+    parser.add_argument("log", type=Path, help="the recorded MCAP log, or a ROS 2 bag (folder, .mcap or .db3); "
+                                               "with --out-dir: or a folder of logs")
+    parser.add_argument("more_logs", nargs="*", type=Path, metavar="LOG",
+                        help="more logs or folders: all replayed into --out-dir, with a summary over them")
     parser.add_argument("--map", metavar="MAP", default=None,
                         help="topic map of a ROS 2 bag: a name in configs/ros2/ or a YAML path (default: default)")
     parser.add_argument("--ros2-out", metavar="DIR", type=Path, default=None,
                         help="also write the estimates as a ROS 2 bag into the new folder DIR (pose with "
                              "covariance, tf, mesh and contact markers)")
-    parser.add_argument("--out", type=Path, required=True, help="output MCAP: the inputs plus the estimates")
+    parser.add_argument("--out", type=Path, default=None, help="output MCAP: the inputs plus the estimates")
+    parser.add_argument("--out-dir", type=Path, default=None, metavar="DIR",
+                        help="many logs: each replayed into DIR/<name>.replay.mcap (and .json)")
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
     parser.add_argument("--rig", default=None, metavar="RIG.yaml",
@@ -51,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="chunk compression of OUT (default lz4: about 3x less CPU than zstd when copying "
                              "the inputs, for files about 25%% larger)")
     add_force(parser)
+    add_sweep_arguments(parser, "logs")
 
 
 def parse_modes(text: str) -> tuple[str, ...]:
@@ -64,6 +74,13 @@ def parse_modes(text: str) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out_dir is not None or args.more_logs or args.log.is_dir():
+        from vtloc.fusion.cli.replay_many import run_many
+
+        return run_many(args)
+    if args.out is None:
+        print("vtloc replay: --out OUT.mcap is required (or --out-dir DIR to replay many logs)", file=sys.stderr)
+        return 2
     import numpy as np
 
     from vtloc.frontends.core.outputs import check_outputs

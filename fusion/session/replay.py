@@ -157,6 +157,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                 writer.write_estimate(stamp, fused.world_T_obj, fused.cov, {"final": True, "batch": batch})
                 writer.write_mesh(stamp, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
         skipped = dict(getattr(reader, "skipped", {}) or {})
+        problems = list(getattr(reader, "problems", []) or [])     # truncation, damaged chunks
     if ros2_out is not None:
         export_estimates(out, ros2_out, model.visual_mesh, final["fused"].predicted_contact_obj)
     wall = time.perf_counter() - t0
@@ -165,6 +166,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
     diagnostics = pipeline.diagnostics()
     diagnostics["reader_skipped"] = skipped
     diagnostics["log_problems"] = log_problems
+    diagnostics["reader_problems"] = problems
     diagnostics["missing"] = missing_inputs(diagnostics)
     ahead_info = None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
                                              "workers": ahead.workers,
