@@ -176,7 +176,7 @@ def accuracy_trial(object_name: str, placement: int, seed: int, scenario: str, c
                      {**profile.scenario_overrides, **(scenario_overrides or {})}, contact_name=contact)
     r = run_fused_session(trial, FusedOptions.from_profile(profile, settings=probing))
     return {"object": object_name, "placement": placement, "seed": seed, "scores": r.scores,
-            "contact": contact or "default", "kind": kind, "wall_s": r.wall_s,
+            "contact": contact or "default", "kind": kind,
             "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"},
             "cell": trial_cell_figures(r.scores, r.diagnostics, r.calibration)}
 

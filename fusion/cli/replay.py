@@ -74,7 +74,9 @@ def parse_modes(text: str) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.out_dir is not None or args.more_logs or args.log.is_dir():
+    from vtloc.fusion.log.source import is_bag_folder
+
+    if args.out_dir is not None or args.more_logs or (args.log.is_dir() and not is_bag_folder(args.log)):
         from vtloc.fusion.cli.replay_many import run_many
 
         return run_many(args)

@@ -28,6 +28,12 @@ def mcap_profile(path: Path) -> str | None:
     return head[21:21 + length].decode("utf-8", "replace") if 21 + length <= len(head) else None
 
 
+def is_bag_folder(path: str | Path) -> bool:
+    """A rosbag2 folder: one log, though it is a folder (its ``metadata.yaml`` or a ``.db3`` says so)."""
+    p = Path(path)
+    return p.is_dir() and ((p / "metadata.yaml").exists() or any(p.glob("*.db3")))
+
+
 def is_ros2_bag(path: str | Path) -> bool:
     """A rosbag2 directory, a ``.db3`` file, or an ``.mcap`` file with the ``ros2`` profile."""
     p = Path(path)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from vtloc.frontends.core.errors import InputError
+from vtloc.fusion.log.source import is_bag_folder
 from vtloc.fusion.sweep.engine import SweepResult, final_document, run_sweep
 from vtloc.fusion.sweep.trial import Trial
 
@@ -46,10 +47,11 @@ class BatchOptions:
 
 
 def find_logs(paths) -> list[Path]:
-    """The logs named: files as given, folders as their ``*.mcap`` (sorted, not recursive); no repeats."""
+    """The logs named: files and ROS 2 bag folders as given, other folders as their ``*.mcap`` (sorted, not
+    recursive); no repeats."""
     out: list[Path] = []
     for p in map(Path, paths):
-        if p.is_dir():
+        if p.is_dir() and not is_bag_folder(p):
             found = sorted(q for q in p.iterdir() if q.suffix.lower() in LOG_SUFFIXES and q.is_file())
             if not found:
                 raise InputError(f"{p}: a folder without .mcap logs")

@@ -29,13 +29,15 @@ pytestmark = [pytest.mark.reliability, pytest.mark.slow]
 
 VTLOC = [sys.executable, "-m", "vtloc.fusion.cli.main"]
 APPROACH_M = 0.25
-# (exit code, the start of the one line, what the line names); stopL: whether the controller can take it
+# (exit code, the start of the one line, what the line names: any of these); stopL: whether the controller
+# can take it. A frozen controller is caught by whichever comes first: the stale stream or a moveL that does
+# not return (which one depends on where in the loop the freeze lands)
 FAULTS = {
-    "sigint": (130, "vtloc: interrupted by SIGINT", "SIGINT", True),
-    "sigterm": (143, "vtloc: interrupted by SIGTERM", "SIGTERM", True),
-    "controller_killed": (1, "vtloc: error: ", "lost", False),
-    "controller_frozen": (1, "vtloc: error: ", "stale", False),
-    "protective_stop": (1, "vtloc: error: ", "protective stop", False),   # ur-rtde declines stopL then
+    "sigint": (130, "vtloc: interrupted by SIGINT", ("SIGINT",), True),
+    "sigterm": (143, "vtloc: interrupted by SIGTERM", ("SIGTERM",), True),
+    "controller_killed": (1, "vtloc: error: ", ("lost",), False),
+    "controller_frozen": (1, "vtloc: error: ", ("stale", "did not return within"), False),
+    "protective_stop": (1, "vtloc: error: ", ("protective stop",), False),   # ur-rtde declines stopL then
 }
 
 
@@ -92,11 +94,11 @@ def test_every_way_out_of_vtloc_run(fault, tmp_path):
     print(f"{fault}: exit {proc.returncode} in {elapsed:.2f} s: {err.strip()!r}")
     assert proc.returncode == code, err
     lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith(head) and cause in lines[0], err
+    assert len(lines) == 1 and lines[0].startswith(head) and any(c in lines[0] for c in cause), err
     # 3 s from the fault to the end on an idle machine; the bound allows for a loaded one (measured: 1.5-2.5 s)
     assert elapsed < 3.0 + 2.0, elapsed
     if stopl:
         assert "stopL" in commands, commands
     reader = LogReader(out)
     assert reader.complete and not reader.problems and reader.message_count > 0
-    assert cause in reader.partial["reason"], reader.partial
+    assert any(c in reader.partial["reason"] for c in cause), reader.partial
