@@ -54,7 +54,7 @@ def _project(K: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 CLUSTER_GAP_PX = 12        # edge pixels this close belong to one blob
 ONE_OBJECT_SHARE = 0.9     # a blob with this share of the edge pixels is the object
-MAX_CLUSTERS = 3           # blobs tried when the edges split among several objects
+MAX_CLUSTERS = 5           # blobs tried when the edges split among several objects (a cell's clutter)
 MIN_CLUSTER_PX = 30
 
 

@@ -38,14 +38,19 @@ import numpy as np
 from vtloc.frontends.core.errors import InputError, MeasurementError
 from vtloc.frontends.core.measurements import CamPose
 from vtloc.frontends.edges.coarse import coarse_poses
+from vtloc.frontends.edges.depth_check import DepthCheck
 from vtloc.frontends.edges.fit import EdgeFit, FitRun, huber_cost
 from vtloc.frontends.edges.images import EdgeImage
 from vtloc.frontends.edges.model import EdgeModel
 from vtloc.frontends.edges.projection import project, projected_line_angle
 from vtloc.frontends.edges.settings import ImprovedSettings
+from vtloc.frontends.edges.table import TablePlane, off_table
 from vtloc.frontends.edges.tensor import DistanceTensor
 
 log = logging.getLogger(__name__)
+
+# an edge solve's reason when the table or the depth dropped every fit (a look-alike beside the object)
+NO_PLAUSIBLE_FIT = "every fit leaves the object off the table or where the depth sees another surface"
 
 DEFAULT_SETTINGS = ImprovedSettings()
 
@@ -106,13 +111,17 @@ def _covariance(J: np.ndarray, r: np.ndarray, weights: np.ndarray, spacing_px: f
 def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarray | None = None,
           depth_m: np.ndarray | None = None, up_cam=(0.0, 0.0, -1.0), default_depth_m: float | None = None,
           up_sigma_rad: float | None = None, settings: ImprovedSettings = DEFAULT_SETTINGS,
-          stamp_ns: int = 0, camera_id: str = "rgbd") -> EdgeSolve:
+          stamp_ns: int = 0, camera_id: str = "rgbd", table: TablePlane | None = None,
+          depth_check: DepthCheck | None = None) -> EdgeSolve:
     """Estimate ``cam_T_obj`` from an edge image; from ``prior`` when given, else from the coarse poses.
 
     ``up_cam`` is the table normal in the camera frame (from kinematics). With ``up_sigma_rad`` it also
     becomes a soft prior that the object rests flat (its z axis along the normal, within that sigma):
     the paper's guess assumes exactly that, and it pins the tilts an outline alone leaves weak. The
-    covariance then includes that prior's information.
+    covariance then includes that prior's information. With ``table``, a start whose fit leaves the
+    object off the table (``table.off_table``: fitted to the top of a look-alike beside it) is dropped, and
+    so is a final pose that does; with ``depth_check``, so is a fit where the measured depth sees another
+    surface (the object laid over a look-alike's footprint).
     """
     t0, c0 = time.perf_counter(), time.process_time()
 
@@ -143,6 +152,9 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
         up_prior = (up / np.linalg.norm(up), float(up_sigma_rad))
     fit = EdgeFit(tensor, model, K, w, h, settings, up_prior)
 
+    def implausible(T) -> str:
+        return off_table(model.mesh, T, table) or (depth_check.disagrees(model.mesh, T) if depth_check else "")
+
     def mean_cost(T, P, D):
         r = tensor.lookup_distance(project(P, T, K), projected_line_angle(P, D, T, K))
         sw = fit.sample_weights(T)
@@ -151,6 +163,7 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     iterations = 0
     costs = []
     screened: list[_Screened] = []
+    floating = 0              # fits dropped as implausible: off the table or against the depth
     multi = len(starts) > 1
     for T0 in starts:
         run = fit.run(T0, settings.screen_iterations if multi else settings.max_iterations,
@@ -158,6 +171,10 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
         iterations += run.iterations
         if len(run.points) < settings.min_samples:
             costs.append(float("inf"))
+            continue
+        if implausible(run.cam_T_obj):
+            costs.append(float("inf"))
+            floating += 1
             continue
         c = mean_cost(run.cam_T_obj, run.points, run.directions)
         costs.append(c)
@@ -173,12 +190,16 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
             iterations += run.iterations
             if len(run.points) < settings.min_samples:
                 continue
+            if implausible(run.cam_T_obj):
+                floating += 1
+                continue
             sc = _Screened(mean_cost(run.cam_T_obj, run.points, run.directions), run, fit.idx, fit.lam)
         if best is None or sc.cost < best.cost:
             best = sc
     if best is None:
-        return done(_invalid(stamp_ns, camera_id, "no start pose left enough visible model edges"),
-                    iterations, fit.renders, costs)
+        why = (NO_PLAUSIBLE_FIT if floating
+               else "no start pose left enough visible model edges")
+        return done(_invalid(stamp_ns, camera_id, why), iterations, fit.renders, costs)
     final_cost, fit.idx = best.cost, best.idx
     T, P, D, ok, reason = (best.run.cam_T_obj, best.run.points, best.run.directions, best.run.converged,
                            best.run.reason)

@@ -28,8 +28,11 @@ from vtloc.frontends.core.measurements import CamPose, Heading
 from vtloc.frontends.core.poses import inverse
 from vtloc.frontends.core.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.core.rig import RigConfig
+from vtloc.frontends.edges.depth_check import DepthCheck, table_depth_scale
 from vtloc.frontends.edges.images import frame_edges
+from vtloc.frontends.edges.improved import NO_PLAUSIBLE_FIT, solve
 from vtloc.frontends.edges.model import EdgeModel
+from vtloc.frontends.edges.table import TablePlane
 from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.estimator import MODES, Estimate, Estimator
 from vtloc.fusion.pipeline.headings import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
@@ -41,6 +44,10 @@ from vtloc.fusion.pipeline.touch import TouchFrontend, TouchResult, decision_dic
 from vtloc.fusion.pipeline.turns import TurnCheck, screened
 
 log = logging.getLogger(__name__)
+
+# a colour-only camera's fits are checked against another camera's depth frame at most this much older
+# or newer (the hand moves a few millimetres in that time, well inside the depth check's tolerance)
+DEPTH_BORROW_NS = 200_000_000
 
 DEFAULT_SETTINGS = PipelineSettings()
 FLIP_COST_RATIO = 0.9     # the turned solve must fit clearly better to replace the agreed pose
@@ -66,6 +73,8 @@ class Pipeline:
         self.estimators = self._new_estimators()
         self._inputs: list[RobotState | Heading | CamPose] = []   # what the estimators got, in order (a re-seed)
         self.reseeded = False
+        self._floating_in_row = 0
+        self._last_depth: tuple | None = None    # (stamp_ns, world_T_cam, K, depth_m) of the latest depth frame
         self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
         paper_prior = settings.sequential_prior == "paper" and "sequential" in self._modes
         self.paper_vision = PaperVision(self.edge_model) if paper_prior and self.edge_model is not None else None
@@ -136,7 +145,7 @@ class Pipeline:
             "headings": {"total": len(self.headings), "valid": sum(bool(h.valid) for h in self.headings)},
             "cam_poses": {"solves": len(self.cam_poses), "converged": sum(bool(c.converged) for c in self.cam_poses),
                           **self.screen.report()},
-            "reseeded_turned": self.reseeded,
+            "reseeded_turned": self.reseeded, "vision_restarts": self.screen.restarts,
             "paper_vision": None if self.paper_vision is None or self.paper_vision.result is None
             else self.paper_vision.result.as_dict(),
             "flip_checks": self.turns.checks[-20:],
@@ -306,13 +315,18 @@ class Pipeline:
             log.warning("edge pose skipped: %s", exc)
             return False
         depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)
+        if depth is not None:
+            self._last_depth = (int(frame.stamp_ns), world_T_cam, cam.K, depth)
         edges = frame_edges(rgb, depth, range_m, cam)
         self.timings_ms["edge_images"].append(1e3 * (time.perf_counter() - t0))
         if not edges.valid:
             return False
-        solve_from = self._solve_from(edges, cam, depth, up_cam, range_m, frame)
+        solve_from = self._solve_from(edges, cam, depth, up_cam, range_m, frame, world_T_cam)
         pose = solve_from(prior)
         self.cam_poses.append(pose)
+        if self._off_table_again(pose, prior):
+            self._reacquire()
+            return False
         if self.paper_vision is not None and pose.converged:
             self.paper_vision.offer(EdgeFrame(int(frame.stamp_ns), cam.name, edges, cam.K, depth, up_cam,
                                               float(range_m), world_T_cam.copy()))
@@ -336,18 +350,56 @@ class Pipeline:
             self._dirty = True
         return pose.converged
 
-    def _solve_from(self, edges, cam, depth, up_cam, range_m, frame):
+    def _solve_from(self, edges, cam, depth, up_cam, range_m, frame, world_T_cam):
         """The edge solve on this frame's edges, as a function of the prior ``cam_T_obj`` (None: the coarse
-        step): the frame's own solve and its turned retries share it."""
-        from vtloc.frontends.edges.improved import solve
+        step): the frame's own solve and its turned retries share it. Each fit must leave the object on the
+        table (``edge_rests_on_table``) and agree with the measured depth (``edge_depth_check``)."""
+        st = self.settings
+        table = TablePlane.from_world(world_T_cam, self.rig.safety.table_z_m,
+                                      st.edge_table_tolerance_m + st.edge_table_tolerance_per_m * range_m) \
+            if st.edge_rests_on_table else None
+        depth_check = self._depth_check(cam, depth, frame, world_T_cam) if st.edge_depth_check else None
 
         def solve_from(prior):
             result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,
                            default_depth_m=range_m, up_sigma_rad=np.radians(self.settings.edge_up_sigma_deg),
-                           stamp_ns=frame.stamp_ns, camera_id=cam.name)
+                           stamp_ns=frame.stamp_ns, camera_id=cam.name, table=table,
+                           depth_check=depth_check)
             self.timings_ms["edges"].append(result.solve_ms)
             return result.pose
         return solve_from
+
+    def _depth_check(self, cam, depth, frame, world_T_cam) -> DepthCheck | None:
+        """The frame's own depth, else the latest depth frame of another camera if it is recent enough;
+        rescaled to the table it sees (``table_depth_scale``)."""
+        st = self.settings
+        if depth is not None:
+            K, world_T_depth, depth_cam_T_cam = cam.K, world_T_cam, None
+        elif self._last_depth is not None and \
+                abs(int(frame.stamp_ns) - self._last_depth[0]) <= DEPTH_BORROW_NS:
+            _, world_T_depth, K, depth = self._last_depth
+            depth_cam_T_cam = inverse(world_T_depth) @ world_T_cam
+        else:
+            return None
+        scale = table_depth_scale(K, depth, world_T_depth[2, :3],
+                                  float(world_T_depth[2, 3] - self.rig.safety.table_z_m))
+        return DepthCheck(K, depth, st.edge_depth_tolerance_m, st.edge_depth_tolerance_rel,
+                          depth_cam_T_cam=depth_cam_T_cam,
+                          scale=scale if scale is not None and 0.8 < scale < 1.25 else 1.0)
+
+    def _off_table_again(self, pose, prior) -> bool:
+        """Whether fits from the trusted estimate were implausible (off the table, against the depth) once too
+        often in a row."""
+        if prior is None or pose.converged:
+            self._floating_in_row = 0
+            return False
+        if NO_PLAUSIBLE_FIT not in pose.reason:
+            return False
+        self._floating_in_row += 1
+        if self._floating_in_row < self.settings.edge_reacquire_after:
+            return False
+        self._floating_in_row = 0
+        return True
 
     def _resolve_flip(self, admitted, solve_from, world_T_cam):
         """At first trust, also solve from the agreed pose turned by π (``edge_turns``); if that fits the
@@ -374,25 +426,39 @@ class Pipeline:
 
     def _reseed(self, current) -> None:
         self.reseeded = True
-        self.estimators = self._new_estimators()
-        inputs, self._inputs = self._inputs, []
-        for item in inputs:
-            if isinstance(item, RobotState):
-                self._inputs.append(item)
-                for e in self.estimators.values():
-                    e.add_robot_state(item)
-            elif isinstance(item, Heading):
-                self._inputs.append(item)
-                for e in self.estimators.values():
-                    e.add_heading(item)
-            elif isinstance(item, CamPose):
-                turned = turn_cam_pose(item, self.turns.flip)
-                self._inputs.append(turned)
-                for e in self.estimators.values():
-                    e.add_cam_pose(turned)
+        self._replay(lambda pose: turn_cam_pose(pose, self.turns.flip))
         current = dataclasses.replace(current, cov=self.settings.edge_cov_inflation * current.cov)
         self._inputs.append(current)
         for e in self.estimators.values():
             e.add_cam_pose(current)
         self.screen.reference = None
         self.update(self.steps[-1].stamp_ns if self.steps else 0)
+
+    def _reacquire(self) -> None:
+        """Vision was trusted on a look-alike (fits from the estimate keep leaving the object off the table or
+        against the depth): forget every camera pose and start over from the coarse step; solves where the
+        estimate was are dropped from now on."""
+        log.warning("edge fits from the estimate keep leaving the object off the table or against the depth: "
+                    "vision starts over")
+        refuted = self.object_estimate()
+        self._replay(lambda pose: None)
+        self.screen.restart(refuted)
+        self.update(self.steps[-1].stamp_ns if self.steps else 0)   # no step may hold the look-alike now
+
+    def _replay(self, cam_pose) -> None:
+        """New estimators, given every input again; camera poses through ``cam_pose`` (None: left out)."""
+        self.estimators = self._new_estimators()
+        inputs, self._inputs = self._inputs, []
+        for item in inputs:
+            if isinstance(item, CamPose):
+                item = cam_pose(item)
+                if item is None:
+                    continue
+            self._inputs.append(item)
+            for e in self.estimators.values():
+                if isinstance(item, RobotState):
+                    e.add_robot_state(item)
+                elif isinstance(item, Heading):
+                    e.add_heading(item)
+                else:
+                    e.add_cam_pose(item)

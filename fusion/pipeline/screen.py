@@ -66,6 +66,8 @@ class EdgeScreen:
         self.dropped: dict[str, int] = {}
         self.admitted = 0
         self.flip_check: dict | None = None     # the pipeline's half-turn check at first trust
+        self.restarts = 0
+        self.refuted: list[np.ndarray] = []     # where vision was trusted before a restart: a look-alike
 
     def drop(self, why: str) -> list[CamPose]:
         """Count a solve dropped for ``why``; returns the (no) solves to add."""
@@ -82,6 +84,8 @@ class EdgeScreen:
         if why:
             return self.drop(why)
         world_T_obj = world_T_cam @ np.asarray(pose.cam_T_obj, dtype=np.float64)
+        if any(np.linalg.norm(world_T_obj[:3, 3] - T[:3, 3]) <= self.agree_m for T in self.refuted):
+            return self.drop("at a look-alike refuted before")
         if self.trusted:
             ref = estimate if estimate is not None else self.reference
             if ref is None:            # just re-seeded: nothing to compare with yet
@@ -94,6 +98,8 @@ class EdgeScreen:
         self._candidates.append((pose, world_T_obj))
         agreeing = [(p, T) for p, T in self._candidates if self._agree(T, world_T_obj)]
         if len(agreeing) < self.min_consistent:
+            log.debug("edge solve of %s at %d pending: object at %s m, %d agreeing", pose.camera_id, pose.stamp_ns,
+                      np.round(world_T_obj[:3, 3], 4).tolist(), len(agreeing))
             return []
         self.trusted, self.reference = True, world_T_obj
         dropped = len(self._candidates) - len(agreeing)
@@ -130,8 +136,18 @@ class EdgeScreen:
         rot_sigma_deg = float(np.degrees(np.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]).max(), 0.0))))
         return bool(d @ np.linalg.solve(C_t, d) > 1.0 or dr > max(self.gate_deg, 3.0 * rot_sigma_deg))
 
+    def restart(self, refuted: np.ndarray | None = None) -> None:
+        """Distrust vision: the next solves must agree again before any enters the graph. ``refuted`` (a
+        world_T_obj; default: where vision was trusted) is a look-alike: solves there are dropped from now on."""
+        refuted = self.reference if refuted is None else refuted
+        if refuted is not None:
+            self.refuted.append(np.asarray(refuted, dtype=np.float64).copy())
+        self.trusted, self.reference, self._candidates = False, None, []
+        self.restarts += 1
+
     def report(self) -> dict:
         return {"admitted": self.admitted, "trusted": self.trusted, "pending": len(self._candidates),
+                "restarts": self.restarts,
                 "dropped": dict(self.dropped), "flip_check": self.flip_check}
 
 

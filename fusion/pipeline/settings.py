@@ -23,6 +23,21 @@ class PipelineSettings:
     edge_agree_deg: float = 8.0         # ... and orientations this close
     edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
     edge_gate_deg: float = 15.0
+    # The object rests on the table (rig safety's table_z_m): an edge fit whose lowest point lies farther
+    # from the table than this tolerance, plus this much per metre of range (a real cell's hand-eye, focal,
+    # depth-scale and latency errors grow with range), is a look-alike beside the object, not the object.
+    # After this many such fits in a row from a trusted estimate, vision starts over from the coarse step.
+    edge_rests_on_table: bool = True
+    edge_table_tolerance_m: float = 0.01
+    edge_table_tolerance_per_m: float = 0.04
+    edge_reacquire_after: int = 3
+    # With a depth image (rescaled to the table it sees), an edge fit where the measured depth of the
+    # object's camera-facing surface is off by more than this, plus this fraction of the range, is a
+    # look-alike too, even one the object lies flat over; it counts toward starting over like a fit off the
+    # table. A colour-only camera's fits are checked against the latest depth frame.
+    edge_depth_check: bool = True
+    edge_depth_tolerance_m: float = 0.004
+    edge_depth_tolerance_rel: float = 0.015
     # Successive edge solves of one static object share their errors (same outline, similar views), yet
     # enter the graph as independent, so together they claim several times too little covariance and a
     # correct touch would be gated out. Inflate each solve's covariance.
@@ -45,12 +60,15 @@ class PipelineSettings:
 
     def __post_init__(self):
         check_numbers(self, ("heading_every_m", "edge_every_m", "edge_max_range_m", "edge_agree_m", "edge_gate_m",
-                             "flip_check_range_m"), 0, 10.0, lo_open=True)
+                             "flip_check_range_m", "edge_table_tolerance_m", "edge_depth_tolerance_m"), 0, 10.0,
+                      lo_open=True)
+        check_numbers(self, ("edge_table_tolerance_per_m", "edge_depth_tolerance_rel"), 0, 1.0)
         check_numbers(self, ("edge_up_sigma_deg", "edge_agree_deg", "edge_gate_deg"), 0, 180.0, lo_open=True)
         check_number(self, "edge_cov_inflation", 0, 1e6, lo_open=True)
         check_number(self, "touch_departure_dn", 0, 255.0, lo_open=True)
         check_numbers(self, ("depth_median_px", "paper_iterations"), 0, 10_000)
-        check_numbers(self, ("edge_min_consistent", "flip_votes", "update_every_keyframes"), 1, 10_000)
+        check_numbers(self, ("edge_min_consistent", "flip_votes", "update_every_keyframes", "edge_reacquire_after"),
+                      1, 10_000)
         check_number(self, "paper_levels", 0, 16)
         if self.sequential_prior not in ("paper", "vision"):
             raise ValueError(f"sequential_prior must be 'paper' or 'vision', got {self.sequential_prior!r}")

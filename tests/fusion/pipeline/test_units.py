@@ -61,6 +61,23 @@ def test_edge_screen_needs_agreement_then_gates():
     assert screen.dropped["range far from the expected one"] == 1
 
 
+def test_a_restart_refutes_the_look_alike_vision_was_trusted_on():
+    screen = EdgeScreen(2, 0.015, 8.0, 0.03, 15.0)
+    obj_world = make_pose(_rz(20), [0.5, 0.0, 0.0])
+    world_T_cam = obj_world @ inverse(make_pose(np.eye(3), [0.0, 0.0, 0.4]))
+    look_alike = make_pose(np.eye(3), [0.12, -0.05, 0.4])         # cam_T_obj of a box 13 cm away
+    assert screen.screen(_cam_pose(look_alike, 1), world_T_cam, 0.4, None) == []
+    assert len(screen.screen(_cam_pose(look_alike, 2), world_T_cam, 0.4, None)) == 2 and screen.trusted
+    screen.restart()                                             # its fits kept failing the table/depth checks
+    assert not screen.trusted and screen.restarts == 1
+    for stamp in (3, 4, 5):                                      # the look-alike again: never trusted again
+        assert screen.screen(_cam_pose(look_alike, stamp), world_T_cam, 0.4, None) == []
+    assert screen.dropped["at a look-alike refuted before"] == 3 and not screen.trusted
+    right = make_pose(np.eye(3), [0.0, 0.0, 0.4])               # the object itself is still found
+    assert screen.screen(_cam_pose(right, 6), world_T_cam, 0.4, None) == []
+    assert len(screen.screen(_cam_pose(right, 7), world_T_cam, 0.4, None)) == 2 and screen.trusted
+
+
 def test_edge_gate_widens_to_the_estimates_own_uncertainty():
     """Past the fixed 3 cm gate, a solve is still admitted where the estimate itself is unsure (3σ), and
     only there: a small object's estimate that drifted along its weak depth must not lock vision out."""
