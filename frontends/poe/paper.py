@@ -10,6 +10,11 @@ Per camera, on consecutive frames:
 
 Uniformity is the normalized entropy of the θ histogram (1 = uniform). The paper gives no covariance;
 here it is the spread of the k candidates, floored at a quarter tile. Tiles may be fitted by n workers.
+
+The flow is not derotated, so a rotation ω between the frames moves the POE by about f·ω·Z/Δz pixels
+(Z the range, Δz the travel along the optical axis): a 0.35° wrist jitter over 2 cm at 0.5 m is 90 px,
+the spread the paper's own POE table shows. The candidates' spread does not see that, so before a POE
+becomes a heading factor ``with_rotation_noise`` adds it for the rotation the factor does not model.
 """
 
 from __future__ import annotations
@@ -181,6 +186,31 @@ def paper_poe_from_flow(flow: np.ndarray, config: PaperPOEConfig = PaperPOEConfi
     vals, vecs = np.linalg.eigh(0.5 * (spread + spread.T))
     cov = (vecs * np.maximum(vals, floor)) @ vecs.T
     return poe, 0.5 * (cov + cov.T), ""
+
+
+def with_rotation_noise(heading: Heading, f_px: float, range_m: float, axial_travel_m: float,
+                        rotation_sigma_rad: float, image_size_px: tuple[int, int]) -> Heading:
+    """``heading`` with the POE shift of an unmodelled inter-frame rotation (σ ``rotation_sigma_rad`` per
+    axis) added to its covariance: σ_px = f·σ·Z/Δz on both axes. Invalid, with the reason, when that σ
+    exceeds the image's diagonal (the heading could lie anywhere in the image) or the geometry is not
+    that of an approach (Δz or Z not positive)."""
+    if not heading.valid:
+        return heading
+    for name, value in (("f_px", f_px), ("rotation_sigma_rad", rotation_sigma_rad)):
+        if not np.isfinite(value) or value < 0:
+            raise ValueError(f"{name}: must be a finite number, 0 or more, got {value}")
+    if not (np.isfinite(range_m) and range_m > 0 and np.isfinite(axial_travel_m) and axial_travel_m > 0):
+        return Heading.invalid(heading.stamp0_ns, heading.stamp1_ns, heading.camera_id, METHOD,
+                               f"no approach to weigh the rotation against (range {range_m:.3g} m, travel along "
+                               f"the axis {axial_travel_m:.3g} m)")
+    sigma_px = f_px * rotation_sigma_rad * range_m / axial_travel_m
+    diagonal = float(np.hypot(*image_size_px))
+    if sigma_px > diagonal:
+        return Heading.invalid(heading.stamp0_ns, heading.stamp1_ns, heading.camera_id, METHOD,
+                               f"the unmodelled rotation moves the POE by ±{sigma_px:.0f} px, more than the "
+                               f"image's {diagonal:.0f} px diagonal")
+    cov = heading.cov_px2 + sigma_px**2 * np.eye(2)
+    return Heading(heading.stamp0_ns, heading.stamp1_ns, heading.camera_id, heading.poe_px, cov, True, METHOD)
 
 
 def estimate_poe_paper(image0: np.ndarray, image1: np.ndarray, *, stamp0_ns: int, stamp1_ns: int,

@@ -142,8 +142,10 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
             if method == "improved":
                 res = edges_improved.solve(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam,
                                            up_sigma_rad=np.radians(up_sigma_deg) if up_sigma_deg else None)
-            else:
-                res = edges_paper.solve(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam)
+            else:   # "paper_curvature": the paper's pose with the honest covariance it carries as a factor
+                settings = edges_paper.PaperSettings(covariance="curvature" if method == "paper_curvature" else "fixed")
+                res = edges_paper.solve(edges, camera.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam,
+                                        settings=settings)
             row = {"object": name, "trial": k, "method": method, "range_m": trial.range_m,
                    "solve_ms": res.solve_ms, "solve_cpu_ms": res.solve_cpu_ms, "converged": res.pose.converged,
                    "reason": res.pose.reason,
@@ -186,7 +188,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=5, help="trials per object (default 5)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--objects", nargs="+", default=list(OBJECTS), choices=OBJECTS)
-    parser.add_argument("--methods", nargs="+", default=["improved", "paper"], choices=["improved", "paper"])
+    parser.add_argument("--methods", nargs="+", default=["improved", "paper"],
+                        choices=["improved", "paper", "paper_curvature"],
+                        help="paper_curvature: the paper's pose with the curvature covariance it has as a factor")
 
 
 def run(args: argparse.Namespace) -> int:

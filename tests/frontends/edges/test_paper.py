@@ -39,3 +39,23 @@ def test_paper_method_reports_bad_input_as_invalid(edge_scene):
     pose = edges_paper.estimate_pose(blank, K, model)
     assert not pose.converged and "blank" in pose.reason
     assert not edges_paper.estimate_pose(blank, np.eye(2), model).converged
+
+
+def test_as_a_factor_the_papers_pose_carries_its_final_curvature(edge_scene):
+    settings = replace(edges_paper.PaperSettings(), sparse_iterations=3, dense_iterations=2, covariance="curvature")
+    res = edges_paper.solve(edge_scene.edges, edge_scene.K, edge_scene.model, depth_m=edge_scene.depth_m,
+                            up_cam=edge_scene.up_cam, settings=settings)
+    fixed = edges_paper.solve(edge_scene.edges, edge_scene.K, edge_scene.model, depth_m=edge_scene.depth_m,
+                              up_cam=edge_scene.up_cam, settings=replace(settings, covariance="fixed"))
+    assert res.pose.converged, res.pose.reason
+    np.testing.assert_array_equal(res.pose.cam_T_obj, fixed.pose.cam_T_obj)    # the same descent ...
+    assert res.renders == fixed.renders + 13                                    # ... and 13 renders more
+    assert res.curvature is not None and res.curvature.rank >= 3 and fixed.curvature is None
+    assert np.all(np.linalg.eigvalsh(res.pose.cov) > 0) and not np.allclose(res.pose.cov, fixed.pose.cov)
+
+
+def test_an_unknown_covariance_kind_is_refused_by_name():
+    import pytest
+
+    with pytest.raises(ValueError, match="'honest'"):
+        edges_paper.PaperSettings(covariance="honest")

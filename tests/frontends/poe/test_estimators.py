@@ -116,3 +116,19 @@ def test_known_normal_projection_jacobian_matches_finite_differences():
     Hm = K @ (R + np.outer(u, n)) @ np.linalg.inv(K)
     ph = np.column_stack([p0, np.ones(len(p0))]) @ Hm.T
     np.testing.assert_allclose(pix.reshape(-1, 2), ph[:, :2] / ph[:, 2:3], atol=1e-9)
+
+
+def test_the_papers_poe_carries_the_rotation_it_does_not_remove():
+    from vtloc.frontends.core.measurements import Heading
+    from vtloc.frontends.poe.paper import with_rotation_noise
+
+    h = Heading(0, 10, "rgbd", np.array([320.0, 240.0]), 24.0**2 * np.eye(2), True, "paper")
+    # a 0.35° jitter over 10 cm at 0.5 m: f·σ·Z/Δz = 600 · 0.0061 · 5 ≈ 18 px added on both axes
+    out = with_rotation_noise(h, 600.0, 0.5, 0.10, np.radians(0.35), (640, 480))
+    sigma_px = 600.0 * np.radians(0.35) * 0.5 / 0.10
+    np.testing.assert_allclose(out.cov_px2, (24.0**2 + sigma_px**2) * np.eye(2))
+    assert out.valid and out.method == "paper" and np.array_equal(out.poe_px, h.poe_px)
+    # over 2 mm the same jitter could put it anywhere: no heading, and the reason says why
+    lost = with_rotation_noise(h, 600.0, 0.5, 0.002, np.radians(0.35), (640, 480))
+    assert not lost.valid and "diagonal" in lost.reason
+    assert not with_rotation_noise(h, 600.0, 0.5, -0.01, 0.01, (640, 480)).valid   # moving away: no approach
