@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 
 from vtloc.fusion.cli.options import add_force, positive_int
+from vtloc.fusion.pipeline.frontend_choice import FRONTENDS_HELP, frontends_type
 from vtloc.fusion.session.replay import COMPRESSIONS, DEFAULT_COMPRESSION
 from vtloc.fusion.sweep.options import add_sweep_arguments
 
@@ -53,6 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma list of estimator modes to run, fused among them (default: "
                              "vision,sequential,fused); without sequential the paper's edge pose and tactile "
                              "aligner are skipped")
+    parser.add_argument("--frontends", type=frontends_type(allow_both=False), default=None,
+                        help=FRONTENDS_HELP + "; default: the choice the log records (improved if none)")
     parser.add_argument("--heading-workers", type=positive_int, default=None, metavar="N",
                         help="threads computing the POE headings ahead (default: one per CPU core, at most 4); "
                              "the estimate does not depend on it")
@@ -92,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     check_outputs((args.out, args.json, args.calibration_out), inputs, force=args.force)   # before the replay
     rig = load_rig(args.rig) if args.rig else None
     result = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
-                        modes=args.modes, heading_workers=args.heading_workers, compression=args.compression,
+                        modes=args.modes, frontends=None if args.frontends is None else args.frontends[0],
+                        heading_workers=args.heading_workers, compression=args.compression,
                         topic_map=args.map, ros2_out=args.ros2_out, rig=rig, overwrite=args.force)
     summary = result.to_json()
     if args.json != "-":

@@ -28,7 +28,8 @@ def run_many(args: argparse.Namespace) -> int:
     sweep = SweepOptions.from_args(args)
     sweep.check(args.json)
     options = BatchOptions(batch=args.batch, modes=args.modes, object_name=args.object,
-                           compression=args.compression, heading_workers=args.heading_workers)
+                           compression=args.compression, heading_workers=args.heading_workers,
+                           frontends=None if args.frontends is None else args.frontends[0].name)
     done = replay_logs([args.log, *args.more_logs], args.out_dir, options, workers=sweep.workers,
                        ray_address=sweep.ray_address, json_path=args.json, resume=sweep.resume,
                        progress=args.json != "-")

@@ -20,6 +20,7 @@ import argparse
 import sys
 
 from vtloc.fusion.cli.options import add_force, float_list, nonnegative_int, positive_float, positive_int
+from vtloc.fusion.pipeline.frontend_choice import FRONTENDS_HELP, frontends_type
 
 HARD_EXIT = True
 
@@ -43,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start this far above the goal (m)")
     parser.add_argument("--speed", type=positive_float, default=0.1, metavar="M/S", help="approach speed (m/s)")
     parser.add_argument("--dry-run", action="store_true", help="read and estimate, never command the arm")
+    parser.add_argument("--frontends", type=frontends_type(allow_both=False), default=None,
+                        help=FRONTENDS_HELP + "; default: the online profile's (improved). The log records it")
     parser.add_argument("--out", required=True, metavar="LOG.mcap", help="the log to record")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate as JSON ('-' for stdout)")
     parser.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="HOST:PORT",
@@ -122,7 +125,8 @@ def _run(args: argparse.Namespace, np) -> int:
         request = OnlineRequest(args.robot, args.out, tuple(float(v) for v in goal), cameras=args.cameras,
                                 dry_run=args.dry_run, waypoints=args.waypoints,
                                 approach_height_m=args.approach_height, speed_mps=args.speed,
-                                foxglove=args.foxglove)
+                                foxglove=args.foxglove,
+                                frontends=None if args.frontends is None else args.frontends[0])
         try:
             report = run_online(request, rig, obj, sensors=sensors, world=world,
                                 sim_metadata=world.metadata() if world is not None else None, status=_status,

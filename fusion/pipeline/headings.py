@@ -52,15 +52,23 @@ class HeadingSchedule:
         return held
 
 
-def compute_heading(prev: CameraFrame, frame: CameraFrame, cam: CameraConfig, world_T_cam0: np.ndarray) -> Heading:
-    """The improved POE between two frames of ``cam``, with the table normal from the first frame's FK."""
+def compute_heading(prev: CameraFrame, frame: CameraFrame, cam: CameraConfig, world_T_cam0: np.ndarray,
+                    method: str = "improved") -> Heading:
+    """The POE between two frames of ``cam``: the improved one (with the table normal from the first
+    frame's FK) or the paper's Algorithm 1 (``method="paper"``; its rotation noise is the pipeline's to add)."""
     from vtloc.frontends.poe.improved import METHOD, estimate_poe_improved
 
     normal_cam0 = world_T_cam0[:3, :3].T @ TABLE_NORMAL_WORLD
     try:
         rgb0, rgb1 = prev.rgb, frame.rgb          # a replayed frame is decoded here, on first use
     except InputError as exc:
-        return Heading.invalid(prev.stamp_ns, frame.stamp_ns, cam.name, METHOD, str(exc))
+        return Heading.invalid(prev.stamp_ns, frame.stamp_ns, cam.name, method, str(exc))
+    if method == "paper":
+        from vtloc.frontends.poe.paper import estimate_poe_paper
+
+        return estimate_poe_paper(rgb0, rgb1, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns, camera_id=cam.name)
+    if method != METHOD:
+        raise ValueError(f"POE method must be 'paper' or 'improved', got {method!r}")
     return estimate_poe_improved(
         rgb0, rgb1, cam.K, stamp0_ns=prev.stamp_ns, stamp1_ns=frame.stamp_ns, camera_id=cam.name,
         table_normal_cam0=normal_cam0, dist_coeffs=cam.dist_coeffs)   # the normal is known: no depth needed
@@ -77,8 +85,9 @@ class HeadingsAhead:
     """Replays the pipeline's heading schedule on records before the pipeline gets them (``watch``) and
     computes the headings on worker threads; ``take`` hands one over (waiting for it if needed)."""
 
-    def __init__(self, rig: RigConfig, every_m: float, workers: int | None = None):
+    def __init__(self, rig: RigConfig, every_m: float, workers: int | None = None, method: str = "improved"):
         self.rig = rig
+        self.method = method
         self._streams = StreamCheck(rig)      # the same order filter as the pipeline's
         self._schedule = HeadingSchedule(every_m)
         self._fk: np.ndarray | None = None
@@ -120,7 +129,7 @@ class HeadingsAhead:
 
     def _compute(self, prev, frame, cam, world_T_cam0) -> Heading:
         t0 = time.perf_counter()
-        heading = compute_heading(prev, frame, cam, world_T_cam0)
+        heading = compute_heading(prev, frame, cam, world_T_cam0, self.method)
         self.worker_ms.append(1e3 * (time.perf_counter() - t0))
         return heading
 

@@ -5,10 +5,12 @@ coarse step) gave the last visual estimate, and the tactile alignment refined it
 was good to about ±1.5 cm, and from such a prior a featureless touch could slide the pose by centimetres
 (its Table II). Aligning the sequential touch from vtloc's fused vision instead (0.4 mm) hid that failure.
 
-``PaperVision`` keeps the latest few edge frames whose improved solve converged, and at the first touch
-runs ``frontends.edges.paper.solve`` on them, the RGB-D camera's (the paper's) newest first, until one passes the
-method's own quality gate (at most ``MAX_SOLVES``: each costs about 2 s). The result is the object in
-the world through that frame's forward kinematics, with no fusion and no other frame.
+``PaperVision`` keeps the latest few edge frames whose improved solve converged (or, with the paper's edge
+frontend, whose paper solve was already run: ``offer(frame, solved)``), and at the first touch runs
+``frontends.edges.paper.solve`` on them, the RGB-D camera's (the paper's) newest first, until one passes
+the method's own quality gate (at most ``MAX_SOLVES``: each costs about 2 s; a solve already run is
+reused). The result is the object in the world through that frame's forward kinematics, with no fusion
+and no other frame, and the method's fixed covariance.
 """
 
 from __future__ import annotations
@@ -62,13 +64,20 @@ class PaperVision:
     def __init__(self, edge_model):
         self.edge_model = edge_model
         self._frames: dict[str, deque[EdgeFrame]] = {}
+        self._solved: dict[tuple[str, int], object] = {}      # (camera, stamp) -> the paper's CamPose
         self._result: PaperVisionResult | None = None
 
-    def offer(self, frame: EdgeFrame) -> None:
-        """Keep ``frame`` among its camera's recent ones (until the estimate is taken)."""
+    def offer(self, frame: EdgeFrame, solved=None) -> None:
+        """Keep ``frame`` among its camera's recent ones (until the estimate is taken); ``solved``: the
+        paper's ``CamPose`` on it, when already run."""
         if self._result is not None:
             return   # the estimate was taken at the first touch; later frames do not change it
-        self._frames.setdefault(frame.camera, deque(maxlen=KEPT_PER_CAMERA)).append(frame)
+        kept = self._frames.setdefault(frame.camera, deque(maxlen=KEPT_PER_CAMERA))
+        if len(kept) == kept.maxlen:
+            self._solved.pop((kept[0].camera, kept[0].stamp_ns), None)
+        kept.append(frame)
+        if solved is not None:
+            self._solved[(frame.camera, frame.stamp_ns)] = solved
 
     def candidates(self) -> list[EdgeFrame]:
         """The frames in the order they are tried: the RGB-D camera's newest first, then the others'."""
@@ -87,23 +96,25 @@ class PaperVision:
         return self._result
 
     def _solve(self) -> PaperVisionResult:
-        from vtloc.frontends.edges.paper import solve
+        from vtloc.frontends.edges.paper import fixed_covariance, solve
 
         tried = self.candidates()[:MAX_SOLVES]
         if not tried:
             return PaperVisionResult(None, None, None, None, "no edge frame was kept before the touch")
         reasons, total_ms = [], 0.0
         for f in tried:
-            result = solve(f.edges, f.K, self.edge_model, depth_m=f.depth_m, up_cam=f.up_cam,
-                           default_depth_m=f.range_m, stamp_ns=f.stamp_ns, camera_id=f.camera)
-            total_ms += result.solve_ms
-            pose = result.pose
+            pose = self._solved.get((f.camera, f.stamp_ns))
+            if pose is None:
+                result = solve(f.edges, f.K, self.edge_model, depth_m=f.depth_m, up_cam=f.up_cam,
+                               default_depth_m=f.range_m, stamp_ns=f.stamp_ns, camera_id=f.camera)
+                total_ms += result.solve_ms
+                pose = result.pose
             if pose.converged:
-                log.info("the paper's edge pose on %s at %.2f m (try %d): %.0f ms", f.camera, f.range_m,
-                         len(reasons) + 1, result.solve_ms)
-                # CamPose's covariance is in the object's right tangent, which world_T_cam does not move
-                return PaperVisionResult(f.world_T_cam @ pose.cam_T_obj, pose.cov, f.stamp_ns, f.camera,
-                                         "; ".join(reasons), total_ms)
+                log.info("the paper's edge pose on %s at %.2f m (try %d)", f.camera, f.range_m, len(reasons) + 1)
+                # CamPose's covariance is in the object's right tangent, which world_T_cam does not move;
+                # the sequence carries the method's own fixed one
+                return PaperVisionResult(f.world_T_cam @ pose.cam_T_obj, fixed_covariance(pose.cam_T_obj),
+                                         f.stamp_ns, f.camera, "; ".join(reasons), total_ms)
             reasons.append(f"{f.camera} at {f.stamp_ns}: {pose.reason or 'did not converge'}")
             log.info("the paper's edge pose failed on %s", reasons[-1])
         return PaperVisionResult(None, None, tried[0].stamp_ns, tried[0].camera, "; ".join(reasons), total_ms)

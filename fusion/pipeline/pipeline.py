@@ -1,13 +1,16 @@
 """Records in, measurements out, estimators updated: the one path every source takes.
 
 ``Pipeline.consume(record)`` takes records in time order from any source (sim, replay, robot) and runs
-the frontends on them: an improved-POE heading per camera every ``heading_every_m`` of camera travel,
-an edge-based camera pose every ``edge_every_m`` inside the usable range, and GelSight reconstruction
-plus alignment when a touch ends. Every measurement goes to one estimator per mode, so one run compares
-``vision``, ``sequential`` and ``fused``. The sequential mode's touch is the paper's tactile alignment,
-from the paper's edge pose on the last edge frames (``paper_vision``), as in the paper's pipeline; the
-fused mode's is vtloc's rank-aware one (the touch: ``touch.TouchFrontend``, which the pipeline owns;
-the heading schedule: ``headings``). Ground truth is never looked at here.
+the frontends on them, each with the method ``settings.frontends`` chooses (``frontend_choice``): a POE
+heading per camera every ``heading_every_m`` of camera travel (the paper's Algorithm 1 every
+``paper_heading_every_m``, its covariance widened by the rotation it does not remove), an edge-based
+camera pose every ``edge_every_m`` inside the usable range (the paper's, at the rate its cost allows:
+``paper_edges``), and GelSight reconstruction plus alignment when a touch ends. Every measurement goes to
+one estimator per mode, so one run compares ``vision``, ``sequential`` and ``fused`` on the same
+frontends. The sequential mode's touch starts from the paper's edge pose on the last edge frames
+(``paper_vision``) with the paper's edge frontend, as in the paper's pipeline, else from vision's
+estimate (the touch: ``touch.TouchFrontend``, which the pipeline owns; the heading schedule:
+``headings``). Ground truth is never looked at here.
 
 Edge solves are screened before any estimator sees them (``screen``): a converged solve can still be
 wrong, and the first one initializes the object pose. Records that arrive out of order for their stream
@@ -33,6 +36,7 @@ from vtloc.frontends.edges.model import EdgeModel
 from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.estimator import MODES, Estimate, Estimator
 from vtloc.fusion.pipeline.headings import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
+from vtloc.fusion.pipeline.paper_edges import PaperEdges
 from vtloc.fusion.pipeline.paper_vision import EdgeFrame, PaperVision
 from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_pose
 from vtloc.fusion.pipeline.settings import PipelineSettings
@@ -67,15 +71,18 @@ class Pipeline:
         self._inputs: list[RobotState | Heading | CamPose] = []   # what the estimators got, in order (a re-seed)
         self.reseeded = False
         self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
-        paper_prior = settings.sequential_prior == "paper" and "sequential" in self._modes
+        self.choice = settings.frontends
+        paper_prior = settings.sequential_from_paper and "sequential" in self._modes
         self.paper_vision = PaperVision(self.edge_model) if paper_prior and self.edge_model is not None else None
+        self.paper_edges = PaperEdges(self.edge_model, settings.paper_edge_every_m) \
+            if self.choice.edges == "paper" and self.edge_model is not None else None
         self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
         self.turns = TurnCheck(obj.mesh, FLIP_COST_RATIO, settings.flip_votes)
         self.touch = TouchFrontend(rig, obj.mesh, settings, calibration)
         self._fk: np.ndarray | None = None
-        self._headings = HeadingSchedule(settings.heading_every_m)
+        self._headings = HeadingSchedule(settings.heading_spacing_m)
         self.headings_ahead = headings_ahead
         self._edge_at: dict[str, np.ndarray] = {}
         self._keyframes_since_update = 0
@@ -84,8 +91,9 @@ class Pipeline:
         self.touches: list[TouchResult] = []
         self.headings: list = []
         self.cam_poses: list = []
-        self.timings_ms: dict[str, list[float]] = {"poe": [], "edge_images": [], "edges": [], "tactile": [],
-                                                   "align": [], "align_paper": [], "paper_vision": [], "update": []}
+        self.timings_ms: dict[str, list[float]] = {"poe": [], "poe_paper": [], "edge_images": [], "edges": [],
+                                                   "edges_paper": [], "tactile": [], "align": [], "align_paper": [],
+                                                   "paper_information": [], "paper_vision": [], "update": []}
         self.counts = {"frames": 0, "robot_states": 0, "gelsight_frames": 0, "ignored": 0,
                        "undecodable_frames": 0}
         self._undecodable: set[tuple[str, int]] = set()   # (camera, stamp): each frame counted once
@@ -121,6 +129,8 @@ class Pipeline:
         pressed = self.touch.take_pending()
         if pressed is not None:
             self._process_touch(pressed)
+        else:
+            self._paper_last_frame()
         final = {}
         for m, est in self.estimators.items():
             final[m] = est.batch() if self.batch and m != "sequential" else est.update(relinearize_all=True)
@@ -137,12 +147,14 @@ class Pipeline:
             "cam_poses": {"solves": len(self.cam_poses), "converged": sum(bool(c.converged) for c in self.cam_poses),
                           **self.screen.report()},
             "reseeded_turned": self.reseeded,
+            "frontends": self.choice.name,
             "paper_vision": None if self.paper_vision is None or self.paper_vision.result is None
             else self.paper_vision.result.as_dict(),
+            "paper_edges": None if self.paper_edges is None else self.paper_edges.solves,
             "flip_checks": self.turns.checks[-20:],
             "touches": [{"stamp_ns": t.stamp_ns,
-                         "valid": bool(t.improved is not None and t.improved.valid),
-                         "reason": getattr(t.improved, "reason", ""),
+                         "valid": bool(t.fused is not None and t.fused.valid),
+                         "reason": getattr(t.fused, "reason", ""),
                          "decisions": {m: decision_dict(d) for m, d in t.decisions.items()},
                          "probes": {name: decision_dict(d) for name, d in t.probes.items()}}
                         for t in self.touches],
@@ -204,7 +216,9 @@ class Pipeline:
             return  # no kinematics yet: nothing to anchor a measurement to
         if self.settings.poe:
             self._maybe_heading(frame, cam, world_T_cam)
-        if self.settings.edges:
+        if self.settings.edges and self.paper_edges is not None:
+            self._paper_edge_frame(frame, cam, world_T_cam)
+        elif self.settings.edges:
             last = self._edge_at.get(frame.camera_id)
             if last is None or np.linalg.norm(world_T_cam[:3, 3] - last) >= self.settings.edge_every_m:
                 # where the camera was at the exposure: FK at the latency-corrected stamp, the estimated
@@ -224,8 +238,11 @@ class Pipeline:
         if self.headings_ahead is not None:
             heading = self.headings_ahead.take(cam.name, prev.stamp_ns, frame.stamp_ns)
         if heading is None:
-            heading = compute_heading(prev, frame, cam, world_T_cam0)
-        self.timings_ms["poe"].append(1e3 * (time.perf_counter() - t0))   # computing, or waiting for the worker
+            heading = compute_heading(prev, frame, cam, world_T_cam0, self.choice.poe)
+        if self.choice.poe == "paper":
+            heading = self._paper_heading_noise(heading, cam, world_T_cam0, world_T_cam)
+        # computing, or waiting for the worker
+        self.timings_ms["poe_paper" if self.choice.poe == "paper" else "poe"].append(1e3 * (time.perf_counter() - t0))
         for f in (prev, frame):
             if f.undecodable:
                 self._count_undecodable(f)
@@ -233,6 +250,16 @@ class Pipeline:
         self._inputs.append(heading)
         for est in self.estimators.values():
             est.add_heading(heading)
+
+    def _paper_heading_noise(self, heading: Heading, cam, world_T_cam0: np.ndarray, world_T_cam1: np.ndarray):
+        """The paper's POE with the noise of the inter-frame rotation it does not remove: the wrist play
+        drawn afresh at each frame, √2 · play per axis between two (``poe.paper.with_rotation_noise``)."""
+        from vtloc.frontends.poe.paper import with_rotation_noise
+
+        axial = float((world_T_cam1[:3, 3] - world_T_cam0[:3, 3]) @ world_T_cam0[:3, 2])
+        sigma = np.sqrt(2.0) * np.radians(self._est_config.play_deg)
+        return with_rotation_noise(heading, 0.5 * (cam.K[0, 0] + cam.K[1, 1]), self._expected_range_m(world_T_cam0),
+                                   axial, sigma, (cam.width, cam.height))
 
     def _count_undecodable(self, frame: CameraFrame) -> None:
         """Count a frame whose colour image failed to decode, once, whichever frontend read it first."""
@@ -248,20 +275,21 @@ class Pipeline:
 
     def _process_touch(self, frame: GelSightFrame) -> None:
         """Measure a touch from the freshest estimate and give it to every estimator."""
+        self._paper_last_frame()
         if self.steps:
             self.update(self.steps[-1].stamp_ns)   # the touch aligns from the freshest visual estimate
         prior = self.object_estimate("fused")
         sequential = self._sequential_prior if "sequential" in self.estimators else None
         result, seq_prior_cov = self.touch.measure(frame, self._fk, prior, sequential, self.timings_ms)
-        if self.settings.probe_wrong_touches and "fused" in self.estimators and result.improved is not None \
-                and result.improved.valid:
+        if self.settings.probe_wrong_touches and "fused" in self.estimators and result.fused is not None \
+                and result.fused.valid:
             result.probes = {name: self.estimators["fused"].probe_tactile(wrong)
-                             for name, wrong in wrong_touches(result.improved).items()}
+                             for name, wrong in wrong_touches(result.fused).items()}
         for mode, est in self.estimators.items():
-            if mode == "sequential" and result.paper is not None:
-                result.decisions[mode] = est.add_tactile(result.paper, prior_cov=seq_prior_cov)
+            if mode == "sequential":
+                result.decisions[mode] = est.add_tactile(result.sequential or result.fused, prior_cov=seq_prior_cov)
             else:
-                result.decisions[mode] = est.add_tactile(result.improved)
+                result.decisions[mode] = est.add_tactile(result.fused)
         self.touches.append(result)
         self._dirty = True
 
@@ -327,6 +355,55 @@ class Pipeline:
         elif admitted and not self.reseeded and not self.touches and range_m <= self.settings.flip_check_range_m:
             if self._turn_vote(admitted[-1], solve_turned, frame, cam, range_m):
                 return pose.converged
+        self._admit(admitted)
+        return pose.converged
+
+    def _paper_edge_frame(self, frame: CameraFrame, cam, world_T_cam: np.ndarray) -> None:
+        """The paper's edge frontend: its camera's frames inside the range, solved when due (``paper_edges``)."""
+        range_m = self._expected_range_m(world_T_cam)
+        if frame.camera_id != self.paper_edges.camera or \
+                not cam.color_min_range_m <= range_m <= self.settings.edge_max_range_m:
+            return
+        exposed = self.fused.world_T_cam(frame.camera_id, frame.stamp_ns)
+        due = self.paper_edges.offer(frame, world_T_cam if exposed is None else exposed, range_m)
+        if due is not None:
+            self._paper_edge_solve(due, cam)
+
+    def _paper_last_frame(self) -> None:
+        """Before the touch (or at the end): the paper's solve on its camera's last frame, if not yet run."""
+        pending = self.paper_edges.take_last() if self.paper_edges is not None else None
+        if pending is not None:
+            self._paper_edge_solve(pending, self.rig.camera(pending.frame.camera_id))
+
+    def _paper_edge_solve(self, pending, cam) -> None:
+        frame, world_T_cam, range_m = pending.frame, pending.world_T_cam, pending.range_m
+        t0 = time.perf_counter()
+        try:
+            rgb = frame.rgb
+        except InputError as exc:
+            self._count_undecodable(frame)
+            log.warning("edge pose (paper) skipped: %s", exc)
+            return
+        depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)
+        edges = frame_edges(rgb, depth, range_m, cam)
+        self.timings_ms["edge_images"].append(1e3 * (time.perf_counter() - t0))
+        if not edges.valid:
+            return
+        up_cam = world_T_cam[:3, :3].T @ TABLE_NORMAL_WORLD
+        result = self.paper_edges.solve(edges, cam, depth, up_cam, pending)
+        self.timings_ms["edges_paper"].append(result.solve_ms)
+        pose = result.pose
+        self.cam_poses.append(pose)
+        if self.paper_vision is not None:
+            self.paper_vision.offer(EdgeFrame(int(frame.stamp_ns), cam.name, edges, cam.K, depth, up_cam,
+                                              float(range_m), world_T_cam.copy()), solved=pose)
+        world_T_obj = self.object_estimate()
+        latest = self.latest("fused") if world_T_obj is not None else None
+        admitted = self.screen.screen(pose, world_T_cam, range_m, world_T_obj, None if latest is None else latest.cov)
+        self._admit(admitted)
+
+    def _admit(self, admitted: list[CamPose]) -> None:
+        """Screened camera poses to every estimator, their covariance inflated (``edge_cov_inflation``)."""
         admitted = [dataclasses.replace(p, cov=self.settings.edge_cov_inflation * p.cov) for p in admitted]
         for p in admitted:
             self._inputs.append(p)
@@ -334,7 +411,6 @@ class Pipeline:
                 e.add_cam_pose(p)
         if admitted:
             self._dirty = True
-        return pose.converged
 
     def _solve_from(self, edges, cam, depth, up_cam, range_m, frame):
         """The edge solve on this frame's edges, as a function of the prior ``cam_T_obj`` (None: the coarse

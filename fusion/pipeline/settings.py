@@ -1,20 +1,31 @@
-"""The pipeline's settings: how often each frontend runs and on what, how edge solves are screened and
-trusted, and how the sequential mode's paper aligner runs. Session profiles (``configs/session/``) set
-them; a log records them so that a replay reproduces the run."""
+"""The pipeline's settings: which method runs each frontend (``frontends``), how often each runs and on
+what, how edge solves are screened and trusted, and how the paper's tactile aligner runs. Session profiles
+(``configs/session/``) set them; a log records them (the frontend choice too) so that a replay reproduces
+the run."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from vtloc.frontends.core.typed_config import check_number, check_numbers
+from vtloc.fusion.pipeline.frontend_choice import FrontendChoice
+
+SEQUENTIAL_PRIORS = ("auto", "paper", "vision")
 
 
 @dataclass(frozen=True)
 class PipelineSettings:
-    """How often the frontends run, and on what."""
+    """Which frontends run, how often, and on what."""
 
+    frontends: FrontendChoice = field(default_factory=FrontendChoice)
     heading_every_m: float = 0.02       # a POE heading per camera between frames this far apart
+    # The paper's POE does not remove the frames' rotation, which moves it by f·ω·Z/Δz: over 2 cm at 0.5 m a
+    # 0.35° jitter is 90 px. Its own table was measured on 10 cm windows (about 20 px), so it runs on those.
+    paper_heading_every_m: float = 0.10
     edge_every_m: float = 0.03          # an edge solve per camera after this much hand travel
+    # The paper's edge pose costs about 2 s a solve (every probe of its gradient is a render): it runs
+    # every this much travel, and on each camera's last frame before the touch.
+    paper_edge_every_m: float = 0.10
     edge_max_range_m: float = 0.6       # farther, the object is too small for a useful edge fit
     edge_up_sigma_deg: float = 2.0      # soft prior that the object rests flat on the table
     depth_median_px: int = 5            # median filter against depth speckle before depth edges (0: off)
@@ -34,23 +45,40 @@ class PipelineSettings:
     edges: bool = True
     touch: bool = True
     touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
-    paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's aligner (sequential mode): pyramid ...
+    paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's tactile aligner: pyramid ...
     paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)
     # The sequential mode's touch aligns from the paper's last visual estimate ("paper": its edge method
-    # on the last edge frames, as in the paper's pipeline) or from vtloc's vision estimate ("vision").
-    sequential_prior: str = "paper"
+    # on the last edge frames, as in the paper's pipeline) or from vtloc's vision estimate ("vision");
+    # "auto": the paper's with the paper's edge frontend, vision's with the improved one.
+    sequential_prior: str = "auto"
     # Benchmarks only: before the fused estimator takes a touch, ask its gate about wrong copies of it (a
     # tooth off by one 1.5 mm period, and 3 mm / 8° off); the answers go into diagnostics()["touches"].
     probe_wrong_touches: bool = False
 
     def __post_init__(self):
-        check_numbers(self, ("heading_every_m", "edge_every_m", "edge_max_range_m", "edge_agree_m", "edge_gate_m",
-                             "flip_check_range_m"), 0, 10.0, lo_open=True)
+        if not isinstance(self.frontends, FrontendChoice):
+            raise ValueError(f"frontends: expected a FrontendChoice, got {type(self.frontends).__name__}")
+        check_numbers(self, ("heading_every_m", "paper_heading_every_m", "edge_every_m", "paper_edge_every_m",
+                             "edge_max_range_m", "edge_agree_m", "edge_gate_m", "flip_check_range_m"), 0, 10.0,
+                      lo_open=True)
         check_numbers(self, ("edge_up_sigma_deg", "edge_agree_deg", "edge_gate_deg"), 0, 180.0, lo_open=True)
         check_number(self, "edge_cov_inflation", 0, 1e6, lo_open=True)
         check_number(self, "touch_departure_dn", 0, 255.0, lo_open=True)
         check_numbers(self, ("depth_median_px", "paper_iterations"), 0, 10_000)
         check_numbers(self, ("edge_min_consistent", "flip_votes", "update_every_keyframes"), 1, 10_000)
         check_number(self, "paper_levels", 0, 16)
-        if self.sequential_prior not in ("paper", "vision"):
-            raise ValueError(f"sequential_prior must be 'paper' or 'vision', got {self.sequential_prior!r}")
+        if self.sequential_prior not in SEQUENTIAL_PRIORS:
+            raise ValueError(f"sequential_prior must be one of {', '.join(SEQUENTIAL_PRIORS)}, "
+                             f"got {self.sequential_prior!r}")
+
+    @property
+    def heading_spacing_m(self) -> float:
+        """The camera travel between the two frames of a heading, for the chosen POE frontend."""
+        return self.paper_heading_every_m if self.frontends.poe == "paper" else self.heading_every_m
+
+    @property
+    def sequential_from_paper(self) -> bool:
+        """Whether the sequential touch starts from the paper's own last edge pose."""
+        if self.sequential_prior == "auto":
+            return self.frontends.edges == "paper"
+        return self.sequential_prior == "paper"

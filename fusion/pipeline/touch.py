@@ -1,10 +1,17 @@
-"""The pipeline's touch frontend: GelSight contact detection, reconstruction and both alignments.
+"""The pipeline's touch frontend: GelSight contact detection, reconstruction and the alignments.
 
 The first GelSight frame is the gel's background; a touch is a run of frames whose departure from it
 exceeds ``touch_departure_dn``, and its deepest frame is measured when the touch ends (or at the
-pipeline's ``finish``). ``measure`` reconstructs it and aligns it twice: vtloc's rank-aware alignment
-from the fused estimate (for the fused and vision modes), and, when the sequential mode runs, the paper's
-from the prior the pipeline gives (the paper's own last visual estimate, as in the paper's pipeline).
+pipeline's ``finish``). ``measure`` reconstructs it and aligns it with the chosen tactile frontend
+(``settings.frontends.tactile``), up to twice:
+
+- for the fused and vision modes, from the fused estimate: vtloc's rank-aware alignment, or the paper's
+  pyramid gradient descent with honest, rank-aware information (``tactile.paper_information``), so that
+  it can be a factor like the improved one (or no measurement, with the reason);
+- when the sequential mode runs, from the prior the pipeline gives it (the paper's own last visual
+  estimate, or vision's): the paper's alignment as published (its fixed, full-rank information: the
+  sequence replaces the pose by the touch), or the improved one. When that prior is the fused one, the
+  fused alignment is reused.
 """
 
 from __future__ import annotations
@@ -29,8 +36,8 @@ log = logging.getLogger(__name__)
 @dataclass
 class TouchResult:
     stamp_ns: int
-    improved: Tactile | None
-    paper: Tactile | None
+    fused: Tactile | None                  # what the fused (and vision) estimators take
+    sequential: Tactile | None             # what the sequential one takes (None: the same as ``fused``)
     decisions: dict[str, object] = field(default_factory=dict)
     probes: dict[str, object] = field(default_factory=dict)     # the gate on wrong copies (benchmarks)
 
@@ -102,36 +109,54 @@ class TouchFrontend:
                 sequential_prior: Callable[[], tuple[np.ndarray, np.ndarray | None]] | None,
                 timings_ms: dict[str, list[float]]) -> tuple[TouchResult, np.ndarray | None]:
         """Reconstruct and align a touch at FK ``world_T_hand`` from ``prior_world_T_obj`` (None: no trusted
-        visual prior). With ``sequential_prior`` (the sequential mode runs) the paper's aligner runs too,
+        visual prior). With ``sequential_prior`` (the sequential mode runs) the touch is aligned for it too,
         from the (``world_T_obj``, covariance or None) it gives. Returns the result and that covariance."""
         from vtloc.frontends.gelsight.reconstruct import reconstruct
-        from vtloc.frontends.tactile.align import align, no_contact
-        from vtloc.frontends.tactile.paper import PaperSettings, align_paper
+        from vtloc.frontends.tactile.align import no_contact
 
         t0 = time.perf_counter()
         rec = reconstruct(frame.image, self.background.image, self.calibration(), self.gel.pixmm)
         result = TouchResult(frame.stamp_ns, None, None)
         seq_prior_cov = None
         if not rec.in_contact:
-            result.improved = no_contact(frame.stamp_ns, rec.reason or "no contact in the reconstruction")
+            result.fused = no_contact(frame.stamp_ns, rec.reason or "no contact in the reconstruction")
         elif world_T_hand is None or prior_world_T_obj is None:
-            result.improved = no_contact(frame.stamp_ns, "no trusted visual prior to align the touch from")
+            result.fused = no_contact(frame.stamp_ns, "no trusted visual prior to align the touch from")
         else:
-            world_T_gel = world_T_hand @ self.hand_T_gel
-            args = (rec.depth_mm, rec.normals, rec.mask, self.mesh)
-            t1 = time.perf_counter()
-            result.improved = align(*args, inverse(world_T_gel) @ prior_world_T_obj, self.gel, stamp_ns=frame.stamp_ns)
-            timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
+            gel_T_world = inverse(world_T_hand @ self.hand_T_gel)
+            maps = (rec.depth_mm, rec.normals, rec.mask)
+            prior = gel_T_world @ prior_world_T_obj
+            result.fused = self._align(maps, prior, frame.stamp_ns, timings_ms, as_factor=True)
             if sequential_prior is not None:
                 world_T_obj_prior, seq_prior_cov = sequential_prior()
-                paper_prior = inverse(world_T_gel) @ world_T_obj_prior
-                t1 = time.perf_counter()
-                result.paper = align_paper(*args, paper_prior, self.gel, stamp_ns=frame.stamp_ns,
-                                           settings=PaperSettings(levels=self.settings.paper_levels,
-                                                                  max_iterations=self.settings.paper_iterations))
-                timings_ms["align_paper"].append(1e3 * (time.perf_counter() - t1))
+                seq_prior = gel_T_world @ world_T_obj_prior
+                if self.settings.frontends.tactile == "paper" or not np.allclose(seq_prior, prior, atol=1e-9):
+                    result.sequential = self._align(maps, seq_prior, frame.stamp_ns, timings_ms, as_factor=False)
         timings_ms["tactile"].append(1e3 * (time.perf_counter() - t0))
         return result, seq_prior_cov
+
+    def _align(self, maps, prior_gel_T_obj: np.ndarray, stamp_ns: int, timings_ms: dict[str, list[float]], *,
+               as_factor: bool) -> Tactile:
+        """One alignment with the chosen tactile frontend. The paper's carries its published, fixed
+        information in the sequence (``as_factor=False``) and honest information as a factor."""
+        from vtloc.frontends.tactile.align import align
+        from vtloc.frontends.tactile.paper import PaperSettings, align_paper
+        from vtloc.frontends.tactile.paper_information import honest_paper
+
+        t1 = time.perf_counter()
+        if self.settings.frontends.tactile != "paper":
+            meas = align(*maps, self.mesh, prior_gel_T_obj, self.gel, stamp_ns=stamp_ns)
+            timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
+            return meas
+        meas = align_paper(*maps, self.mesh, prior_gel_T_obj, self.gel, stamp_ns=stamp_ns,
+                           settings=PaperSettings(levels=self.settings.paper_levels,
+                                                  max_iterations=self.settings.paper_iterations))
+        timings_ms["align_paper"].append(1e3 * (time.perf_counter() - t1))
+        if as_factor:
+            t2 = time.perf_counter()
+            meas = honest_paper(meas, *maps, self.mesh, prior_gel_T_obj, self.gel)
+            timings_ms["paper_information"].append(1e3 * (time.perf_counter() - t2))
+        return meas
 
 
 def decision_dict(decision) -> dict:

@@ -39,10 +39,11 @@ class BatchOptions:
     object_name: str | None = None
     compression: str = "lz4"
     heading_workers: int | None = None
+    frontends: str | None = None          # a frontend choice (``frontend_choice`` spelling); None: the log's
 
     def as_dict(self) -> dict:
         return {"batch": self.batch, "modes": None if self.modes is None else list(self.modes),
-                "object_name": self.object_name, "compression": self.compression}
+                "object_name": self.object_name, "compression": self.compression, "frontends": self.frontends}
 
 
 def find_logs(paths) -> list[Path]:
@@ -75,14 +76,15 @@ def output_paths(logs: list[Path], out_dir: Path) -> list[Path]:
 
 
 def replay_trial(log_path: str, out: str, batch: bool, modes, object_name, compression: str,
-                 heading_workers: int | None) -> dict:
+                 heading_workers: int | None, frontends: str | None = None) -> dict:
     """One log of the batch: replayed into ``out``, the full summary into ``out``'s ``.json``."""
     from vtloc.fusion.eval.report import write_json
+    from vtloc.fusion.pipeline.frontend_choice import parse_frontends
     from vtloc.fusion.session.replay import replay_log
 
     result = replay_log(log_path, out, batch=batch, object_name=object_name, progress=False,
                         modes=None if modes is None else tuple(modes), heading_workers=heading_workers,
-                        compression=compression)
+                        compression=compression, frontends=None if frontends is None else parse_frontends(frontends))
     summary = result.to_json()
     write_json(Path(out).with_suffix(".json"), summary)
     diagnostics = summary["diagnostics"]
@@ -149,7 +151,7 @@ def replay_logs(paths, out_dir: str | Path, options: BatchOptions = BatchOptions
     trials = [Trial(str(p), replay_trial, {"log_path": str(p), "out": str(o), "batch": options.batch,
                                            "modes": None if options.modes is None else list(options.modes),
                                            "object_name": options.object_name, "compression": options.compression,
-                                           "heading_workers": heading_workers})
+                                           "heading_workers": heading_workers, "frontends": options.frontends})
               for p, o in zip(logs, outs)]
     plan_args = {"command": "replay", "logs": [str(p) for p in logs], "out_dir": str(out_dir), **options.as_dict()}
 

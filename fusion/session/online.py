@@ -23,6 +23,7 @@ from vtloc.frontends.core.poses import pose_distance_m_rad
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.frontends.objects.library import ObjectModel
 from vtloc.fusion.log.writer import LogWriter, object_metadata
+from vtloc.fusion.pipeline.frontend_choice import FrontendChoice
 from vtloc.fusion.pipeline.pipeline import Pipeline
 from vtloc.fusion.robot.driver import RobotDriver
 from vtloc.fusion.robot.sources import camera_devices, open_cameras
@@ -50,6 +51,7 @@ class OnlineRequest:
     speed_mps: float = 0.1
     profile: str = "online"
     foxglove: str | None = None        # HOST:PORT to stream the session to Foxglove (session.live); None: off
+    frontends: FrontendChoice | None = None   # the frontend methods (None: the profile's); the log records them
 
 
 @dataclass
@@ -93,7 +95,9 @@ def run_online(request: OnlineRequest, rig: RigConfig, obj: ObjectModel, *, sens
         camera_devices(request.cameras, rig)   # a bad spec fails here, before the robot is touched
     profile = load_session_profile(request.profile)
     est_cfg = profile.estimator_config()
-    pipeline = Pipeline(rig, obj, est_cfg, settings=profile.pipeline)
+    settings = profile.pipeline if request.frontends is None else \
+        dataclasses.replace(profile.pipeline, frontends=request.frontends)
+    pipeline = Pipeline(rig, obj, est_cfg, settings=settings)
     metadata = {"session": {"kind": "robot", "host": request.robot_host, "cameras": request.cameras,
                             "dry_run": str(request.dry_run)},
                 "object": object_metadata(obj.config.name, getattr(obj, "source_path", None)),

@@ -15,6 +15,7 @@ A replay stopped by SIGINT or SIGTERM (``errors.Interrupted``) finishes what it 
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass
@@ -28,6 +29,7 @@ from vtloc.fusion.eval.metrics import score_estimates
 from vtloc.fusion.log.prefetch import Prefetch
 from vtloc.fusion.log.source import open_log
 from vtloc.fusion.log.writer import LogWriter
+from vtloc.fusion.pipeline.frontend_choice import FrontendChoice
 from vtloc.fusion.pipeline.headings import HeadingsAhead
 from vtloc.fusion.pipeline.pipeline import Pipeline
 from vtloc.fusion.pipeline.settings import PipelineSettings
@@ -97,14 +99,15 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                modes: tuple[str, ...] | None = None, heading_workers: int | None = None,
                compression: str = DEFAULT_COMPRESSION, topic_map=None,
                ros2_out: str | Path | None = None, rig: RigConfig | None = None,
-               overwrite: bool = True) -> ReplayResult:
+               overwrite: bool = True, frontends: FrontendChoice | None = None) -> ReplayResult:
     """Replay a log (or a ROS 2 bag, read through ``topic_map``) through the pipeline into ``out``.
 
     ``settings`` overrides the pipeline settings the log's metadata names; ``modes`` (default: all, and it
     must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
     (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks; ``ros2_out`` a new
     folder for the estimates as a ROS 2 bag too (``log.ros2.export``); ``rig`` replaces the rig the log
-    records (a recalibrated one, to re-run old logs); ``overwrite=False`` refuses an existing ``out``.
+    records (a recalibrated one, to re-run old logs); ``overwrite=False`` refuses an existing ``out``;
+    ``frontends`` replaces the frontend choice the settings hold (the log's, which a replay reproduces).
     """
     t0 = time.perf_counter()
     if ros2_out is not None:
@@ -121,7 +124,10 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         for problem in log_problems:
             log.warning("%s: %s", log_path, problem)
         settings = settings or logged
-        ahead = HeadingsAhead(rig, settings.heading_every_m, heading_workers) if settings.poe else None
+        if frontends is not None:
+            settings = dataclasses.replace(settings, frontends=frontends)
+        ahead = HeadingsAhead(rig, settings.heading_spacing_m, heading_workers, settings.frontends.poe) \
+            if settings.poe else None
         pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
                             headings_ahead=ahead)
         first = last = None
