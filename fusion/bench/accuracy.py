@@ -25,6 +25,13 @@ sequential touch's own prior, what the touch added); ``paper_vision_median_trans
 ``nees_median`` per mode, ``touch_accept_rate``, and the self-calibration against the truth a sim cell
 (``--scenario cell`` or ``cell_hard``) got wrong. ``--ablate`` runs the plan once per error source of
 the scenario's ``cell`` block alone, then with all of them, and draws ``--plot`` (a PNG).
+
+``--frontends paper|improved|both`` (default both) picks the frontends every mode runs on
+(``pipeline.frontend_choice``; a per-frontend list is accepted too). With both, each trial's approach is
+driven by the improved frontends and a second pipeline on the paper's frontends watches the same records,
+so fusion and sequence are compared on equal frontends and on equal data. The JSON then holds the matrix
+``frontends`` → choice → mode → the keys above (and per choice the keys that span the modes); the
+top-level keys stay those of the first (driving) choice, named by ``driving_frontends``.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ import numpy as np
 
 from vtloc.frontends.core.errors import ConfigError
 from vtloc.fusion.bench.cell import cell_summary, trial_cell_figures, write_ablation_png
+from vtloc.fusion.pipeline.frontend_choice import FRONTENDS_HELP, parse_frontend_sets
 from vtloc.fusion.sweep.options import add_sweep_arguments
 
 log = logging.getLogger(__name__)
@@ -55,8 +63,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ablate", action="store_true",
                         help="each of the scenario's cell error sources alone, then all together")
     parser.add_argument("--plot", default=None, metavar="PNG", help="with --ablate: the error against the source")
+    parser.add_argument("--frontends", default="both", type=_frontends_text,
+                        help=FRONTENDS_HELP + ", or both (default): the matrix of frontends x modes")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
     add_sweep_arguments(parser)
+
+
+def _frontends_text(text: str) -> str:
+    """``--frontends`` checked at parse time (a usage error naming a bad name or key), kept as text: it
+    travels to each trial as a JSON-able argument."""
+    try:
+        parse_frontend_sets(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text.strip()
 
 
 def _plan(args) -> list[tuple[str, int, int]]:
@@ -122,7 +142,28 @@ def _worst_excess(trials: list[dict], mode: str, base: str) -> float | None:
 
 
 def summarize(trials: list[dict]) -> dict:
-    """The bench's figures from its trials (those that failed or hold no scores are left out)."""
+    """The bench's figures from its trials (those that failed or hold no scores are left out): those of
+    the driving frontends at the top level, and with ``frontends`` the matrix (``matrix``)."""
+    out = summarize_one(trials)
+    matrix = frontend_matrix(trials)
+    if matrix:
+        out["frontends"] = matrix
+        out["driving_frontends"] = next(iter(matrix))
+    return out
+
+
+def frontend_matrix(trials: list[dict]) -> dict:
+    """Per frontend choice (in the trials' order), ``summarize_one`` of the trials scored on it."""
+    names = [n for t in trials for n in t.get("frontends", {})]
+    out = {}
+    for name in dict.fromkeys(names):
+        out[name] = summarize_one([{**t, "scores": t["frontends"][name]["scores"], "cell": t["frontends"][name]["cell"]}
+                                   for t in trials if name in t.get("frontends", {})])
+    return out
+
+
+def summarize_one(trials: list[dict]) -> dict:
+    """The figures of one frontend choice's trials (each trial's ``scores`` and ``cell``)."""
     ok = [t for t in trials if t["scores"].get("modes")]
     out: dict = {m: _mode_figures(ok, m) for m in MODES}
     floors = [t["scores"]["play_floor"] for t in ok if "play_floor" in t["scores"]]
@@ -157,28 +198,33 @@ def plan_trials(args, scenario_overrides: dict | None = None) -> list[dict]:
         kind = contact.kind if contact else (config.contacts[0].kind if config.contacts else "textured")
         plan.append({"object_name": obj, "placement": placement, "seed": seed, "scenario": args.scenario,
                      "contact": contact.name if contact else None, "kind": kind,
-                     "scenario_overrides": scenario_overrides})
+                     "scenario_overrides": scenario_overrides, "frontends": getattr(args, "frontends", "improved")})
     return plan
 
 
 def accuracy_trial(object_name: str, placement: int, seed: int, scenario: str, contact: str | None,
-                   kind: str, scenario_overrides: dict | None = None) -> dict:
-    """One fused session of the demo's profile: the trial's scores, servo and real-cell figures."""
+                   kind: str, scenario_overrides: dict | None = None, frontends: str = "improved") -> dict:
+    """One fused session of the demo's profile: the trial's scores, servo and real-cell figures, per
+    frontend choice of ``frontends`` (``frontend_choice`` spelling, or ``both``; the first drives)."""
     import dataclasses
 
     from vtloc.fusion.session.fused import FusedOptions, SimTrial, run_fused_session
     from vtloc.fusion.session.profile import load_session_profile
 
+    choices = parse_frontend_sets(frontends)
     profile = load_session_profile("demo")
     # the gate is also asked about wrong copies of each touch (a tooth off, a bad alignment)
-    probing = dataclasses.replace(profile.pipeline, probe_wrong_touches=True)
+    probing = dataclasses.replace(profile.pipeline, probe_wrong_touches=True, frontends=choices[0])
     trial = SimTrial(object_name, scenario, seed, placement,
                      {**profile.scenario_overrides, **(scenario_overrides or {})}, contact_name=contact)
-    r = run_fused_session(trial, FusedOptions.from_profile(profile, settings=probing))
+    r = run_fused_session(trial, FusedOptions.from_profile(profile, settings=probing, compare=choices[1:]))
     return {"object": object_name, "placement": placement, "seed": seed, "scores": r.scores,
             "contact": contact or "default", "kind": kind, "wall_s": r.wall_s,
             "servo": {k: v for k, v in r.servo.items() if k != "goal_choices"},
-            "cell": trial_cell_figures(r.scores, r.diagnostics, r.calibration)}
+            "cell": trial_cell_figures(r.scores, r.diagnostics, r.calibration),
+            "frontends": {name: {"scores": f["scores"], "cell": trial_cell_figures(f["scores"], f["diagnostics"],
+                                                                                   f["calibration"])}
+                          for name, f in r.by_frontends.items()}}
 
 
 def trial_records(plan: list[dict], outcomes) -> list[dict]:
@@ -203,7 +249,7 @@ def plan_arguments(args) -> dict:
     """What shapes the plan and its results (a resumed run must match them)."""
     return {"bench": "accuracy", "objects": args.objects, "placements": args.placements, "repeats": args.repeats,
             "full": bool(args.full), "random_contacts": bool(args.random_contacts), "scenario": args.scenario,
-            "seed": args.seed}
+            "seed": args.seed, "frontends": getattr(args, "frontends", "improved")}
 
 
 def _sweep(args, plan: list[dict], desc: str, streamed: bool):
@@ -235,9 +281,31 @@ def _ablation(args) -> dict:
     return runs
 
 
+def _print_matrix(out: dict) -> None:
+    """The frontends x modes table."""
+    from vtloc.fusion.eval.report import markdown_table
+
+    columns = ("median_trans_mm", "p95_trans_mm", "worst_trans_mm", "contact_median_trans_mm",
+               "contact_median_rot_deg")
+    rows = []
+    for name, fig in out["frontends"].items():
+        for m in MODES:
+            rows.append([name, m, fig[m].get("trials", 0), *(_fmt(fig[m].get(k)) for k in columns),
+                         _fmt(fig["nees_median"].get(m))])
+        rows.append([name, "fused - vision, worst (featureless)", "", _fmt(fig["worst_excess_over_vision_mm"]),
+                     "", "", "", "", ""])
+        rows.append([name, "sequential - vision, worst (featureless)", "",
+                     _fmt(fig["sequential_worst_excess_over_vision_mm"]), "", "", "", "", ""])
+    print(markdown_table(["frontends", "mode", "trials", "median mm", "p95 mm", "worst mm", "contact mm",
+                          "contact deg", "NEES median"], rows))
+
+
 def _print_summary(out: dict) -> None:
     from vtloc.fusion.eval.report import markdown_table
 
+    if len(out.get("frontends", {})) > 1:
+        _print_matrix(out)
+        print(f"\ndriving frontends ({out['driving_frontends']}):")
     columns = ("median_trans_mm", "median_rot_deg", "p95_trans_mm", "worst_trans_mm", "contact_median_trans_mm",
                "contact_median_rot_deg", "touch_point_median_mm")
     rows = [[m, out[m].get("trials", 0), *(_fmt(out[m].get(k)) for k in columns), _fmt(out["nees_median"].get(m))]

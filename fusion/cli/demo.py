@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vtloc.fusion.pipeline.frontend_choice import FRONTENDS_HELP, frontends_type, parse_frontend_sets
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out-dir", type=Path, default=Path("vtloc_demo"),
@@ -26,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
     parser.add_argument("--open-loop", action="store_true",
                         help="keep the erroneous goal to the end (by default the fused servo corrects it)")
+    parser.add_argument("--frontends", type=frontends_type(), default=parse_frontend_sets("both"),
+                        help=FRONTENDS_HELP + ", or both (default): the paper's and the improved ones side by side "
+                             "on the same approach (improved drives the servo)")
     parser.add_argument("--json", metavar="PATH", help="also write the run summary as JSON (- = stdout)")
 
 
@@ -34,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from vtloc.fusion.session.demo import error_rows, run_demo
 
     demo = run_demo(args.out_dir, args.object, args.scenario, args.seed, progress=args.json != "-",
-                    servo=not args.open_loop)
+                    servo=not args.open_loop, frontends=args.frontends)
     result = demo.session
     if args.json != "-":
         headers, rows = error_rows(result)
@@ -44,9 +49,10 @@ def run(args: argparse.Namespace) -> int:
         print(markdown_table(headers, rows))
         if "final_xy_error_mm" in result.servo:
             print(f"servo: final lateral contact error {result.servo['final_xy_error_mm']:.2f} mm")
-        for t in result.diagnostics["touches"]:
-            for mode, d in t["decisions"].items():
-                print(f"touch, {mode}: {d.get('reason', '')}")
+        for name, entry in result.by_frontends.items():
+            for t in entry["diagnostics"]["touches"]:
+                for mode, d in t["decisions"].items():
+                    print(f"touch ({name} frontends), {mode}: {d.get('reason', '')}")
         if not result.final["fused"].constrained:
             print("the fused estimate is NOT constrained: nothing localized the object")
         print(f"wrote {demo.log_path}, {demo.report_png} and {demo.contact_sheet}")

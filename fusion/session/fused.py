@@ -6,6 +6,11 @@ record the servo advances through also reaches the ``Pipeline`` (and the log), d
 vision is trusted (the POE correction before that), touches, and returns the final estimates of
 ``vision``, ``sequential`` and ``fused`` with their errors against the ground truth in the world and
 contact frames, and the play floor.
+
+The pipeline runs the frontends ``options.settings.frontends`` chooses and drives the servo. Each choice in
+``options.compare`` gets a pipeline of its own that watches the same records (the same approach and
+touch, so the frontends are compared on equal data) and is scored the same way: ``by_frontends`` holds
+every choice's scores and diagnostics, the driving one's first.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from vtloc.frontends.core.rig import load_rig
 from vtloc.fusion.estimator.config import load_estimator_config
 from vtloc.fusion.eval.metrics import pose_error_mm_deg, score_estimates
 from vtloc.fusion.log.writer import LogWriter, object_metadata
+from vtloc.fusion.pipeline.frontend_choice import FrontendChoice
 from vtloc.fusion.pipeline.pipeline import Pipeline
 from vtloc.fusion.pipeline.settings import PipelineSettings
 from vtloc.fusion.robot.safety import check_target
@@ -75,6 +81,7 @@ class FusedOptions:
     touch: bool = True
     hook_replans: tuple[int, ...] | None = None
     color_encoding: str = "jpeg"
+    compare: tuple[FrontendChoice, ...] = ()     # more frontend choices, each watching the same records
 
     @classmethod
     def from_profile(cls, profile: SessionProfile, **changes) -> FusedOptions:
@@ -98,6 +105,8 @@ class FusedSessionResult:
     pipeline: Pipeline | None = None
     # the fused estimator's self-calibration ("estimate") and, in a sim cell, what was wrong ("truth")
     calibration: dict | None = None
+    # per frontend choice (``FrontendChoice.name``), the driving one first: scores, diagnostics, final, calibration
+    by_frontends: dict = dataclasses.field(default_factory=dict)
 
 
 class FeedingWorld:
@@ -205,8 +214,11 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
     with SimWorld(scen, rig, trial.object_name, seed=trial.seed, placement_index=trial.placement_index) as world:
         rig = world.rig   # what the run records: the nominal rig with the calibration uncertainty it claims
         model = world.object
-        pipeline = Pipeline(rig, model, est_cfg, settings=options.settings or PipelineSettings(),
-                            **({} if options.modes is None else {"modes": tuple(options.modes)}))
+        settings = options.settings or PipelineSettings()
+        modes = {} if options.modes is None else {"modes": tuple(options.modes)}
+        pipeline = Pipeline(rig, model, est_cfg, settings=settings, **modes)
+        watchers = [Pipeline(rig, model, est_cfg, settings=dataclasses.replace(settings, frontends=choice), **modes)
+                    for choice in options.compare if choice != settings.frontends]
         writer = None
         if out is not None:
             metadata = {"object": object_metadata(model.config.name, getattr(model, "source_path", None)),
@@ -217,7 +229,7 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
                                flush_interval_s=math.inf, background_flush=False)
         try:
             sink = RecordingSink(pipeline, writer, on_record=on_record)
-            fed = FeedingWorld(world, sink)
+            fed = FeedingWorld(world, _Watched(sink, watchers))
             contact_obj = np.asarray(model.config.contact(trial.contact_name).point_m if trial.contact_name
                                      else model.config.contact_point_m, dtype=np.float64)
             target = (world.world_T_obj @ np.r_[contact_obj, 1.0])[:3]
@@ -245,6 +257,7 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
             if options.touch:
                 fed.touch()
             final = pipeline.finish()
+            watched_finals = [w.finish() for w in watchers]
             if pipeline.steps:
                 sink.on_step(pipeline.steps[-1])
             if writer is not None and pipeline.steps:
@@ -252,22 +265,44 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
         finally:
             if writer is not None:
                 writer.close()
-        scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
-                                 model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m,
-                                 true_hand_T_gel=world.true_rig.hand_T_gel_matrix())
-        paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
-        if scores and paper is not None and paper.world_T_obj is not None:
-            # the sequential touch's prior, scored like a mode: the paper's vision alone (it reported ±1.5 cm)
-            scores["paper_vision"] = pose_error_mm_deg(paper.world_T_obj, sink.truth.at(paper.stamp_ns)[0].world_T_obj,
-                                                model.config.symmetry).as_dict()
+        by_frontends = {}
+        for p, f in ((pipeline, final), *zip(watchers, watched_finals)):
+            fused = p.estimators.get("fused")
+            by_frontends[p.choice.name] = {
+                "scores": _scores(p, f, sink.truth, rig, model, world.true_rig.hand_T_gel_matrix()),
+                "diagnostics": p.diagnostics(), "final": f,
+                "calibration": {"estimate": fused.calibration() if fused is not None else None,
+                                "truth": world.cell.truth(rig)}}
+        driving = by_frontends[pipeline.choice.name]
         gt, _ = sink.truth.at(None)
-        fused = pipeline.estimators.get("fused")
-        calibration = {"estimate": fused.calibration() if fused is not None else None,
-                       "truth": world.cell.truth(rig)}
         return FusedSessionResult(model.config.name, scen.name, int(trial.seed), trial.placement_index, final,
-                                  scores, servo_info, pipeline.diagnostics(), sink.track,
+                                  driving["scores"], servo_info, driving["diagnostics"], sink.track,
                                   None if gt is None else gt.world_T_obj, time.perf_counter() - t0,
-                                  None if out is None else str(out), pipeline, calibration)
+                                  None if out is None else str(out), pipeline, driving["calibration"], by_frontends)
+
+
+class _Watched:
+    """The session's sink, then every watching pipeline, for each record."""
+
+    def __init__(self, sink, watchers: list[Pipeline]):
+        self.sink, self.watchers = sink, watchers
+
+    def __call__(self, record) -> None:
+        self.sink(record)
+        for w in self.watchers:
+            w.consume(record)
+
+
+def _scores(pipeline: Pipeline, final: dict, truth, rig, model, true_hand_T_gel: np.ndarray) -> dict:
+    """A pipeline's final estimates against the truth (``metrics.score_estimates``), and the paper's vision
+    alone (the sequential touch's prior, scored like a mode; the paper reported ±1.5 cm) where it ran."""
+    scores = score_estimates(final, pipeline.estimators, truth, rig.hand_T_gel_matrix(), model.config.symmetry,
+                             gel_distance_m=rig.gelsight.gel_distance_m, true_hand_T_gel=true_hand_T_gel)
+    paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
+    if scores and paper is not None and paper.world_T_obj is not None:
+        scores["paper_vision"] = pose_error_mm_deg(paper.world_T_obj, truth.at(paper.stamp_ns)[0].world_T_obj,
+                                                   model.config.symmetry).as_dict()
+    return scores
 
 
 def _write_final(writer, pipeline: Pipeline, final: dict, model) -> None:
