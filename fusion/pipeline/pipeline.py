@@ -31,14 +31,13 @@ from vtloc.frontends.core.measurements import CamPose, Heading
 from vtloc.frontends.core.poses import inverse
 from vtloc.frontends.core.records import CameraFrame, GelSightFrame, RobotState
 from vtloc.frontends.core.rig import RigConfig
-from vtloc.frontends.edges.depth_check import DepthCheck, table_depth_scale
 from vtloc.frontends.edges.images import frame_edges
-from vtloc.frontends.edges.improved import NO_PLAUSIBLE_FIT, solve
+from vtloc.frontends.edges.improved import solve
 from vtloc.frontends.edges.model import EdgeModel
-from vtloc.frontends.edges.table import TablePlane
 from vtloc.fusion.estimator.config import EstimatorConfig
 from vtloc.fusion.estimator.estimator import MODES, Estimate, Estimator
 from vtloc.fusion.pipeline.headings import TABLE_NORMAL_WORLD, HeadingsAhead, HeadingSchedule, compute_heading
+from vtloc.fusion.pipeline.look_alikes import LookAlikes
 from vtloc.fusion.pipeline.paper_edges import PaperEdges
 from vtloc.fusion.pipeline.paper_vision import EdgeFrame, PaperVision
 from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_pose
@@ -48,10 +47,6 @@ from vtloc.fusion.pipeline.touch import TouchFrontend, TouchResult, decision_dic
 from vtloc.fusion.pipeline.turns import TurnCheck, screened
 
 log = logging.getLogger(__name__)
-
-# a colour-only camera's fits are checked against another camera's depth frame at most this much older
-# or newer (the hand moves a few millimetres in that time, well inside the depth check's tolerance)
-DEPTH_BORROW_NS = 200_000_000
 
 DEFAULT_SETTINGS = PipelineSettings()
 FLIP_COST_RATIO = 0.9     # the turned solve must fit clearly better to replace the agreed pose
@@ -77,8 +72,7 @@ class Pipeline:
         self.estimators = self._new_estimators()
         self._inputs: list[RobotState | Heading | CamPose] = []   # what the estimators got, in order (a re-seed)
         self.reseeded = False
-        self._floating_in_row = 0
-        self._last_depth: tuple | None = None    # (stamp_ns, world_T_cam, K, depth_m) of the latest depth frame
+        self.look_alikes = LookAlikes(settings, rig.safety.table_z_m)
         self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
         self.choice = settings.frontends
         paper_prior = settings.sequential_from_paper and "sequential" in self._modes
@@ -343,8 +337,7 @@ class Pipeline:
             log.warning("edge pose skipped: %s", exc)
             return False
         depth = despeckle_depth(frame.depth_m, self.settings.depth_median_px)
-        if depth is not None:
-            self._last_depth = (int(frame.stamp_ns), world_T_cam, cam.K, depth)
+        self.look_alikes.remember_depth(frame.stamp_ns, world_T_cam, cam.K, depth)
         edges = frame_edges(rgb, depth, range_m, cam)
         self.timings_ms["edge_images"].append(1e3 * (time.perf_counter() - t0))
         if not edges.valid:
@@ -352,7 +345,7 @@ class Pipeline:
         solve_from = self._solve_from(edges, cam, depth, up_cam, range_m, frame, world_T_cam)
         pose = solve_from(prior)
         self.cam_poses.append(pose)
-        if self._off_table_again(pose, prior):
+        if self.look_alikes.failed_again(pose, prior):
             self._reacquire()
             return False
         if self.paper_vision is not None and pose.converged:
@@ -430,11 +423,8 @@ class Pipeline:
         """The edge solve on this frame's edges, as a function of the prior ``cam_T_obj`` (None: the coarse
         step): the frame's own solve and its turned retries share it. Each fit must leave the object on the
         table (``edge_rests_on_table``) and agree with the measured depth (``edge_depth_check``)."""
-        st = self.settings
-        table = TablePlane.from_world(world_T_cam, self.rig.safety.table_z_m,
-                                      st.edge_table_tolerance_m + st.edge_table_tolerance_per_m * range_m) \
-            if st.edge_rests_on_table else None
-        depth_check = self._depth_check(cam, depth, frame, world_T_cam) if st.edge_depth_check else None
+        table = self.look_alikes.table(world_T_cam, range_m)
+        depth_check = self.look_alikes.depth_check(cam.K, depth, frame.stamp_ns, world_T_cam)
 
         def solve_from(prior):
             result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,
@@ -444,38 +434,6 @@ class Pipeline:
             self.timings_ms["edges"].append(result.solve_ms)
             return result.pose
         return solve_from
-
-    def _depth_check(self, cam, depth, frame, world_T_cam) -> DepthCheck | None:
-        """The frame's own depth, else the latest depth frame of another camera if it is recent enough;
-        rescaled to the table it sees (``table_depth_scale``)."""
-        st = self.settings
-        if depth is not None:
-            K, world_T_depth, depth_cam_T_cam = cam.K, world_T_cam, None
-        elif self._last_depth is not None and \
-                abs(int(frame.stamp_ns) - self._last_depth[0]) <= DEPTH_BORROW_NS:
-            _, world_T_depth, K, depth = self._last_depth
-            depth_cam_T_cam = inverse(world_T_depth) @ world_T_cam
-        else:
-            return None
-        scale = table_depth_scale(K, depth, world_T_depth[2, :3],
-                                  float(world_T_depth[2, 3] - self.rig.safety.table_z_m))
-        return DepthCheck(K, depth, st.edge_depth_tolerance_m, st.edge_depth_tolerance_rel,
-                          depth_cam_T_cam=depth_cam_T_cam,
-                          scale=scale if scale is not None and 0.8 < scale < 1.25 else 1.0)
-
-    def _off_table_again(self, pose, prior) -> bool:
-        """Whether fits from the trusted estimate were implausible (off the table, against the depth) once too
-        often in a row."""
-        if prior is None or pose.converged:
-            self._floating_in_row = 0
-            return False
-        if NO_PLAUSIBLE_FIT not in pose.reason:
-            return False
-        self._floating_in_row += 1
-        if self._floating_in_row < self.settings.edge_reacquire_after:
-            return False
-        self._floating_in_row = 0
-        return True
 
     def _resolve_flip(self, admitted, solve_from, world_T_cam):
         """At first trust, also solve from the agreed pose turned by π (``edge_turns``); if that fits the

@@ -366,3 +366,32 @@ def test_a_turned_solve_that_runs_off_neither_replaces_nor_votes():
     stays = screened(lambda start: CamPose(1, "rgbd", start, np.eye(6) * 1e-6, 0.5, 0.9, True, "improved"),
                      world_T_cam, 0.4, 0.03, 15.0, screen.drop)
     assert check.best_turned(agreed, stays)[0] is not None
+
+
+def test_look_alikes_count_failed_fits_in_a_row_and_borrow_recent_depth_only():
+    from vtloc.frontends.edges.improved import NO_PLAUSIBLE_FIT
+    from vtloc.fusion.pipeline.look_alikes import DEPTH_BORROW_NS, LookAlikes
+    from vtloc.fusion.pipeline.settings import PipelineSettings
+
+    checks = LookAlikes(PipelineSettings(edge_reacquire_after=3), table_z_m=0.0)
+    failed = CamPose(1, "rgbd", np.eye(4), np.eye(6), float("inf"), 0.0, False, "improved", NO_PLAUSIBLE_FIT)
+    other = CamPose(1, "rgbd", np.eye(4), np.eye(6), float("inf"), 0.0, False, "improved", "inlier fraction low")
+    good = _cam_pose(make_pose(np.eye(3), [0.0, 0.0, 0.4]))
+    prior = np.eye(4)
+    assert [checks.failed_again(failed, prior) for _ in range(2)] == [False, False]
+    assert not checks.failed_again(other, prior)            # another failure neither counts nor resets
+    assert checks.failed_again(failed, prior)               # the third in a row
+    assert not checks.failed_again(failed, prior)           # counted afresh after a restart
+    assert not checks.failed_again(good, prior) and not checks.failed_again(failed, prior)
+    assert not checks.failed_again(failed, None)            # from the coarse step: not vision's estimate
+    # a colour-only camera borrows the latest depth frame while it is recent
+    K = np.array([[450.0, 0.0, 320.0], [0.0, 450.0, 240.0], [0.0, 0.0, 1.0]])
+    world_T_depth = make_pose(np.diag([1.0, -1.0, -1.0]), [0.4, 0.0, 0.5])     # looking straight down
+    checks.remember_depth(10**9, world_T_depth, K, np.full((480, 640), 0.5))
+    world_T_wide = make_pose(np.diag([1.0, -1.0, -1.0]), [0.45, 0.0, 0.5])
+    borrowed = checks.depth_check(K, None, 10**9 + DEPTH_BORROW_NS, world_T_wide)
+    assert borrowed is not None and borrowed.scale == pytest.approx(1.0)
+    assert np.allclose(borrowed.depth_cam_T_cam[:3, 3], [0.05, 0.0, 0.0])
+    assert checks.depth_check(K, None, 10**9 + DEPTH_BORROW_NS + 1, world_T_wide) is None
+    assert LookAlikes(PipelineSettings(edge_depth_check=False), 0.0).depth_check(
+        K, np.full((480, 640), 0.5), 1, world_T_depth) is None

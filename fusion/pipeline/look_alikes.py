@@ -1,0 +1,82 @@
+"""What tells the object from a look-alike beside it, for the pipeline's edge solves.
+
+A cell's table holds more than the object: a box whose outline matches a circuit board's fits the board's
+edges as well as the board does, and once two such fits agree, vision is trusted there and the servo
+heads for the box. Two facts separate them (``frontends.edges.table`` and ``depth_check``):
+- the object rests on the table: a fit to a look-alike's top floats above it;
+- with depth (the frame's own, or the latest depth frame when the camera has none), the fitted object's
+  surface must be where the depth sees a surface; a fit laid flat over a look-alike's footprint is not.
+
+``LookAlikes`` builds both checks for a frame, and counts the fits from a trusted estimate that fail
+them: after ``edge_reacquire_after`` in a row, vision was trusted on a look-alike, and the pipeline starts
+vision over (refuting that location in the screen).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vtloc.frontends.core.measurements import CamPose
+from vtloc.frontends.core.poses import inverse
+from vtloc.frontends.edges.depth_check import DepthCheck, table_depth_scale
+from vtloc.frontends.edges.improved import NO_PLAUSIBLE_FIT
+from vtloc.frontends.edges.table import TablePlane
+from vtloc.fusion.pipeline.settings import PipelineSettings
+
+# a colour-only camera's fits are checked against another camera's depth frame at most this much older
+# or newer (the hand moves a few millimetres in that time, well inside the depth check's tolerance)
+DEPTH_BORROW_NS = 200_000_000
+SCALE_RANGE = (0.8, 1.25)    # a table depth scale outside this is not a camera's scale error: ignored
+
+
+class LookAlikes:
+    """The table and depth checks of each frame's edge fits, and the count of fits that failed them."""
+
+    def __init__(self, settings: PipelineSettings, table_z_m: float):
+        self.settings = settings
+        self.table_z_m = float(table_z_m)
+        self._last_depth: tuple | None = None    # (stamp_ns, world_T_cam, K, depth_m) of the latest depth frame
+        self._failed_in_row = 0
+
+    def remember_depth(self, stamp_ns: int, world_T_cam: np.ndarray, K: np.ndarray, depth_m) -> None:
+        if depth_m is not None:
+            self._last_depth = (int(stamp_ns), world_T_cam, K, depth_m)
+
+    def table(self, world_T_cam: np.ndarray, range_m: float) -> TablePlane | None:
+        """The table as seen from ``world_T_cam``, its tolerance grown with range (``edge_rests_on_table``)."""
+        st = self.settings
+        if not st.edge_rests_on_table:
+            return None
+        return TablePlane.from_world(world_T_cam, self.table_z_m,
+                                     st.edge_table_tolerance_m + st.edge_table_tolerance_per_m * range_m)
+
+    def depth_check(self, K: np.ndarray, depth_m, stamp_ns: int, world_T_cam: np.ndarray) -> DepthCheck | None:
+        """The frame's own depth, else the latest depth frame if it is recent enough; rescaled to the table
+        it sees (``table_depth_scale``). None without depth or with ``edge_depth_check`` off."""
+        st = self.settings
+        if not st.edge_depth_check:
+            return None
+        if depth_m is not None:
+            world_T_depth, depth_cam_T_cam = world_T_cam, None
+        elif self._last_depth is not None and abs(int(stamp_ns) - self._last_depth[0]) <= DEPTH_BORROW_NS:
+            _, world_T_depth, K, depth_m = self._last_depth
+            depth_cam_T_cam = inverse(world_T_depth) @ world_T_cam
+        else:
+            return None
+        scale = table_depth_scale(K, depth_m, world_T_depth[2, :3], float(world_T_depth[2, 3] - self.table_z_m))
+        usable = scale is not None and SCALE_RANGE[0] < scale < SCALE_RANGE[1]
+        return DepthCheck(K, depth_m, st.edge_depth_tolerance_m, st.edge_depth_tolerance_rel,
+                          depth_cam_T_cam=depth_cam_T_cam, scale=scale if usable else 1.0)
+
+    def failed_again(self, pose: CamPose, prior: np.ndarray | None) -> bool:
+        """Whether fits from the trusted estimate (``prior``) failed the checks once too often in a row."""
+        if prior is None or pose.converged:
+            self._failed_in_row = 0
+            return False
+        if NO_PLAUSIBLE_FIT not in pose.reason:
+            return False
+        self._failed_in_row += 1
+        if self._failed_in_row < self.settings.edge_reacquire_after:
+            return False
+        self._failed_in_row = 0
+        return True
