@@ -49,8 +49,10 @@ from vtloc.frontends.edges.tensor import DistanceTensor
 
 log = logging.getLogger(__name__)
 
-# an edge solve's reason when the table or the depth dropped every fit (a look-alike beside the object)
-NO_PLAUSIBLE_FIT = "every fit leaves the object off the table or where the depth sees another surface"
+# an edge solve's reasons when the depth or the table dropped every fit (a look-alike beside the object)
+DEPTH_DISAGREES = "every fit puts the object where the depth sees another surface"
+OFF_TABLE = "every fit leaves the object off the table"
+MAX_FULL_FITS = 4         # full fits tried in screen order when the best ones are implausible
 
 DEFAULT_SETTINGS = ImprovedSettings()
 
@@ -153,7 +155,10 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     fit = EdgeFit(tensor, model, K, w, h, settings, up_prior)
 
     def implausible(T) -> str:
-        return off_table(model.mesh, T, table) or (depth_check.disagrees(model.mesh, T) if depth_check else "")
+        """'' if ``T`` may be the object; else which check it fails (the depth's verdict first)."""
+        if depth_check is not None and depth_check.disagrees(model.mesh, T):
+            return DEPTH_DISAGREES
+        return OFF_TABLE if off_table(model.mesh, T, table) else ""
 
     def mean_cost(T, P, D):
         r = tensor.lookup_distance(project(P, T, K), projected_line_angle(P, D, T, K))
@@ -163,7 +168,7 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
     iterations = 0
     costs = []
     screened: list[_Screened] = []
-    floating = 0              # fits dropped as implausible: off the table or against the depth
+    dropped: list[str] = []   # why full fits were dropped as implausible (a look-alike beside the object)
     multi = len(starts) > 1
     for T0 in starts:
         run = fit.run(T0, settings.screen_iterations if multi else settings.max_iterations,
@@ -172,33 +177,44 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
         if len(run.points) < settings.min_samples:
             costs.append(float("inf"))
             continue
-        if implausible(run.cam_T_obj):
-            costs.append(float("inf"))
-            floating += 1
-            continue
         c = mean_cost(run.cam_T_obj, run.points, run.directions)
         costs.append(c)
         screened.append(_Screened(c, run, fit.idx, fit.lam))
     screened.sort(key=lambda sc: sc.cost)
     # Continue the best start; when the runner-up is close (a near-symmetric outline), continue it too
-    # and keep whichever ends lower: a short screen cannot tell θ from θ + π there.
-    finalists = screened[:1] + [sc for sc in screened[1:2] if sc.cost < settings.close_ratio * screened[0].cost]
+    # and keep whichever ends lower: a short screen cannot tell θ from θ + π there. The table and depth
+    # judge only full fits (a short screen has not settled in range yet): an implausible one gives way to
+    # the next start, up to ``MAX_FULL_FITS`` full fits.
     best: _Screened | None = None
-    for sc in finalists:
+    best_screen_cost, full_fits, runners_up = float("inf"), 0, 0
+    for sc in screened:
+        if full_fits >= MAX_FULL_FITS or runners_up >= 1:
+            break
+        if best is not None:
+            if sc.cost >= settings.close_ratio * best_screen_cost:
+                break
+            runners_up += 1
+        screen_cost = sc.cost
         if multi:
+            full_fits += 1
             run = fit.run(sc.run.cam_T_obj, settings.max_iterations, lam=sc.lam)
             iterations += run.iterations
             if len(run.points) < settings.min_samples:
                 continue
-            if implausible(run.cam_T_obj):
-                floating += 1
-                continue
             sc = _Screened(mean_cost(run.cam_T_obj, run.points, run.directions), run, fit.idx, fit.lam)
-        if best is None or sc.cost < best.cost:
+        why = implausible(sc.run.cam_T_obj)
+        if why:
+            dropped.append(why)
+            continue
+        if best is None:
+            best, best_screen_cost = sc, screen_cost
+        elif sc.cost < best.cost:
             best = sc
+        if not multi:
+            break
     if best is None:
-        why = (NO_PLAUSIBLE_FIT if floating
-               else "no start pose left enough visible model edges")
+        why = (DEPTH_DISAGREES if DEPTH_DISAGREES in dropped else OFF_TABLE) if dropped \
+            else "no start pose left enough visible model edges"
         return done(_invalid(stamp_ns, camera_id, why), iterations, fit.renders, costs)
     final_cost, fit.idx = best.cost, best.idx
     T, P, D, ok, reason = (best.run.cam_T_obj, best.run.points, best.run.directions, best.run.converged,

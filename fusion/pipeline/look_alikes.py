@@ -7,9 +7,9 @@ heads for the box. Two facts separate them (``frontends.edges.table`` and ``dept
 - with depth (the frame's own, or the latest depth frame when the camera has none), the fitted object's
   surface must be where the depth sees a surface; a fit laid flat over a look-alike's footprint is not.
 
-``LookAlikes`` builds both checks for a frame, and counts the fits from a trusted estimate that fail
-them: after ``edge_reacquire_after`` in a row, vision was trusted on a look-alike, and the pipeline starts
-vision over (refuting that location in the screen).
+``LookAlikes`` builds both checks for a frame, and counts the fits from a trusted estimate that fail the
+depth check: after ``edge_reacquire_after`` in a row, vision was trusted on a look-alike, and the pipeline
+starts vision over (refuting that location in the screen).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 from vtloc.frontends.core.measurements import CamPose
 from vtloc.frontends.core.poses import inverse
 from vtloc.frontends.edges.depth_check import DepthCheck, table_depth_scale
-from vtloc.frontends.edges.improved import NO_PLAUSIBLE_FIT
+from vtloc.frontends.edges.improved import DEPTH_DISAGREES
 from vtloc.frontends.edges.table import TablePlane
 from vtloc.fusion.pipeline.settings import PipelineSettings
 
@@ -63,17 +63,21 @@ class LookAlikes:
             depth_cam_T_cam = inverse(world_T_depth) @ world_T_cam
         else:
             return None
-        scale = table_depth_scale(K, depth_m, world_T_depth[2, :3], float(world_T_depth[2, 3] - self.table_z_m))
+        table = TablePlane.from_world(world_T_depth, self.table_z_m, st.edge_table_tolerance_m)
+        scale = table_depth_scale(K, depth_m, table)
         usable = scale is not None and SCALE_RANGE[0] < scale < SCALE_RANGE[1]
-        return DepthCheck(K, depth_m, st.edge_depth_tolerance_m, st.edge_depth_tolerance_rel,
+        return DepthCheck(K, depth_m, table, st.edge_depth_tolerance_m, st.edge_depth_tolerance_rel,
                           depth_cam_T_cam=depth_cam_T_cam, scale=scale if usable else 1.0)
 
     def failed_again(self, pose: CamPose, prior: np.ndarray | None) -> bool:
-        """Whether fits from the trusted estimate (``prior``) failed the checks once too often in a row."""
+        """Whether fits from the trusted estimate (``prior``) failed the depth check once too often in a row.
+
+        Only the depth counts: a fit off the table may be the object's own range error at a distance (its
+        weakest direction), while a surface where the depth sees none is not."""
         if prior is None or pose.converged:
             self._failed_in_row = 0
             return False
-        if NO_PLAUSIBLE_FIT not in pose.reason:
+        if DEPTH_DISAGREES not in pose.reason:
             return False
         self._failed_in_row += 1
         if self._failed_in_row < self.settings.edge_reacquire_after:

@@ -18,6 +18,10 @@ def _table(scene, table_z_m=0.0, tolerance_m=0.005):
     return TablePlane.from_world(inverse(scene.cam_T_obj), table_z_m, tolerance_m)
 
 
+def _depth(scene, depth_m, **kw):
+    return DepthCheck(scene.K, depth_m, _table(scene), **kw)
+
+
 def _lifted(scene, dz_m):
     """The true pose raised by dz_m along the world's z (the table's normal)."""
     world_T_obj = np.eye(4)
@@ -37,17 +41,17 @@ def test_the_true_pose_rests_on_the_table_and_a_lifted_or_sunk_one_does_not(edge
 
 
 def test_the_depth_agrees_with_the_truth_and_sees_a_taller_look_alike(edge_scene):
-    check = DepthCheck(edge_scene.K, edge_scene.depth_m)
+    check = _depth(edge_scene, edge_scene.depth_m)
     gap_m, range_m = check.disagreement_m(edge_scene.mesh, edge_scene.cam_T_obj)
     assert abs(gap_m) < 1e-3 and 0.25 < range_m < 0.35
     assert check.disagrees(edge_scene.mesh, edge_scene.cam_T_obj) == ""
-    # a box 30 mm taller stands where the fit lays the prism: the depth sees its top that much nearer
-    taller = DepthCheck(edge_scene.K, edge_scene.depth_m - 0.03)
+    # a box 30 mm taller stands where the fit lays the prism: the depth sees its top that much higher
+    taller = _depth(edge_scene, edge_scene.depth_m - 0.03)
     gap_m, _ = taller.disagreement_m(edge_scene.mesh, edge_scene.cam_T_obj)
-    assert gap_m == pytest.approx(-0.03, abs=1e-3)
-    assert "30 mm nearer" in taller.disagrees(edge_scene.mesh, edge_scene.cam_T_obj)
+    assert gap_m == pytest.approx(0.03, abs=2e-3)
+    assert "mm higher than the fit's" in taller.disagrees(edge_scene.mesh, edge_scene.cam_T_obj)
     # where nothing is measured the check cannot tell, and says nothing
-    blind = DepthCheck(edge_scene.K, np.full_like(edge_scene.depth_m, np.nan))
+    blind = _depth(edge_scene, np.full_like(edge_scene.depth_m, np.nan))
     assert blind.disagreement_m(edge_scene.mesh, edge_scene.cam_T_obj) is None
     assert blind.disagrees(edge_scene.mesh, edge_scene.cam_T_obj) == ""
 
@@ -58,41 +62,41 @@ def test_the_depth_of_another_camera_checks_a_colour_only_fit(edge_scene):
 
     depth_cam_T_cam = make_pose(np.eye(3), [0.04, 0.0, 0.0])      # the colour camera 4 cm beside the depth one
     cam_T_obj = inverse(depth_cam_T_cam) @ edge_scene.cam_T_obj    # the same pose, in the colour camera
-    check = DepthCheck(edge_scene.K, edge_scene.depth_m, depth_cam_T_cam=depth_cam_T_cam)
+    check = _depth(edge_scene, edge_scene.depth_m, depth_cam_T_cam=depth_cam_T_cam)
     gap_m, _ = check.disagreement_m(edge_scene.mesh, cam_T_obj)
     assert abs(gap_m) < 1e-3
     assert check.disagrees(edge_scene.mesh, cam_T_obj) == ""
-    taller = DepthCheck(edge_scene.K, edge_scene.depth_m - 0.03, depth_cam_T_cam=depth_cam_T_cam)
-    assert "30 mm nearer" in taller.disagrees(edge_scene.mesh, cam_T_obj)
+    taller = _depth(edge_scene, edge_scene.depth_m - 0.03, depth_cam_T_cam=depth_cam_T_cam)
+    assert "mm higher than the fit's" in taller.disagrees(edge_scene.mesh, cam_T_obj)
     with pytest.raises(InputError, match="depth_cam_T_cam"):
-        DepthCheck(edge_scene.K, edge_scene.depth_m, depth_cam_T_cam=np.eye(3))
+        _depth(edge_scene, edge_scene.depth_m, depth_cam_T_cam=np.eye(3))
 
 
 def test_a_partial_occlusion_does_not_decide_the_depth_check(edge_scene):
     depth = edge_scene.depth_m.copy()
     covered = np.random.default_rng(4).random(depth.shape) < 0.3
     depth[covered] -= 0.05               # cables and fingers over 30 % of the pixels, 5 cm nearer
-    check = DepthCheck(edge_scene.K, depth)
+    check = _depth(edge_scene, depth)
     gap_m, _ = check.disagreement_m(edge_scene.mesh, edge_scene.cam_T_obj)
     assert abs(gap_m) < 1e-3                       # the median follows the visible majority
     assert check.disagrees(edge_scene.mesh, edge_scene.cam_T_obj) == ""
     depth[np.random.default_rng(5).random(depth.shape) < 0.5] -= 0.05   # now most points are hidden
-    assert DepthCheck(edge_scene.K, depth).disagrees(edge_scene.mesh, edge_scene.cam_T_obj) != ""
+    assert _depth(edge_scene, depth).disagrees(edge_scene.mesh, edge_scene.cam_T_obj) != ""
 
 
 def test_solve_keeps_the_object_on_the_table(edge_scene):
     s = edge_scene
     kwargs = dict(depth_m=s.depth_m, up_cam=s.up_cam, up_sigma_rad=np.radians(1.0))
-    ok = ei.solve(s.edges, s.K, s.model, table=_table(s), depth_check=DepthCheck(s.K, s.depth_m), **kwargs)
+    ok = ei.solve(s.edges, s.K, s.model, table=_table(s), depth_check=_depth(s, s.depth_m), **kwargs)
     assert ok.pose.converged, ok.pose.reason
     lateral, along, rot = s.errors(ok.pose.cam_T_obj)
     assert lateral < 1.0 and along < 3.0 and rot < 1.0
     # a table 30 mm lower than the prism's base: every fit of the prism now floats above it
     low = ei.solve(s.edges, s.K, s.model, table=_table(s, table_z_m=-0.03), **kwargs)
-    assert not low.pose.converged and low.pose.reason == ei.NO_PLAUSIBLE_FIT
-    # a depth that sees a surface 30 mm nearer everywhere: no fit agrees with it
-    near = ei.solve(s.edges, s.K, s.model, depth_check=DepthCheck(s.K, s.depth_m - 0.03), **kwargs)
-    assert not near.pose.converged and near.pose.reason == ei.NO_PLAUSIBLE_FIT
+    assert not low.pose.converged and low.pose.reason == ei.OFF_TABLE
+    # a depth that sees a surface 30 mm higher everywhere: no fit agrees with it
+    near = ei.solve(s.edges, s.K, s.model, depth_check=_depth(s, s.depth_m - 0.03), **kwargs)
+    assert not near.pose.converged and near.pose.reason == ei.DEPTH_DISAGREES
 
 
 @pytest.mark.parametrize("bad", [
@@ -105,11 +109,16 @@ def test_a_bad_table_is_refused_by_name(bad):
         TablePlane(np.asarray(bad.pop("up_cam")), **bad)
 
 
+FLOOR = TablePlane(np.array([0.0, 0.0, -1.0]), 0.5, 0.01)
+
+
 @pytest.mark.parametrize("bad", [
-    dict(K=np.eye(2), depth_m=np.ones((4, 4))),
-    dict(K=np.eye(3), depth_m=np.ones(4)),
-    dict(K=np.eye(3), depth_m=np.ones((4, 4)), tolerance_m=-1.0),
-    dict(K=np.eye(3), depth_m=np.ones((4, 4)), tolerance_rel=float("nan")),
+    dict(table=FLOOR, K=np.eye(2), depth_m=np.ones((4, 4))),
+    dict(table=FLOOR, K=np.eye(3), depth_m=np.ones(4)),
+    dict(table=FLOOR, K=np.eye(3), depth_m=np.ones((4, 4)), tolerance_m=-1.0),
+    dict(table=FLOOR, K=np.eye(3), depth_m=np.ones((4, 4)),
+         tolerance_rel=float("nan")),
+    dict(table="the floor", K=np.eye(3), depth_m=np.ones((4, 4))),
 ])
 def test_a_bad_depth_check_is_refused_by_name(bad):
     with pytest.raises(InputError, match="DepthCheck"):
@@ -126,7 +135,8 @@ def test_the_depth_scale_comes_from_the_table_despite_clutter():
     depth = 1.02 * table_m                                       # a camera that reads 2 % long
     depth[100:250, 200:400] -= 0.04                              # a box on the table, 4 cm tall
     depth[::7, ::5] = np.nan                                     # holes
-    assert table_depth_scale(K, depth, up_cam, 0.6) == pytest.approx(1.02, abs=1e-3)
-    assert table_depth_scale(K, np.full_like(depth, np.nan), up_cam, 0.6) is None
+    table = TablePlane(up_cam, 0.6, 0.01)
+    assert table_depth_scale(K, depth, table) == pytest.approx(1.02, abs=1e-3)
+    assert table_depth_scale(K, np.full_like(depth, np.nan), table) is None
     with pytest.raises(InputError, match="scale"):
-        DepthCheck(K, depth, scale=float("nan"))
+        DepthCheck(K, depth, table, scale=float("nan"))

@@ -369,17 +369,17 @@ def test_a_turned_solve_that_runs_off_neither_replaces_nor_votes():
 
 
 def test_look_alikes_count_failed_fits_in_a_row_and_borrow_recent_depth_only():
-    from vtloc.frontends.edges.improved import NO_PLAUSIBLE_FIT
+    from vtloc.frontends.edges.improved import DEPTH_DISAGREES, OFF_TABLE
     from vtloc.fusion.pipeline.look_alikes import DEPTH_BORROW_NS, LookAlikes
     from vtloc.fusion.pipeline.settings import PipelineSettings
 
     checks = LookAlikes(PipelineSettings(edge_reacquire_after=3), table_z_m=0.0)
-    failed = CamPose(1, "rgbd", np.eye(4), np.eye(6), float("inf"), 0.0, False, "improved", NO_PLAUSIBLE_FIT)
-    other = CamPose(1, "rgbd", np.eye(4), np.eye(6), float("inf"), 0.0, False, "improved", "inlier fraction low")
+    failed = CamPose(1, "rgbd", np.eye(4), np.eye(6), float("inf"), 0.0, False, "improved", DEPTH_DISAGREES)
+    other = CamPose(1, "rgbd", np.eye(4), np.eye(6), float("inf"), 0.0, False, "improved", OFF_TABLE)
     good = _cam_pose(make_pose(np.eye(3), [0.0, 0.0, 0.4]))
     prior = np.eye(4)
     assert [checks.failed_again(failed, prior) for _ in range(2)] == [False, False]
-    assert not checks.failed_again(other, prior)            # another failure neither counts nor resets
+    assert not checks.failed_again(other, prior)            # off the table (maybe range): neither counts nor resets
     assert checks.failed_again(failed, prior)               # the third in a row
     assert not checks.failed_again(failed, prior)           # counted afresh after a restart
     assert not checks.failed_again(good, prior) and not checks.failed_again(failed, prior)
