@@ -7,9 +7,12 @@
 
 Every model comes in the obj frame: z up, z = 0 on the table. Real meshes are re-centred into it (the
 bounding box's xy centre at the origin, its lowest point on z = 0); ``source_T_obj`` records the shift.
-``mesh`` carries the full relief for touch; ``visual_mesh`` is relief-free and coarse, for the cameras
-and edge models. Built meshes are cached per process; each call returns its own copies, so callers may
-transform them freely.
+``mesh`` carries the full relief for touch; ``visual_mesh`` is relief-free, for the cameras; ``edge_mesh``
+is the visual mesh simplified for the edge model (``simplify``: a scan's dense triangle soup, decimated
+where that moves the surface by less than scan noise). ``symmetry`` is the object's symmetry group:
+declared in its config, else detected from the mesh (``symmetry``); a declared one the mesh lacks is
+warned about, naming the object. Built meshes are cached per process; each call returns its own copies,
+so callers may transform them freely.
 """
 
 from __future__ import annotations
@@ -27,9 +30,12 @@ import trimesh
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.errors import ConfigError
 from vtloc.frontends.objects import parts, tools
+from vtloc.frontends.objects.contact import check_workspace, choose_contact
 from vtloc.frontends.objects.mesh_io import MESH_SUFFIXES, check_extents, file_sha256, load_mesh
 from vtloc.frontends.objects.model import ObjectConfig, load_object_config
 from vtloc.frontends.objects.relief import random_texture, smoothstep
+from vtloc.frontends.objects.simplify import simplified_for_edges
+from vtloc.frontends.objects.symmetry import SymmetryGroup, check_declared, detect, no_symmetry
 
 log = logging.getLogger(__name__)
 
@@ -58,10 +64,17 @@ class ObjectModel:
     source_path: str | None = None         # the mesh file, for real meshes
     sha256: str | None = None              # of that file, for log metadata
     source_T_obj: np.ndarray = field(default_factory=lambda: np.eye(4))  # obj frame in the file's frame
+    symmetry: SymmetryGroup = field(default_factory=no_symmetry)
+    edge_mesh: trimesh.Trimesh | None = None   # for the edge model (None: the visual mesh)
 
     @property
     def name(self) -> str:
         return self.config.name
+
+    @property
+    def edge_model_mesh(self) -> trimesh.Trimesh:
+        """The mesh the edge model samples: ``edge_mesh`` where one was made, else ``visual_mesh``."""
+        return self.visual_mesh if self.edge_mesh is None else self.edge_mesh
 
 
 def list_objects() -> list[str]:
@@ -77,7 +90,8 @@ def load_object(name_or_path: str | Path, *, relief: bool = True) -> ObjectModel
     """
     model = _load_cached(str(name_or_path), bool(relief))
     return dataclasses.replace(model, mesh=model.mesh.copy(), visual_mesh=model.visual_mesh.copy(),
-                               source_T_obj=model.source_T_obj.copy())
+                               source_T_obj=model.source_T_obj.copy(),
+                               edge_mesh=None if model.edge_mesh is None else model.edge_mesh.copy())
 
 
 @functools.lru_cache(maxsize=32)
@@ -107,13 +121,22 @@ def _from_config(config: ObjectConfig, base_dir: Path | None, relief: bool) -> O
         mesh = BUILDERS[kind](relief, True)
         visual = BUILDERS[kind](False, False)
         _check_bbox(config, mesh)
-        return ObjectModel(config, mesh, visual)
+        return ObjectModel(config, mesh, visual, symmetry=resolve_symmetry(config, visual))
     if source.startswith("ycb:"):
         return _from_real(_ycb_path(source[4:]), config, relief, source=source)
     path = Path(source)
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
     return _from_real(path, config, relief, source=source)
+
+
+def resolve_symmetry(config: ObjectConfig, visual: trimesh.Trimesh) -> SymmetryGroup:
+    """The config's declared symmetry (each part the mesh lacks warned about), or the mesh's own."""
+    if config.symmetry == "auto":
+        return detect(visual)
+    for problem in check_declared(config.symmetry, visual, config.name):
+        log.warning("%s", problem)
+    return SymmetryGroup.from_name(config.symmetry, visual.bounds.mean(axis=0))
 
 
 def _check_bbox(config: ObjectConfig, mesh: trimesh.Trimesh, tol: float = 0.01) -> None:
@@ -165,8 +188,10 @@ def _from_real(path: Path, config: ObjectConfig | None, relief: bool, source: st
     source_T_obj = _resting_frame(raw)
     visual = raw.copy()
     visual.apply_translation(-source_T_obj[:3, 3])
+    name = config.name if config is not None else path.stem
+    check_workspace(visual, name)
     if config is None:
-        point, normal = top_contact(visual)
+        point, normal = choose_contact(visual, name)
         config = ObjectConfig(
             name=path.stem, source=source, bbox_m=tuple(float(e) for e in visual.extents),
             contact_point_m=tuple(float(v) for v in point), contact_normal=tuple(float(v) for v in normal),
@@ -178,7 +203,8 @@ def _from_real(path: Path, config: ObjectConfig | None, relief: bool, source: st
     if relief:
         mesh = add_contact_relief(visual, np.asarray(config.contact_point_m), np.asarray(config.contact_normal))
     return ObjectModel(config, mesh, visual, source_path=str(path), sha256=file_sha256(path),
-                       source_T_obj=source_T_obj)
+                       source_T_obj=source_T_obj, symmetry=resolve_symmetry(config, visual),
+                       edge_mesh=simplified_for_edges(visual))
 
 
 def surface_hit(mesh: trimesh.Trimesh, origin, direction) -> tuple[np.ndarray, np.ndarray] | None:

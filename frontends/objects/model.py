@@ -14,8 +14,10 @@ import numpy as np
 
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.typed_config import check_number
+from vtloc.frontends.objects import symmetry as symmetry_names
 
-Symmetry = Literal["none", "c2_x", "c2_y", "c2_z", "cinf_x", "cinf_y", "cinf_z"]
+# "auto": detected from the mesh; otherwise a name ``symmetry.parse`` accepts ("none", "c4_z", "cinf_z+c2_x", ...)
+Symmetry = str
 # What a touch there can constrain: relief in two directions (6 DoF), one linear feature such as an edge,
 # groove or rib (5), nothing but the surface (3), or a periodic pattern longer than the gel window.
 ContactKind = Literal["textured", "ridge", "flat", "repetitive"]
@@ -73,7 +75,7 @@ class ObjectConfig:
     bbox_m: tuple[float, float, float]            # expected axis-aligned extents of the mesh in obj
     contact_point_m: tuple[float, float, float]   # default touch point on the surface, obj frame
     contact_normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # outward normal there
-    symmetry: Symmetry = "none"
+    symmetry: Symmetry = "auto"
     description: str = ""
     contacts: tuple[ContactConfig, ...] = ()      # named touch points (benchmark patches), default first
 
@@ -82,6 +84,8 @@ class ObjectConfig:
         check_number(self, "contact_point_m", -MAX_OBJECT_M, MAX_OBJECT_M)
         _near(self.contact_point_m, self.bbox_m, "contact_point_m")
         _unit(self.contact_normal, "contact_normal")
+        if self.symmetry != "auto":
+            symmetry_names.parse(self.symmetry)
         names = [c.name for c in self.contacts]
         if len(set(names)) != len(names):
             raise ValueError(f"contacts: names must be unique, got {names}")
