@@ -37,8 +37,10 @@ def height_map(mesh: trimesh.Trimesh, steps: int = GRID_STEPS):
     """(xy grid points G×2, top height G (nan where no face), top face's unit normal G×3, step in m)."""
     lo, hi = mesh.bounds
     step = float(max(hi[0] - lo[0], hi[1] - lo[1])) / steps
-    xs = np.arange(lo[0] + step / 2, hi[0], step)
-    ys = np.arange(lo[1] + step / 2, hi[1], step)
+    centre = (lo + hi) / 2          # the grid holds the centre, so a plain top is touched there
+    half = np.floor((hi - lo) / (2 * step))
+    xs = centre[0] + step * np.arange(-half[0], half[0] + 1)
+    ys = centre[1] + step * np.arange(-half[1], half[1] + 1)
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     grid = np.column_stack([gx.ravel(), gy.ravel()])
     tri = mesh.triangles
@@ -85,11 +87,15 @@ def _patch_scores(grid, top, normal, radius_m: float):
         n /= np.linalg.norm(n)
         if n[2] < cos_tilt:
             continue
-        # heights relative to the patch's tangent plane through the point
+        # heights relative to the patch's tangent plane through the point, out to where the sim's relief
+        # patch fades (3 mm beyond it): a higher neighbour there takes the gel first
+        rim = np.linalg.norm(grid - grid[k], axis=1) <= radius_m + 3e-3
+        rel = grid[rim] - grid[k]
+        h_rim = top[rim] - top[k] + (rel @ n[:2]) / n[2]
+        if np.nanmax(h_rim) > REACH_M:
+            continue
         rel = grid[near] - grid[k]
         h = top[near] - top[k] + (rel @ n[:2]) / n[2]
-        if np.max(h) > REACH_M:                       # a higher neighbour takes the gel first
-            continue
         housing = np.linalg.norm(grid - grid[k], axis=1) <= HOUSING_RADIUS_M
         if np.nanmax(top[housing]) > top[k] + HOUSING_CLEARANCE_M:
             continue                                  # the housing would hit a wall around the point

@@ -49,6 +49,15 @@ BUILDERS: dict[str, Callable[[bool, bool], trimesh.Trimesh]] = {
     "m6_bolt": parts.build_m6_bolt,
 }
 
+# The YCB development set (issue 24): the scans tuning may look at. The rest of YCB is how generality is
+# judged, so nothing is tuned on it.
+YCB_DEV = ("002_master_chef_can", "003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
+           "007_tuna_fish_can", "008_pudding_box", "009_gelatin_box", "011_banana", "019_pitcher_base",
+           "021_bleach_cleanser", "024_bowl", "035_power_drill", "036_wood_block", "040_large_marker",
+           "043_phillips_screwdriver", "044_flat_screwdriver", "050_medium_clamp", "061_foam_brick", "062_dice",
+           "065-a_cups", "070-a_colored_wood_blocks", "072-a_toy_airplane", "073-a_lego_duplo")
+OBJECT_SETS = {"ycb:dev": tuple(f"ycb:{i}" for i in YCB_DEV)}
+
 REAL_RELIEF_RADIUS_M = 5e-3     # the patch of bumps added around a real mesh's contact point
 REAL_RELIEF_DEPTH_M = 0.2e-3
 REAL_RELIEF_EDGE_M = 0.15e-3    # subdivide the patch until its edges are this short
@@ -80,6 +89,14 @@ class ObjectModel:
 def list_objects() -> list[str]:
     """The names ``load_object`` accepts without a path: the configs in ``configs/objects/``."""
     return sorted(p.stem for p in (typed_config.config_dir() / "objects").glob("*.yaml"))
+
+
+def expand_objects(names) -> list[str]:
+    """``names`` with each set name (``OBJECT_SETS``: ``ycb:dev``) replaced by its members, in order."""
+    out: list[str] = []
+    for name in names:
+        out += list(OBJECT_SETS.get(str(name), (str(name),)))
+    return out
 
 
 def load_object(name_or_path: str | Path, *, relief: bool = True) -> ObjectModel:

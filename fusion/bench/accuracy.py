@@ -45,7 +45,8 @@ FEATURELESS = ("flat", "repetitive")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--objects", nargs="*", default=None, help="objects (default: box_cutter; --full: all)")
+    parser.add_argument("--objects", nargs="*", default=None,
+                        help="objects or sets (ycb:dev: the YCB development set; default: box_cutter; --full: all)")
     parser.add_argument("--placements", type=int, default=None, help="placements per object (default 1; full 3)")
     parser.add_argument("--repeats", type=int, default=None, help="seeded repeats per placement (default 1; full 3)")
     parser.add_argument("--full", action="store_true", help="the paper's protocol: all objects, 3 x 3")
@@ -60,9 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _plan(args) -> list[tuple[str, int, int]]:
-    from vtloc.frontends.objects.library import list_objects
+    from vtloc.frontends.objects.library import expand_objects, list_objects
 
-    objects = args.objects or (list_objects() if args.full else ["box_cutter"])
+    objects = expand_objects(args.objects) if args.objects else (list_objects() if args.full else ["box_cutter"])
     placements = args.placements or (3 if args.full else 1)
     repeats = args.repeats or (3 if args.full else 1)
     # every trial its own seed, so that each draws its own play, noise and goal error: with one seed per

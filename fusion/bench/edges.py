@@ -5,8 +5,9 @@ tilted up to 10°, at the object placed with a random yaw and offset. The image 
 black with sensor noise; the depth, where the camera has one (beyond its minimum range), is the rendered
 depth with noise. Both forms start from the coarse step; the table normal in the camera frame (from
 kinematics) is known up to a wrist-play error (0.3° per axis); the improved form uses it as a soft prior
-with σ = 0.5° (``up_sigma_deg``). Errors are taken modulo the object's declared symmetry, about the
-mesh's bounding-box centre.
+with σ = 0.5° (``up_sigma_deg``). Errors are taken modulo the object's symmetry (``ObjectModel.symmetry``),
+about the mesh's bounding-box centre, the raw rotation error beside. The camera renders the visual mesh;
+the edge model samples the edge mesh (a scan's simplified one).
 
 JSON per method: median_lateral_mm, median_depth_mm, median_rot_deg, success_rate (< 5 mm and < 3°),
 median_ms (wall clock), median_cpu_ms (process CPU time: on a machine shared with other jobs the wall
@@ -68,43 +69,28 @@ def make_trial(mesh, camera, rng: np.random.Generator, range_m: float, tilt_max_
     return EdgeTrial(noisy, depth_m, cam_T_obj, up_cam, range_m)
 
 
-def _symmetry_rotations(symmetry: str, R_true: np.ndarray, R_est: np.ndarray) -> np.ndarray:
-    """The symmetry element S (3×3) that brings R_true·S closest to R_est."""
-    from scipy.spatial.transform import Rotation
-
-    if symmetry == "none":
-        return np.eye(3)
-    axis = np.eye(3)["xyz".index(symmetry[-1])]
-    angles = [0.0, np.pi] if symmetry.startswith("c2") else np.radians(np.arange(0.0, 360.0, 0.5))
-    cands = Rotation.from_rotvec(np.outer(angles, axis)).as_matrix()
-    tr = np.einsum("ij,nji->n", R_est.T @ R_true, cands)   # trace((R_true S)ᵀ R_est)
-    return cands[int(np.argmax(tr))]
-
-
 def pose_errors(cam_T_est: np.ndarray, cam_T_true: np.ndarray, cov: np.ndarray | None,
-                symmetry: str = "none", centre_obj=(0.0, 0.0, 0.0)) -> dict:
-    """Lateral / depth (camera frame, m), rotation (rad) errors and the NEES, modulo the symmetry.
-
-    The symmetry axis is taken through ``centre_obj`` (the mesh's bounding-box centre: a pin lying on
-    the table has its axis above the obj origin, which sits on the table).
-    """
+                symmetry="none", centre_obj=(0.0, 0.0, 0.0)) -> dict:
+    """Lateral / depth (camera frame, m), rotation (rad) errors and the NEES, modulo the symmetry (the
+    object's ``SymmetryGroup``, or a name taken about ``centre_obj``: a pin lying on the table has its axis
+    above the obj origin, which sits on the table), with the raw rotation error beside (``rot_rad_raw``)."""
     import gtsam
 
-    c = np.asarray(centre_obj, dtype=np.float64)
-    Rs = _symmetry_rotations(symmetry, cam_T_true[:3, :3], cam_T_est[:3, :3])
-    S = np.eye(4)
-    S[:3, :3] = Rs
-    S[:3, 3] = c - Rs @ c          # rotate about the axis through the centre
-    truth = cam_T_true @ S
+    from vtloc.frontends.objects.symmetry import SymmetryGroup
+
+    group = symmetry if isinstance(symmetry, SymmetryGroup) else SymmetryGroup.from_name(symmetry, centre_obj)
+    truth = group.equivalent(cam_T_true, cam_T_est)
     dt = cam_T_est[:3, 3] - truth[:3, 3]
     xi = gtsam.Pose3.Logmap(gtsam.Pose3(truth).between(gtsam.Pose3(cam_T_est)))
+    raw = gtsam.Pose3.Logmap(gtsam.Pose3(np.asarray(cam_T_true, float)).between(gtsam.Pose3(cam_T_est)))
     out = {"lateral_m": float(np.linalg.norm(dt[:2])), "depth_m": float(abs(dt[2])),
-           "rot_rad": float(np.linalg.norm(xi[:3])), "nees": float("nan")}
+           "rot_rad": float(np.linalg.norm(xi[:3])), "rot_rad_raw": float(np.linalg.norm(raw[:3])),
+           "nees": float("nan")}
     if cov is not None and np.all(np.isfinite(cov)):
-        if symmetry.startswith("cinf"):
+        if group.continuous_axis is not None:
             # The rotation about the symmetry axis is unobservable and was chosen to fit; drop it.
             axis = np.zeros(6)
-            axis["xyz".index(symmetry[-1])] = 1.0
+            axis[group.continuous_axis] = 1.0
             P = np.eye(6) - np.outer(axis, axis)
             info = P @ np.linalg.pinv(P @ cov @ P, rcond=1e-12) @ P
             out["nees"] = float(xi @ info @ xi)
@@ -133,9 +119,9 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
     for name, k in tqdm(jobs, desc="bench edges", disable=not progress, file=sys.stderr):
         if name not in models:
             obj = load_object(name, relief=False)
-            models[name] = (EdgeModel(obj.visual_mesh), obj.config.symmetry, obj.visual_mesh.bounds.mean(axis=0))
-        model, symmetry, centre = models[name]
-        trial = make_trial(model.mesh, camera, rng, float(rng.uniform(*range_m)))
+            models[name] = (EdgeModel(obj.edge_model_mesh), obj.symmetry, obj.visual_mesh)
+        model, symmetry, visual = models[name]
+        trial = make_trial(visual, camera, rng, float(rng.uniform(*range_m)))
         # Colour edges in every trial: the comparison is of the solvers on the same edges.
         edges = color_edges(trial.rgb, expected_shape=(camera.height, camera.width))
         for method in methods:
@@ -149,7 +135,7 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
                    "reason": res.pose.reason,
                    "renders": res.renders}
             if res.pose.converged:
-                row.update(pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, symmetry, centre))
+                row.update(pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, symmetry))
             rows.append(row)
     return {"methods": {m: summarize([r for r in rows if r["method"] == m]) for m in methods},
             "trials": rows, "seed": seed, "trials_per_object": trials_per_object,
@@ -185,13 +171,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", metavar="PATH", help="write the results as JSON (- for stdout)")
     parser.add_argument("--trials", type=int, default=5, help="trials per object (default 5)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--objects", nargs="+", default=list(OBJECTS), choices=OBJECTS)
+    parser.add_argument("--objects", nargs="+", default=list(OBJECTS),
+                        help="objects or sets (ycb:dev); default: the six procedural objects")
     parser.add_argument("--methods", nargs="+", default=["improved", "paper"], choices=["improved", "paper"])
 
 
 def run(args: argparse.Namespace) -> int:
+    from vtloc.frontends.objects.library import expand_objects
     from vtloc.fusion.eval.report import markdown_table, write_json
 
+    args.objects = expand_objects(args.objects)
     result = run_bench(tuple(args.objects), args.trials, args.seed, tuple(args.methods))
     headers = ["method", "trials", "lateral mm", "depth mm", "rot °", "success", "median ms", "median CPU ms",
                "NEES median"]

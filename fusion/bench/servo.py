@@ -49,6 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--world", choices=("sim", "planar"), default="sim",
                         help="sim: the full synthetic world; planar: the exact textured-plane stand-in")
     parser.add_argument("--object", default=None, help="object for the sim world (default: the scenario's)")
+    parser.add_argument("--objects", nargs="+", default=None,
+                        help="fused: several objects or sets (ycb:dev), --trials each (instead of --object)")
     parser.add_argument("--trials", type=int, default=20, help="seeded trials per method (default 20)")
     parser.add_argument("--play-deg", type=float, default=None, help="override the scenario's play_deg")
     parser.add_argument("--seed", type=int, default=0)
@@ -257,10 +259,18 @@ def run_fused(args: argparse.Namespace, scenario) -> int:
     plan_args = {"bench": "servo", "estimator": "fused", "scenario": args.scenario, "object": args.object,
                  "trials": args.trials, "seed": args.seed, "modes": list(modes), "scenario_overrides": overrides,
                  "estimator_overrides": est_overrides, "replan_at": None if replans is None else list(replans)}
-    trials = [Trial(f"fused/seed{args.seed + i}", fused_trial,
-                    {"scenario": args.scenario, "seed": args.seed + i, "obj": args.object, "modes": modes,
+    objects = [args.object]
+    if getattr(args, "objects", None):
+        from vtloc.frontends.objects.library import expand_objects
+
+        objects = expand_objects(args.objects)
+        plan_args["objects"] = objects
+    jobs = [(obj, i) for obj in objects for i in range(args.trials)]
+    trials = [Trial(f"fused/seed{args.seed + i}" if len(objects) == 1 and not getattr(args, "objects", None)
+                    else f"fused/{obj}/seed{args.seed + k}", fused_trial,
+                    {"scenario": args.scenario, "seed": args.seed + k, "obj": obj, "modes": modes,
                      "scenario_overrides": overrides or None, "estimator_overrides": est_overrides,
-                     "hook_replans": replans}, args.seed + i) for i in range(args.trials)]
+                     "hook_replans": replans}, args.seed + k) for k, (obj, i) in enumerate(jobs)]
     plan = [(t.key, "fused") for t in trials]
     result = sweep_from_args(args, trials, plan_args, desc="servo fused",
                              document=lambda outcomes: {**out, "partial": _per_group(plan, outcomes)})

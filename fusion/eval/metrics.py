@@ -10,8 +10,9 @@ Two frames:
 The play floor: no sensor sees the wrist play at contact, so the GelSight's true pose differs from its
 FK pose by the play; that displacement and rotation bounds the world-frame error from below.
 
-Symmetry (``ObjectConfig.symmetry``): ``c2_<axis>`` objects look the same turned by 180° about the axis,
-``cinf_<axis>`` objects by any angle; the error is taken to the nearest equivalent pose.
+Symmetry (``ObjectModel.symmetry``, a ``SymmetryGroup`` about the object's centre; a bare name is taken
+about the origin): the error is taken to the truth's equivalent pose nearest the estimate, and the raw
+error (``trans_mm_raw``, ``rot_deg_raw``) is kept beside it.
 """
 
 from __future__ import annotations
@@ -22,15 +23,16 @@ import numpy as np
 
 from vtloc.frontends.core.errors import InputError
 from vtloc.frontends.core.poses import inverse, rotation_angle
-
-AXES = {"x": 0, "y": 1, "z": 2}
+from vtloc.frontends.objects.symmetry import SymmetryGroup
 
 
 @dataclass
 class PoseError:
-    trans_mm: float
+    trans_mm: float                             # to the truth's equivalent pose nearest the estimate
     rot_deg: float
-    per_axis_mm: tuple[float, float, float]     # estimate − truth, in the reference frame
+    per_axis_mm: tuple[float, float, float]     # estimate − that truth, in the reference frame
+    trans_mm_raw: float = float("nan")          # to the truth itself, symmetry ignored
+    rot_deg_raw: float = float("nan")
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -40,47 +42,39 @@ def rotation_angle_deg(R: np.ndarray) -> float:
     return float(np.degrees(rotation_angle(R)))
 
 
-def _axis_rotation(axis: int, angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    i, j = [k for k in range(3) if k != axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
+def as_group(symmetry) -> SymmetryGroup:
+    """A ``SymmetryGroup`` (an object's, with its centre) as it is, or a symmetry name about the origin."""
+    if isinstance(symmetry, SymmetryGroup):
+        return symmetry
+    try:
+        return SymmetryGroup.from_name(symmetry)
+    except ValueError as exc:
+        raise InputError(f"symmetry: {exc}") from None
 
 
-def _symmetry(symmetry: str) -> tuple[str, int]:
-    """(``"c2"`` or ``"cinf"``, axis index) of a symmetry other than ``"none"``."""
-    kind, _, axis_name = symmetry.partition("_")
-    if axis_name not in AXES or kind not in ("c2", "cinf"):
-        raise InputError(f"symmetry: {symmetry!r} is not none, c2_<x|y|z> or cinf_<x|y|z>")
-    return kind, AXES[axis_name]
-
-
-def symmetric_rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray, symmetry: str = "none") -> float:
+def symmetric_rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray, symmetry="none") -> float:
     """Angle of R_trueᵀ R_est, minimised over the object's symmetry group (rotations in the object frame)."""
-    D = R_true.T @ R_est
-    if symmetry == "none":
-        return rotation_angle_deg(D)
-    kind, axis = _symmetry(symmetry)
-    if kind == "c2":
-        return min(rotation_angle_deg(D), rotation_angle_deg(D @ _axis_rotation(axis, np.pi)))
-    # about a continuous axis only the tilt of that axis counts
-    a_est, a_true = R_est[:, axis], R_true[:, axis]
-    return float(np.degrees(np.arccos(np.clip(a_est @ a_true, -1.0, 1.0))))
+    group = as_group(symmetry)
+    S = group.nearest(R_true, R_est)[:3, :3]
+    return rotation_angle_deg((R_true @ S).T @ R_est)
 
 
-def pose_error_mm_deg(T_est: np.ndarray, T_true: np.ndarray, symmetry: str = "none") -> PoseError:
-    """Error of ``T_est`` against ``T_true`` (same reference frame). Translation is of the object origin."""
+def pose_error_mm_deg(T_est: np.ndarray, T_true: np.ndarray, symmetry="none") -> PoseError:
+    """Error of ``T_est`` against ``T_true`` (same reference frame), modulo the object's symmetry (a name,
+    about the origin, or the object's ``SymmetryGroup``, about its centre), the raw error beside it.
+    Translation is of the object origin."""
     T_est, T_true = np.asarray(T_est, dtype=np.float64), np.asarray(T_true, dtype=np.float64)
     if T_est.shape != (4, 4) or T_true.shape != (4, 4) or not (np.isfinite(T_est).all() and np.isfinite(T_true).all()):
         raise InputError(f"pose_error_mm_deg: need finite 4x4 poses, got {T_est.shape} and {T_true.shape}")
-    d = 1e3 * (T_est[:3, 3] - T_true[:3, 3])
-    return PoseError(float(np.linalg.norm(d)), symmetric_rotation_error_deg(T_est[:3, :3], T_true[:3, :3], symmetry),
-                     tuple(float(x) for x in d))
+    equivalent = as_group(symmetry).equivalent(T_true, T_est)
+    d = 1e3 * (T_est[:3, 3] - equivalent[:3, 3])
+    return PoseError(float(np.linalg.norm(d)), rotation_angle_deg(equivalent[:3, :3].T @ T_est[:3, :3]),
+                     tuple(float(x) for x in d), float(1e3 * np.linalg.norm(T_est[:3, 3] - T_true[:3, 3])),
+                     rotation_angle_deg(T_true[:3, :3].T @ T_est[:3, :3]))
 
 
 def contact_frame_error(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarray, world_T_obj_true: np.ndarray,
-                        world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, symmetry: str = "none",
+                        world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, symmetry="none",
                         true_hand_T_gel: np.ndarray | None = None) -> PoseError:
     """Error of ``gel_T_obj`` at contact: the object seen from the GelSight, estimated vs true. The
     estimate's gel is at ``hand_T_gel`` (its estimate of the mount), the true one at ``true_hand_T_gel``
@@ -91,7 +85,7 @@ def contact_frame_error(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarra
     return pose_error_mm_deg(est, true, symmetry)
 
 
-def nees(world_T_obj_est: np.ndarray, cov: np.ndarray, world_T_obj_true: np.ndarray, symmetry: str = "none") -> float:
+def nees(world_T_obj_est: np.ndarray, cov: np.ndarray, world_T_obj_true: np.ndarray, symmetry="none") -> float:
     """Normalized estimation error squared of a pose: ξᵀ Σ⁻¹ ξ with ξ = Log(T_est⁻¹ · T_true) in the right
     tangent [ω, v] that ``cov`` is in. About 6 (the dimension) when the covariance tells the truth. For a
     symmetric object the truth is taken at its equivalent pose nearest the estimate."""
@@ -99,26 +93,20 @@ def nees(world_T_obj_est: np.ndarray, cov: np.ndarray, world_T_obj_true: np.ndar
 
     from vtloc.factors.pose3 import to_pose3
 
-    true = np.asarray(world_T_obj_true, dtype=np.float64)
-    if symmetry != "none":
-        kind, axis = _symmetry(symmetry)
-        D = true[:3, :3].T @ world_T_obj_est[:3, :3]
-        if kind == "c2":
-            turns = [0.0, np.pi]
-        else:   # the turn about the axis that best matches the estimate
-            i, j = [k for k in range(3) if k != axis]
-            turns = [float(np.arctan2(D[j, i] - D[i, j], D[i, i] + D[j, j]))]
-        best = min(turns, key=lambda a: rotation_angle(_axis_rotation(axis, a).T @ D))
-        true = true.copy()
-        true[:3, :3] = true[:3, :3] @ _axis_rotation(axis, best)
+    group = as_group(symmetry)
+    true = group.equivalent(world_T_obj_true, world_T_obj_est)
     xi = gtsam.Pose3.Logmap(to_pose3(world_T_obj_est).between(to_pose3(true)))
     c = 0.5 * (np.asarray(cov, dtype=np.float64) + np.asarray(cov, dtype=np.float64).T)
+    if group.continuous_axis is not None:
+        # the turn about a continuous axis is unobservable and was chosen to fit: leave it out
+        keep = [k for k in range(6) if k != group.continuous_axis]
+        xi, c = xi[keep], c[np.ix_(keep, keep)]
     return float(xi @ np.linalg.solve(c, xi))
 
 
 def touch_point_error_mm(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarray, world_T_obj_true: np.ndarray,
                          world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray, gel_distance_m: float,
-                         symmetry: str = "none", true_hand_T_gel: np.ndarray | None = None) -> float:
+                         symmetry="none", true_hand_T_gel: np.ndarray | None = None) -> float:
     """Where on the object the touch landed: the gel surface's centre (on the GelSight's axis, at
     ``gel_distance_m``) in object coordinates, estimated vs true (mm). Unlike the contact frame's
     translation, which is the object's origin seen from the gel, a turn of the estimate about the
@@ -128,16 +116,10 @@ def touch_point_error_mm(world_T_obj_est: np.ndarray, world_T_hand_est: np.ndarr
     true_hand_T_gel = hand_T_gel if true_hand_T_gel is None else true_hand_T_gel
     est = (inverse(world_T_obj_est) @ world_T_hand_est @ hand_T_gel @ tip_gel)[:3]
     true = (inverse(world_T_obj_true) @ world_T_hand_true @ true_hand_T_gel @ tip_gel)[:3]
-    if symmetry == "none":
-        return float(1e3 * np.linalg.norm(est - true))
-    kind, axis = _symmetry(symmetry)
-    if kind == "c2":
-        turned = _axis_rotation(axis, np.pi) @ est
-        return float(1e3 * min(np.linalg.norm(est - true), np.linalg.norm(turned - true)))
-    others = [k for k in range(3) if k != axis]
-    d_axial = est[axis] - true[axis]
-    d_radial = np.linalg.norm(est[others]) - np.linalg.norm(true[others])
-    return float(1e3 * np.hypot(d_axial, d_radial))
+    group = as_group(symmetry)
+    S = group.nearest(world_T_obj_true[:3, :3], world_T_obj_est[:3, :3])
+    true = (inverse(S) @ np.r_[true, 1.0])[:3]      # the truth's point on its equivalent pose nearest the estimate
+    return float(1e3 * np.linalg.norm(est - true))
 
 
 def play_floor(world_T_hand_fk: np.ndarray, world_T_hand_true: np.ndarray, hand_T_gel: np.ndarray) -> PoseError:
@@ -212,7 +194,7 @@ class TruthTracker:
 
 
 def score_estimates(final: dict, estimators: dict, truth: TruthTracker, hand_T_gel: np.ndarray,
-                    symmetry: str = "none", gel_distance_m: float | None = None,
+                    symmetry="none", gel_distance_m: float | None = None,
                     true_hand_T_gel: np.ndarray | None = None) -> dict:
     """World- and contact-frame errors per mode (with ``gel_distance_m``, also where on the object the
     touch landed: ``touch_point_mm``), the world-frame ``nees``, and the play floor, all at the press; {}

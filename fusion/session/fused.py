@@ -253,13 +253,13 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
             if writer is not None:
                 writer.close()
         scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
-                                 model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m,
+                                 model.symmetry, gel_distance_m=rig.gelsight.gel_distance_m,
                                  true_hand_T_gel=world.true_rig.hand_T_gel_matrix())
         paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
         if scores and paper is not None and paper.world_T_obj is not None:
             # the sequential touch's prior, scored like a mode: the paper's vision alone (it reported ±1.5 cm)
             scores["paper_vision"] = pose_error_mm_deg(paper.world_T_obj, sink.truth.at(paper.stamp_ns)[0].world_T_obj,
-                                                model.config.symmetry).as_dict()
+                                                model.symmetry).as_dict()
         gt, _ = sink.truth.at(None)
         fused = pipeline.estimators.get("fused")
         calibration = {"estimate": fused.calibration() if fused is not None else None,

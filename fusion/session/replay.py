@@ -162,7 +162,7 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
         export_estimates(out, ros2_out, model.visual_mesh, final["fused"].predicted_contact_obj)
     wall = time.perf_counter() - t0
     scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
-                             model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
+                             model.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
     diagnostics = pipeline.diagnostics()
     diagnostics["reader_skipped"] = skipped
     diagnostics["log_problems"] = log_problems

@@ -99,7 +99,7 @@ def test_a_procedural_object_from_the_library():
     res = ei.solve(color_edges(trial.rgb), cam.K, model, depth_m=trial.depth_m, up_cam=trial.up_cam,
                    up_sigma_rad=np.radians(1.0))
     assert res.pose.converged, res.pose.reason
-    err = pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, obj.config.symmetry)
+    err = pose_errors(res.pose.cam_T_obj, trial.cam_T_obj, res.pose.cov, obj.symmetry)
     assert err["lateral_m"] < 2e-3 and err["depth_m"] < 5e-3 and np.degrees(err["rot_rad"]) < 3.0, err
 
 

@@ -186,7 +186,7 @@ def test_touch_point_is_where_on_the_object_the_gel_landed():
     spun = obj @ make_pose(_rz(37), [0.0, 0.0, 0.001])
     assert np.isclose(touch_point_error_mm(spun, hand, obj, hand, hand_T_gel, gel_m, "cinf_z"), 1.0)
     with pytest.raises(InputError):
-        touch_point_error_mm(obj, hand, obj, hand, hand_T_gel, gel_m, "c3_z")
+        touch_point_error_mm(obj, hand, obj, hand, hand_T_gel, gel_m, "c1_z")
 
 
 def test_fk_near_interpolates_and_holds_the_end_states_within_the_gap():
