@@ -224,6 +224,34 @@ def _from_real(path: Path, config: ObjectConfig | None, relief: bool, source: st
                        edge_mesh=simplified_for_edges(visual))
 
 
+def contact_point(model: ObjectModel, spec: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """(point, outward normal), obj frame, of the contact ``spec`` names: None for the default one, the
+    name of one of the config's contacts, or ``x,y`` in mm (obj frame): the surface first met by a ray
+    straight down there. ConfigError names the object and the value when nothing the gel could press
+    from above is there."""
+    config = model.config
+    if spec is None:
+        return np.asarray(config.contact_point_m, float), np.asarray(config.contact_normal, float)
+    if spec in [c.name for c in config.contacts]:
+        c = config.contact(spec)
+        return np.asarray(c.point_m, float), np.asarray(c.normal, float)
+    try:
+        xy_mm = [float(v) for v in spec.split(",")]
+    except ValueError:
+        xy_mm = []
+    if len(xy_mm) != 2 or not np.all(np.isfinite(xy_mm)):
+        raise ConfigError(f"object {config.name!r}: contact {spec!r} is neither one of its contacts "
+                          f"({', '.join(c.name for c in config.contacts) or 'none named'}) nor x,y in mm")
+    xy = 1e-3 * np.asarray(xy_mm)
+    found = surface_hit(model.visual_mesh, [xy[0], xy[1], model.visual_mesh.bounds[1, 2] + 0.05], [0.0, 0.0, -1.0])
+    if found is None or found[1][2] <= 0.0:
+        raise ConfigError(f"object {config.name!r}: contact {spec!r}: no surface the gel can press from above "
+                          f"at x,y = {xy_mm[0]:g}, {xy_mm[1]:g} mm (the object spans "
+                          f"{np.round(1e3 * model.visual_mesh.bounds[:, :2], 1).tolist()} mm)")
+    point, normal = found
+    return point, normal / np.linalg.norm(normal)
+
+
 def surface_hit(mesh: trimesh.Trimesh, origin, direction) -> tuple[np.ndarray, np.ndarray] | None:
     """First hit of a ray on the mesh and the face normal there (Möller-Trumbore over all faces).
 

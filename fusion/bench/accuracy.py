@@ -12,7 +12,8 @@ is a pure function of its plan entry (``accuracy_trial``: object, placement, see
 for it when the plan is made), so ``--workers N`` runs them as Ray tasks with the same results, and
 ``--json`` is rewritten as each finishes (``--resume`` skips those an interrupted run kept).
 
-JSON per mode: ``median_trans_mm``, ``median_rot_deg``, ``p95_trans_mm``, ``worst_trans_mm`` (world),
+JSON per mode: ``median_trans_mm``, ``median_rot_deg`` (modulo the object's symmetry; ``median_rot_deg_raw``
+beside, symmetry ignored), ``worst_rot_deg``, ``p95_trans_mm``, ``worst_trans_mm`` (world),
 ``contact_median_trans_mm``, ``contact_median_rot_deg`` (the contact frame: the object's origin seen from
 the gel, and the turn), ``touch_point_median_mm`` (where on the object the touch landed: the gel surface's
 centre in object coordinates), ``std_axis_mm`` (per-axis std, Table I),
@@ -24,7 +25,8 @@ sequential touch's own prior, what the touch added); ``paper_vision_median_trans
 ``paper_vision_trials`` where it passed its own gate. In every scenario also (``bench.cell``):
 ``nees_median`` per mode, ``touch_accept_rate``, and the self-calibration against the truth a sim cell
 (``--scenario cell`` or ``cell_hard``) got wrong. ``--ablate`` runs the plan once per error source of
-the scenario's ``cell`` block alone, then with all of them, and draws ``--plot`` (a PNG).
+the scenario's ``cell`` block alone, then with all of them, and draws ``--plot`` (a PNG). With several
+objects (``--objects ycb:dev``: the YCB development set) the same figures per object, under ``objects``.
 """
 
 from __future__ import annotations
@@ -82,11 +84,15 @@ def _mode_figures(trials: list[dict], mode: str) -> dict:
         return {"trials": 0}
     tr = np.array([w["trans_mm"] for w in world])
     rot = np.array([w["rot_deg"] for w in world])
+    rot_raw = np.array([w.get("rot_deg_raw", np.nan) for w in world], dtype=np.float64)
     axes = np.array([w["per_axis_mm"] for w in world])
     order = np.argsort(tr)
     return {
         "trials": len(world),
         "median_trans_mm": float(np.median(tr)), "median_rot_deg": float(np.median(rot)),
+        # symmetry ignored: a box scored turned by half a turn shows here, not above
+        "median_rot_deg_raw": float(np.nanmedian(rot_raw)) if np.isfinite(rot_raw).any() else None,
+        "worst_rot_deg": float(rot.max()),
         "p95_trans_mm": float(np.percentile(tr, 95)), "worst_trans_mm": float(tr.max()),
         "contact_median_trans_mm": float(np.median([c["trans_mm"] for c in contact])) if contact else None,
         "contact_median_rot_deg": float(np.median([c["rot_deg"] for c in contact])) if contact else None,
@@ -141,6 +147,12 @@ def summarize(trials: list[dict]) -> dict:
     out["paper_vision_trials"] = len(paper)   # in the others its edge pose failed: vtloc's vision was the prior
     out.update(cell_summary(ok, MODES))
     return out
+
+
+def per_object(trials: list[dict]) -> dict:
+    """``summarize`` of each object's trials, by object (a set such as ycb:dev is judged object by object)."""
+    names = list(dict.fromkeys(t["object"] for t in trials))
+    return {name: summarize([t for t in trials if t["object"] == name]) for name in names}
 
 
 def plan_trials(args, scenario_overrides: dict | None = None) -> list[dict]:
@@ -261,6 +273,21 @@ def _print_summary(out: dict) -> None:
         print(f"self-calibration, {name}: " + "; ".join(parts))
 
 
+def _print_objects(objects: dict) -> None:
+    from vtloc.fusion.eval.report import markdown_table
+
+    rows = []
+    for name, o in objects.items():
+        f = o["fused"]
+        rate = o.get("touch_accept_rate")
+        rows.append([name, f.get("trials", 0), _fmt(f.get("median_trans_mm")), _fmt(f.get("median_rot_deg")),
+                     _fmt(f.get("median_rot_deg_raw")), _fmt(f.get("worst_trans_mm")),
+                     _fmt(f.get("contact_median_trans_mm")), _fmt(f.get("contact_median_rot_deg")),
+                     _fmt(o["nees_median"].get("fused")), "n/a" if rate is None else f"{100 * rate:.0f} %"])
+    print(markdown_table(["object (fused)", "trials", "median mm", "median deg", "median deg raw", "worst mm",
+                          "contact mm", "contact deg", "NEES median", "touch accepted"], rows))
+
+
 def run(args: argparse.Namespace) -> int:
     from vtloc.fusion.eval.report import markdown_table, write_json
     from vtloc.fusion.sweep.document import write_document
@@ -285,10 +312,15 @@ def run(args: argparse.Namespace) -> int:
     result = _sweep(args, plan, "accuracy", streamed=True)
     trials = trial_records(plan, result.outcomes)
     out = summarize(trials)
+    objects = per_object(trials)
+    if len(objects) > 1:
+        out["objects"] = objects
     out["trials"] = trials
     out["failures"] = [{"key": o.key, "seed": o.seed, "cause": o.cause} for o in result.failures]
     if args.json != "-":
         _print_summary(out)
+        if "objects" in out:
+            _print_objects(out["objects"])
         for line in result.failure_lines():
             print(line)
         print(result.describe())

@@ -58,7 +58,8 @@ def _stats(values) -> dict:
 
 def cell_summary(trials: list[dict], modes) -> dict:
     cells = [t["cell"] for t in trials if t.get("cell")]
-    out: dict = {"nees_median": {m: _stats(c["nees"].get(m) for c in cells)["median"] for m in modes}}
+    out: dict = {"nees_median": {m: _stats(c["nees"].get(m) for c in cells)["median"] for m in modes},
+                 "nees_worst": {m: _stats(c["nees"].get(m) for c in cells)["worst"] for m in modes}}
     measured = [c for c in cells if c["touch_measured"]]
     out["touch_accept_rate"] = (sum(c["touch_accepted"] for c in measured) / len(measured)) if measured else None
     out["touches_measured"] = len(measured)

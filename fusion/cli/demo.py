@@ -24,6 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", default="box_cutter", help="object name, ycb:<id>, object YAML or mesh file")
     parser.add_argument("--scenario", default="paper", help="scenario name or YAML path (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    parser.add_argument("--contact", default=None, metavar="NAME|X,Y",
+                        help="where to touch: one of the object's named contacts, or x,y in mm in the object frame "
+                             "(the surface straight below); default: the object's own contact point")
     parser.add_argument("--open-loop", action="store_true",
                         help="keep the erroneous goal to the end (by default the fused servo corrects it)")
     parser.add_argument("--json", metavar="PATH", help="also write the run summary as JSON (- = stdout)")
@@ -34,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from vtloc.fusion.session.demo import error_rows, run_demo
 
     demo = run_demo(args.out_dir, args.object, args.scenario, args.seed, progress=args.json != "-",
-                    servo=not args.open_loop)
+                    servo=not args.open_loop, contact=args.contact)
     result = demo.session
     if args.json != "-":
         headers, rows = error_rows(result)
@@ -42,8 +45,14 @@ def run(args: argparse.Namespace) -> int:
               f"seed {result.seed}, "
               f"{'fused servo' if not args.open_loop else 'open loop'}; {result.wall_s:.0f} s")
         print(markdown_table(headers, rows))
+        symmetry = result.scores.get("symmetry", "none")
+        if symmetry != "none":
+            print(f"symmetry: {symmetry}; errors are to the nearest equivalent pose (raw: symmetry ignored); the "
+                  f"pose reported is one representative")
         if "final_xy_error_mm" in result.servo:
-            print(f"servo: final lateral contact error {result.servo['final_xy_error_mm']:.2f} mm")
+            print(f"servo: final lateral contact error {result.servo['final_xy_error_mm']:.2f} mm"
+                  + (f" (raw {result.servo['final_xy_error_mm_raw']:.2f} mm, to the contact itself)"
+                     if symmetry != "none" and "final_xy_error_mm_raw" in result.servo else ""))
         for t in result.diagnostics["touches"]:
             for mode, d in t["decisions"].items():
                 print(f"touch, {mode}: {d.get('reason', '')}")

@@ -104,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
               f"1σ t = {np.round(1e3 * sigma[3:], 3).tolist()} mm, constrained = {summary['constrained']}")
         if "trans_mm" in summary:
             for m, s in summary["scores"]["modes"].items():
-                print(f"  {m:10s} error {s['world']['trans_mm']:.2f} mm, {s['world']['rot_deg']:.2f} deg (world)")
+                print(f"  {m:10s} error {s['world']['trans_mm']:.2f} mm, {s['world']['rot_deg']:.2f} deg (world; raw "
+                      f"{s['world'].get('rot_deg_raw', float('nan')):.2f} deg)")
         if args.ros2_out:
             print(f"estimates also as a ROS 2 bag: {args.ros2_out}")
         for line in summary["diagnostics"]["missing"]:

@@ -89,7 +89,8 @@ def replay_trial(log_path: str, out: str, batch: bool, modes, object_name, compr
     scores = (summary.get("scores") or {}).get("modes") or {}
     return {"log": log_path, "out": out, "object": summary["object"], "log_duration_s": summary["log_duration_s"],
             "constrained": summary.get("constrained"),
-            "errors": {m: {"trans_mm": s["world"]["trans_mm"], "rot_deg": s["world"]["rot_deg"]}
+            "errors": {m: {"trans_mm": s["world"]["trans_mm"], "rot_deg": s["world"]["rot_deg"],
+                           "rot_deg_raw": s["world"].get("rot_deg_raw")}
                        for m, s in scores.items()},
             "problems": [*diagnostics.get("reader_problems", []), *diagnostics.get("missing", [])]}
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vtloc.frontends.core.rig import load_rig
+from vtloc.frontends.objects.library import contact_point
 from vtloc.fusion.eval.contact_sheet import SheetCollector, write_contact_sheet
 from vtloc.fusion.eval.plots import write_report_png
 from vtloc.fusion.session.fused import FusedOptions, FusedSessionResult, SimTrial, run_fused_session
@@ -45,31 +46,32 @@ class DemoResult:
 
 def error_rows(result: FusedSessionResult) -> tuple[list[str], list[list[str]]]:
     """The demo's table: per mode, world and contact-frame errors (or why there is none)."""
-    headers = ["mode", "constrained", "world trans mm", "world rot deg", "contact trans mm", "contact rot deg",
-               "touch point mm"]
+    headers = ["mode", "constrained", "world trans mm", "world rot deg", "world rot deg raw", "contact trans mm",
+               "contact rot deg", "touch point mm"]
     rows = []
     modes = result.scores.get("modes", {})
     for mode, est in result.final.items():
         s = modes.get(mode)
         if s is None:
-            rows.append([mode, str(est.constrained), "n/a", "n/a", "n/a", "n/a", "n/a"])
+            rows.append([mode, str(est.constrained), "n/a", "n/a", "n/a", "n/a", "n/a", "n/a"])
             continue
         c = s.get("contact") or {}
         rows.append([mode, str(est.constrained), f"{s['world']['trans_mm']:.2f}", f"{s['world']['rot_deg']:.2f}",
-                     f"{c.get('trans_mm', float('nan')):.2f}", f"{c.get('rot_deg', float('nan')):.2f}",
+                     f"{s['world'].get('rot_deg_raw', float('nan')):.2f}", f"{c.get('trans_mm', float('nan')):.2f}",
+                     f"{c.get('rot_deg', float('nan')):.2f}",
                      f"{s.get('touch_point_mm', float('nan')):.2f}"])
     paper = result.scores.get("paper_vision")
     if paper:   # not a mode: the paper's edge pose alone, where the sequential touch starts from
         rows.append(["paper vision (sequential's prior)", "-", f"{paper['trans_mm']:.2f}", f"{paper['rot_deg']:.2f}",
-                     "-", "-", "-"])
+                     f"{paper.get('rot_deg_raw', float('nan')):.2f}", "-", "-", "-"])
     floor = result.scores.get("play_floor")
     if floor:
-        rows.append(["play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-", "-"])
+        rows.append(["play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-", "-", "-"])
     return headers, rows
 
 
 def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,
-             progress: bool = True, servo: bool = True) -> DemoResult:
+             progress: bool = True, servo: bool = True, contact: str | None = None) -> DemoResult:
     """The main job on the embedded default: fused servo, touch, scores; writes an MCAP and two PNGs."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -78,13 +80,14 @@ def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str
     scen = load_scenario(scenario).with_overrides(**profile.scenario_overrides)
     speed = scen.hand_speed_mps
     sheet = SheetCollector(scen.start_height_m)
-    trial = SimTrial(object_name, scenario, seed, scenario_overrides=dict(profile.scenario_overrides))
+    trial = SimTrial(object_name, scenario, seed, scenario_overrides=dict(profile.scenario_overrides),
+                     contact_name=contact)
     result = run_fused_session(trial, FusedOptions.from_profile(profile, servo=servo), out=log_path,
                                progress=progress, on_record=sheet)
     headers, rows = error_rows(result)
     model = result.pipeline.obj
     write_report_png(png_path, result.track, result.final, model.visual_mesh, result.truth_world_T_obj,
-                     model.config.contact_point_m,
+                     contact_point(model, contact)[0],
                      f"vtloc demo: {result.object}, scenario {result.scenario} (hand {speed:g} m/s), seed {seed}",
                      [headers, *rows])
     write_contact_sheet(sheet_path, sheet, [c.name for c in load_rig().cameras],

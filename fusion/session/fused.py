@@ -24,6 +24,7 @@ import numpy as np
 from vtloc.frontends.core.errors import SafetyError
 from vtloc.frontends.core.poses import make_pose, skew
 from vtloc.frontends.core.rig import load_rig
+from vtloc.frontends.objects.library import contact_point
 from vtloc.fusion.estimator.config import load_estimator_config
 from vtloc.fusion.eval.metrics import pose_error_mm_deg, score_estimates
 from vtloc.fusion.log.writer import LogWriter, object_metadata
@@ -56,7 +57,7 @@ class SimTrial:
     seed: int = 0
     placement_index: int = 0
     scenario_overrides: dict[str, Any] | None = None
-    contact_name: str | None = None          # a named contact of the object (default: its contact point)
+    contact_name: str | None = None          # a named contact or x,y mm (``library.contact_point``; default: its own)
     rig_name: str = "ur5e_collocated"
 
 
@@ -181,6 +182,20 @@ class FusedGoal:
         return poe_goal
 
 
+def symmetric_targets(symmetry, world_T_obj: np.ndarray, contact_obj: np.ndarray) -> np.ndarray:
+    """The contact point and its twins under the object's upright symmetries (N×3, world frame): a
+    servo that lands the gel on a twin touched a place that looks and feels the same (continuous axes
+    are sampled every 5°)."""
+    turns = [G for G in symmetry.rotations if G[2, 2] > 0.5]
+    if symmetry.continuous_axis is not None:
+        from vtloc.frontends.objects.symmetry import axis_rotation
+
+        spin = [axis_rotation(symmetry.continuous_axis, a) for a in np.radians(np.arange(0.0, 360.0, 5.0))]
+        turns = [G @ R for G in turns for R in spin if (G @ R)[2, 2] > 0.5]
+    points = [(world_T_obj @ symmetry.transform(G) @ np.r_[contact_obj, 1.0])[:3] for G in turns]
+    return np.array(points)
+
+
 def _outside_workspace(goal: np.ndarray, limits) -> str:
     """Why a goal position lies outside the rig's workspace box ('' if it does not)."""
     try:
@@ -218,8 +233,7 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
         try:
             sink = RecordingSink(pipeline, writer, on_record=on_record)
             fed = FeedingWorld(world, sink)
-            contact_obj = np.asarray(model.config.contact(trial.contact_name).point_m if trial.contact_name
-                                     else model.config.contact_point_m, dtype=np.float64)
+            contact_obj, _ = contact_point(model, trial.contact_name)
             target = (world.world_T_obj @ np.r_[contact_obj, 1.0])[:3]
             # The POE goal is only the fallback until vision is trusted: one registration per cm keeps it
             # a third of the cost (the benchmarks of the fused session were measured so).
@@ -233,7 +247,11 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
                 schedule = ServoSchedule(windows=((round(0.2 * n), round(0.4 * n)), (round(0.6 * n), round(0.8 * n))),
                                          final_waypoint=n, hook_replans=tuple(hook_replans))
                 result = run_servo(fed, goal, schedule, goal_hook=goal)
-                servo_info.update(final_xy_error_mm=1e3 * result.final_error_m, goal_choices=goal.choices,
+                twins = symmetric_targets(model.symmetry, world.world_T_obj, contact_obj)
+                final_xy = result.final_position[:2]
+                twin_mm = 1e3 * float(np.min(np.linalg.norm(twins[:, :2] - final_xy, axis=1)))
+                servo_info.update(final_xy_error_mm=twin_mm,
+                                  final_xy_error_mm_raw=1e3 * result.final_error_m, goal_choices=goal.choices,
                                   initial_goal=world.initial_goal.tolist(), target=target.tolist(),
                                   final_position=result.final_position.tolist(),
                                   final_fk_position=world.motion.current_fk[:3, 3].tolist())
@@ -255,6 +273,8 @@ def run_fused_session(trial: SimTrial = SimTrial(), options: FusedOptions = Fuse
         scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
                                  model.symmetry, gel_distance_m=rig.gelsight.gel_distance_m,
                                  true_hand_T_gel=world.true_rig.hand_T_gel_matrix())
+        if scores:
+            scores["symmetry"] = model.symmetry.name
         paper = pipeline.paper_vision.result if pipeline.paper_vision is not None else None
         if scores and paper is not None and paper.world_T_obj is not None:
             # the sequential touch's prior, scored like a mode: the paper's vision alone (it reported ±1.5 cm)
