@@ -62,6 +62,8 @@ def height_map(mesh: trimesh.Trimesh, steps: int = GRID_STEPS):
         v = (v0[fi, 0] * d[:, 1] - v0[fi, 1] * d[:, 0]) / det[fi]
         inside = (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1 + 1e-9)
         gi, fi, u, v = gi[inside], fi[inside], u[inside], v[inside]
+        if gi.size == 0:
+            continue
         z = a[fi, 2] + u * (b[fi, 2] - a[fi, 2]) + v * (c[fi, 2] - a[fi, 2])
         order = np.lexsort((-z, gi))                 # per grid point, the highest hit first
         gi, fi, z = gi[order], fi[order], z[order]
