@@ -66,7 +66,7 @@ class Pipeline:
         self.estimators = self._new_estimators()
         self._inputs: list[RobotState | Heading | CamPose] = []   # what the estimators got, in order (a re-seed)
         self.reseeded = False
-        self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
+        self.edge_model = EdgeModel(obj.edge_model_mesh) if settings.edges else None
         paper_prior = settings.sequential_prior == "paper" and "sequential" in self._modes
         self.paper_vision = PaperVision(self.edge_model) if paper_prior and self.edge_model is not None else None
         self.screen = EdgeScreen(settings.edge_min_consistent, settings.edge_agree_m, settings.edge_agree_deg,

@@ -349,3 +349,21 @@ def test_a_turned_solve_that_runs_off_neither_replaces_nor_votes():
     stays = screened(lambda start: CamPose(1, "rgbd", start, np.eye(6) * 1e-6, 0.5, 0.9, True, "improved"),
                      world_T_cam, 0.4, 0.03, 15.0, screen.drop)
     assert check.best_turned(agreed, stays)[0] is not None
+
+
+def test_the_edge_model_samples_the_objects_edge_mesh_where_it_has_one():
+    import dataclasses
+
+    import trimesh
+
+    from vtloc.frontends.objects.library import load_object
+    from vtloc.fusion.estimator.config import load_estimator_config
+    from vtloc.fusion.pipeline.pipeline import Pipeline
+    from vtloc.fusion.pipeline.settings import PipelineSettings
+
+    obj = load_object("box_cutter")
+    settings = PipelineSettings(poe=False)
+    assert Pipeline(load_rig(), obj, load_estimator_config(), settings=settings).edge_model.mesh is obj.visual_mesh
+    coarse = trimesh.creation.box(extents=obj.visual_mesh.extents)      # a simplified scan stands in
+    with_edges = dataclasses.replace(obj, edge_mesh=coarse)
+    assert Pipeline(load_rig(), with_edges, load_estimator_config(), settings=settings).edge_model.mesh is coarse
