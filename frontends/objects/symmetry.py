@@ -13,7 +13,9 @@ motion cannot reflect. The rotations, closed under composition, are the ambiguit
 
 ``detect`` tests these candidates on surface samples of the mesh: a candidate holds when 90 % of the
 transformed samples lie within a tolerance of the surface (scan noise and tiny features such as a die's
-pips stay under it; a handle or a notch does not).
+pips stay under it) and no more than 2 % lie far off it (beyond five tolerances: a handle, a notch or a
+block on one corner, too small a share of the surface to move the 90th percentile, is a feature that
+tells the turns apart, and a score taken modulo a symmetry the object lacks would hide real errors).
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ PLANES = {"yz": 0, "xz": 1, "xy": 2}      # plane → the axis it is normal to
 ORDERS = (8, 6, 4, 3, 2)                   # discrete orders tried, highest first
 _PART = re.compile(r"^(?:c(?P<n>\d+|inf)_(?P<axis>[xyz])|mirror_(?P<plane>xy|yz|xz))$")
 MAX_GROUP = 96                             # closure cap (no real object's group is larger)
+FAR_TOLERANCES = 5.0                       # a transformed sample this many tolerances off the surface ...
+MAX_FAR_SHARE = 0.02                       # ... is far; more than this share of them far breaks a symmetry
 
 
 def axis_rotation(axis: int, angle: float) -> np.ndarray:
@@ -154,9 +158,9 @@ def tolerance_m(mesh: trimesh.Trimesh) -> float:
 
 
 class _Tester:
-    """Mismatch of a transformed mesh against itself: the 90th percentile distance of transformed surface
-    samples to a dense sampling of the surface (along the nearest sample's normal, so that the sampling's
-    own spacing does not count)."""
+    """Mismatch of a transformed mesh against itself: the distances of transformed surface samples to a
+    dense sampling of the surface (along the nearest sample's normal, so that the sampling's own spacing
+    does not count)."""
 
     def __init__(self, mesh: trimesh.Trimesh, centre: np.ndarray, n: int = 3000):
         from scipy.spatial import cKDTree
@@ -168,12 +172,19 @@ class _Tester:
         self.tree = cKDTree(dense)
         self.spacing = float(np.sqrt(mesh.area / (8 * n)))
 
-    def mismatch(self, M: np.ndarray) -> float:
+    def distances(self, M: np.ndarray) -> np.ndarray:
+        """Per sample, the distance of its transformed copy to the surface."""
         p = (self.points - self.centre) @ M.T + self.centre
         d, j = self.tree.query(p)
         along = np.abs(np.einsum("ij,ij->i", p - self.dense[j], self.dense_normals[j]))
-        dist = np.where(d < 2 * self.spacing, along, d)
-        return float(np.percentile(dist, 90))
+        return np.where(d < 2 * self.spacing, along, d)
+
+    def holds(self, M: np.ndarray, tol: float) -> tuple[bool, float, float]:
+        """(whether ``M`` maps the mesh onto itself within ``tol``, the 90th percentile distance, the share
+        of samples far off: see the module doc)."""
+        dist = self.distances(M)
+        p90, far = float(np.percentile(dist, 90)), float(np.mean(dist > FAR_TOLERANCES * tol))
+        return p90 <= tol and far <= MAX_FAR_SHARE, p90, far
 
 
 def detect(mesh: trimesh.Trimesh, tol_m: float | None = None) -> SymmetryGroup:
@@ -184,17 +195,17 @@ def detect(mesh: trimesh.Trimesh, tol_m: float | None = None) -> SymmetryGroup:
     parts = []
     for axis in range(3):
         # a continuous axis: several unrelated turns all hold
-        if all(test.mismatch(axis_rotation(axis, a)) <= tol for a in (0.37, 1.1, 2.3)):
+        if all(test.holds(axis_rotation(axis, a), tol)[0] for a in (0.37, 1.1, 2.3)):
             parts.append(f"cinf_{AXES[axis]}")
             continue
         for order in ORDERS:
-            if test.mismatch(axis_rotation(axis, 2 * np.pi / order)) <= tol:
+            if test.holds(axis_rotation(axis, 2 * np.pi / order), tol)[0]:
                 parts.append(f"c{order}_{AXES[axis]}")
                 break
     for plane, axis in PLANES.items():
         M = np.eye(3)
         M[axis, axis] = -1.0
-        if test.mismatch(M) <= tol:
+        if test.holds(M, tol)[0]:
             parts.append(f"mirror_{plane}")
     name = "+".join(parts) or "none"
     log.debug("symmetry detected: %s (tolerance %.2f mm)", name, 1e3 * tol)
@@ -213,13 +224,15 @@ def check_declared(name: str, mesh: trimesh.Trimesh, object_name: str) -> list[s
             M = np.eye(3)
             M[axis, axis] = -1.0
             label = f"mirror_{next(p for p, a in PLANES.items() if a == axis)}"
-            worst = test.mismatch(M)
+            checks = [test.holds(M, tol)]
         else:
             angles = (0.37, 1.1, 2.3) if order == 0 else (2 * np.pi / order,)
             label = f"c{'inf' if order == 0 else order}_{AXES[axis]}"
-            worst = max(test.mismatch(axis_rotation(axis, a)) for a in angles)
-        if worst > tol:
+            checks = [test.holds(axis_rotation(axis, a), tol) for a in angles]
+        if not all(ok for ok, _, _ in checks):
+            p90, far = max(c[1] for c in checks), max(c[2] for c in checks)
             problems.append(f"object {object_name!r}: declared symmetry {label} does not hold for its mesh "
-                            f"(a turned copy lies {1e3 * worst:.2f} mm off the surface; tolerance "
-                            f"{1e3 * tol:.2f} mm)")
+                            f"(90 % of a turned copy lies within {1e3 * p90:.2f} mm of the surface, "
+                            f"{100 * far:.0f} % of it over {FAR_TOLERANCES * 1e3 * tol:.1f} mm off; "
+                            f"tolerance {1e3 * tol:.2f} mm)")
     return problems
