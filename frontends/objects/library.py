@@ -7,9 +7,12 @@
 
 Every model comes in the obj frame: z up, z = 0 on the table. Real meshes are re-centred into it (the
 bounding box's xy centre at the origin, its lowest point on z = 0); ``source_T_obj`` records the shift.
-``mesh`` carries the full relief for touch; ``visual_mesh`` is relief-free and coarse, for the cameras
-and edge models. Built meshes are cached per process; each call returns its own copies, so callers may
-transform them freely.
+``mesh`` carries the full relief for touch; ``visual_mesh`` is relief-free, for the cameras; ``edge_mesh``
+is the visual mesh simplified for the edge model (``simplify``: a scan's dense triangle soup, decimated
+where that moves the surface by less than scan noise). ``symmetry`` is the object's symmetry group:
+declared in its config, else detected from the mesh (``symmetry``); a declared one the mesh lacks is
+warned about, naming the object. Built meshes are cached per process; each call returns its own copies,
+so callers may transform them freely.
 """
 
 from __future__ import annotations
@@ -27,9 +30,12 @@ import trimesh
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.errors import ConfigError
 from vtloc.frontends.objects import parts, tools
+from vtloc.frontends.objects.contact import check_workspace, choose_contact
 from vtloc.frontends.objects.mesh_io import MESH_SUFFIXES, check_extents, file_sha256, load_mesh
 from vtloc.frontends.objects.model import ObjectConfig, load_object_config
 from vtloc.frontends.objects.relief import random_texture, smoothstep
+from vtloc.frontends.objects.simplify import simplified_for_edges
+from vtloc.frontends.objects.symmetry import SymmetryGroup, check_declared, detect, no_symmetry
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +48,15 @@ BUILDERS: dict[str, Callable[[bool, bool], trimesh.Trimesh]] = {
     "metal_pin": parts.build_metal_pin,
     "m6_bolt": parts.build_m6_bolt,
 }
+
+# The YCB development set (issue 24): the scans tuning may look at. The rest of YCB is how generality is
+# judged, so nothing is tuned on it.
+YCB_DEV = ("002_master_chef_can", "003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
+           "007_tuna_fish_can", "008_pudding_box", "009_gelatin_box", "011_banana", "019_pitcher_base",
+           "021_bleach_cleanser", "024_bowl", "035_power_drill", "036_wood_block", "040_large_marker",
+           "043_phillips_screwdriver", "044_flat_screwdriver", "050_medium_clamp", "061_foam_brick", "062_dice",
+           "065-a_cups", "070-a_colored_wood_blocks", "072-a_toy_airplane", "073-a_lego_duplo")
+OBJECT_SETS = {"ycb:dev": tuple(f"ycb:{i}" for i in YCB_DEV)}
 
 REAL_RELIEF_RADIUS_M = 5e-3     # the patch of bumps added around a real mesh's contact point
 REAL_RELIEF_DEPTH_M = 0.2e-3
@@ -58,15 +73,30 @@ class ObjectModel:
     source_path: str | None = None         # the mesh file, for real meshes
     sha256: str | None = None              # of that file, for log metadata
     source_T_obj: np.ndarray = field(default_factory=lambda: np.eye(4))  # obj frame in the file's frame
+    symmetry: SymmetryGroup = field(default_factory=no_symmetry)
+    edge_mesh: trimesh.Trimesh | None = None   # for the edge model (None: the visual mesh)
 
     @property
     def name(self) -> str:
         return self.config.name
 
+    @property
+    def edge_model_mesh(self) -> trimesh.Trimesh:
+        """The mesh the edge model samples: ``edge_mesh`` where one was made, else ``visual_mesh``."""
+        return self.visual_mesh if self.edge_mesh is None else self.edge_mesh
+
 
 def list_objects() -> list[str]:
     """The names ``load_object`` accepts without a path: the configs in ``configs/objects/``."""
     return sorted(p.stem for p in (typed_config.config_dir() / "objects").glob("*.yaml"))
+
+
+def expand_objects(names) -> list[str]:
+    """``names`` with each set name (``OBJECT_SETS``: ``ycb:dev``) replaced by its members, in order."""
+    out: list[str] = []
+    for name in names:
+        out += list(OBJECT_SETS.get(str(name), (str(name),)))
+    return out
 
 
 def load_object(name_or_path: str | Path, *, relief: bool = True) -> ObjectModel:
@@ -77,7 +107,8 @@ def load_object(name_or_path: str | Path, *, relief: bool = True) -> ObjectModel
     """
     model = _load_cached(str(name_or_path), bool(relief))
     return dataclasses.replace(model, mesh=model.mesh.copy(), visual_mesh=model.visual_mesh.copy(),
-                               source_T_obj=model.source_T_obj.copy())
+                               source_T_obj=model.source_T_obj.copy(),
+                               edge_mesh=None if model.edge_mesh is None else model.edge_mesh.copy())
 
 
 @functools.lru_cache(maxsize=32)
@@ -107,13 +138,22 @@ def _from_config(config: ObjectConfig, base_dir: Path | None, relief: bool) -> O
         mesh = BUILDERS[kind](relief, True)
         visual = BUILDERS[kind](False, False)
         _check_bbox(config, mesh)
-        return ObjectModel(config, mesh, visual)
+        return ObjectModel(config, mesh, visual, symmetry=resolve_symmetry(config, visual))
     if source.startswith("ycb:"):
         return _from_real(_ycb_path(source[4:]), config, relief, source=source)
     path = Path(source)
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
     return _from_real(path, config, relief, source=source)
+
+
+def resolve_symmetry(config: ObjectConfig, visual: trimesh.Trimesh) -> SymmetryGroup:
+    """The config's declared symmetry (each part the mesh lacks warned about), or the mesh's own."""
+    if config.symmetry == "auto":
+        return detect(visual)
+    for problem in check_declared(config.symmetry, visual, config.name):
+        log.warning("%s", problem)
+    return SymmetryGroup.from_name(config.symmetry, visual.bounds.mean(axis=0))
 
 
 def _check_bbox(config: ObjectConfig, mesh: trimesh.Trimesh, tol: float = 0.01) -> None:
@@ -165,8 +205,10 @@ def _from_real(path: Path, config: ObjectConfig | None, relief: bool, source: st
     source_T_obj = _resting_frame(raw)
     visual = raw.copy()
     visual.apply_translation(-source_T_obj[:3, 3])
+    name = config.name if config is not None else path.stem
+    check_workspace(visual, name)
     if config is None:
-        point, normal = top_contact(visual)
+        point, normal = choose_contact(visual, name)
         config = ObjectConfig(
             name=path.stem, source=source, bbox_m=tuple(float(e) for e in visual.extents),
             contact_point_m=tuple(float(v) for v in point), contact_normal=tuple(float(v) for v in normal),
@@ -178,7 +220,36 @@ def _from_real(path: Path, config: ObjectConfig | None, relief: bool, source: st
     if relief:
         mesh = add_contact_relief(visual, np.asarray(config.contact_point_m), np.asarray(config.contact_normal))
     return ObjectModel(config, mesh, visual, source_path=str(path), sha256=file_sha256(path),
-                       source_T_obj=source_T_obj)
+                       source_T_obj=source_T_obj, symmetry=resolve_symmetry(config, visual),
+                       edge_mesh=simplified_for_edges(visual))
+
+
+def contact_point(model: ObjectModel, spec: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """(point, outward normal), obj frame, of the contact ``spec`` names: None for the default one, the
+    name of one of the config's contacts, or ``x,y`` in mm (obj frame): the surface first met by a ray
+    straight down there. ConfigError names the object and the value when nothing the gel could press
+    from above is there."""
+    config = model.config
+    if spec is None:
+        return np.asarray(config.contact_point_m, float), np.asarray(config.contact_normal, float)
+    if spec in [c.name for c in config.contacts]:
+        c = config.contact(spec)
+        return np.asarray(c.point_m, float), np.asarray(c.normal, float)
+    try:
+        xy_mm = [float(v) for v in spec.split(",")]
+    except ValueError:
+        xy_mm = []
+    if len(xy_mm) != 2 or not np.all(np.isfinite(xy_mm)):
+        raise ConfigError(f"object {config.name!r}: contact {spec!r} is neither one of its contacts "
+                          f"({', '.join(c.name for c in config.contacts) or 'none named'}) nor x,y in mm")
+    xy = 1e-3 * np.asarray(xy_mm)
+    found = surface_hit(model.visual_mesh, [xy[0], xy[1], model.visual_mesh.bounds[1, 2] + 0.05], [0.0, 0.0, -1.0])
+    if found is None or found[1][2] <= 0.0:
+        raise ConfigError(f"object {config.name!r}: contact {spec!r}: no surface the gel can press from above "
+                          f"at x,y = {xy_mm[0]:g}, {xy_mm[1]:g} mm (the object spans "
+                          f"{np.round(1e3 * model.visual_mesh.bounds[:, :2], 1).tolist()} mm)")
+    point, normal = found
+    return point, normal / np.linalg.norm(normal)
 
 
 def surface_hit(mesh: trimesh.Trimesh, origin, direction) -> tuple[np.ndarray, np.ndarray] | None:

@@ -73,7 +73,7 @@ class Pipeline:
         self._inputs: list[RobotState | Heading | CamPose] = []   # what the estimators got, in order (a re-seed)
         self.reseeded = False
         self.look_alikes = LookAlikes(settings, rig.safety.table_z_m)
-        self.edge_model = EdgeModel(obj.visual_mesh) if settings.edges else None
+        self.edge_model = EdgeModel(obj.edge_model_mesh) if settings.edges else None
         self.choice = settings.frontends
         paper_prior = settings.sequential_from_paper and "sequential" in self._modes
         self.paper_vision = PaperVision(self.edge_model) if paper_prior and self.edge_model is not None else None

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vtloc.frontends.core.rig import load_rig
+from vtloc.frontends.objects.library import contact_point
 from vtloc.fusion.eval.contact_sheet import SheetCollector, write_contact_sheet
 from vtloc.fusion.eval.plots import write_report_png
 from vtloc.fusion.pipeline.frontend_choice import FrontendChoice, parse_frontend_sets
@@ -51,9 +52,10 @@ class DemoResult:
 
 
 def error_rows(result: FusedSessionResult) -> tuple[list[str], list[list[str]]]:
-    """The demo's table: per frontend choice and mode, world and contact-frame errors (or why there is none)."""
-    headers = ["frontends", "mode", "constrained", "world trans mm", "world rot deg", "contact trans mm",
-               "contact rot deg", "touch point mm"]
+    """The demo's table: per frontend choice and mode, world and contact-frame errors (or why there is none);
+    rotations modulo the object's symmetry, the raw one beside."""
+    headers = ["frontends", "mode", "constrained", "world trans mm", "world rot deg", "world rot deg raw",
+               "contact trans mm", "contact rot deg", "touch point mm"]
     rows = []
     by_frontends = result.by_frontends or {"improved": {"scores": result.scores, "final": result.final}}
     for name, entry in by_frontends.items():
@@ -62,27 +64,31 @@ def error_rows(result: FusedSessionResult) -> tuple[list[str], list[list[str]]]:
         for mode, est in entry["final"].items():
             s = modes.get(mode)
             if s is None:
-                rows.append([name, mode, str(est.constrained), "n/a", "n/a", "n/a", "n/a", "n/a"])
+                rows.append([name, mode, str(est.constrained), "n/a", "n/a", "n/a", "n/a", "n/a", "n/a"])
                 continue
             c = s.get("contact") or {}
             rows.append([name, mode, str(est.constrained), f"{s['world']['trans_mm']:.2f}",
-                         f"{s['world']['rot_deg']:.2f}", f"{c.get('trans_mm', float('nan')):.2f}",
-                         f"{c.get('rot_deg', float('nan')):.2f}", f"{s.get('touch_point_mm', float('nan')):.2f}"])
+                         f"{s['world']['rot_deg']:.2f}", f"{s['world'].get('rot_deg_raw', float('nan')):.2f}",
+                         f"{c.get('trans_mm', float('nan')):.2f}", f"{c.get('rot_deg', float('nan')):.2f}",
+                         f"{s.get('touch_point_mm', float('nan')):.2f}"])
         paper = scores.get("paper_vision")
         if paper:   # not a mode: the paper's edge pose alone, where the sequential touch starts from
             rows.append([name, "paper vision (sequential's prior)", "-", f"{paper['trans_mm']:.2f}",
-                         f"{paper['rot_deg']:.2f}", "-", "-", "-"])
+                         f"{paper['rot_deg']:.2f}", f"{paper.get('rot_deg_raw', float('nan')):.2f}", "-", "-", "-"])
     floor = result.scores.get("play_floor")
     if floor:
-        rows.append(["-", "play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-", "-"])
+        rows.append(["-", "play floor", "-", f"{floor['trans_mm']:.2f}", f"{floor['rot_deg']:.2f}", "-", "-", "-",
+                     "-"])
     return headers, rows
 
 
 def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,
              progress: bool = True, servo: bool = True,
-             frontends: tuple[FrontendChoice, ...] = parse_frontend_sets("both")) -> DemoResult:
+             frontends: tuple[FrontendChoice, ...] = parse_frontend_sets("both"),
+             contact: str | None = None) -> DemoResult:
     """The main job on the embedded default: fused servo, touch, scores; writes an MCAP and two PNGs.
-    ``frontends``: the frontend choices compared, the first driving the servo (default: improved, paper)."""
+    ``frontends``: the frontend choices compared, the first driving the servo (default: improved, paper);
+    ``contact``: a named contact or x,y mm (default: the object's own)."""
     if not frontends:
         raise ValueError("frontends: at least one frontend choice is needed")
     out_dir = Path(out_dir)
@@ -92,7 +98,8 @@ def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str
     scen = load_scenario(scenario).with_overrides(**profile.scenario_overrides)
     speed = scen.hand_speed_mps
     sheet = SheetCollector(scen.start_height_m)
-    trial = SimTrial(object_name, scenario, seed, scenario_overrides=dict(profile.scenario_overrides))
+    trial = SimTrial(object_name, scenario, seed, scenario_overrides=dict(profile.scenario_overrides),
+                     contact_name=contact)
     settings = dataclasses.replace(profile.pipeline, frontends=frontends[0])
     result = run_fused_session(trial, FusedOptions.from_profile(profile, servo=servo, settings=settings,
                                                                 compare=tuple(frontends[1:])),
@@ -100,7 +107,7 @@ def run_demo(out_dir: str | Path, object_name: str = "box_cutter", scenario: str
     headers, rows = error_rows(result)
     model = result.pipeline.obj
     write_report_png(png_path, result.track, result.final, model.visual_mesh, result.truth_world_T_obj,
-                     model.config.contact_point_m,
+                     contact_point(model, contact)[0],
                      f"vtloc demo: {result.object}, scenario {result.scenario} (hand {speed:g} m/s), seed {seed}",
                      [headers, *rows])
     write_contact_sheet(sheet_path, sheet, [c.name for c in load_rig().cameras],

@@ -203,7 +203,7 @@ def test_touch_point_is_where_on_the_object_the_gel_landed():
     spun = obj @ make_pose(_rz(37), [0.0, 0.0, 0.001])
     assert np.isclose(touch_point_error_mm(spun, hand, obj, hand, hand_T_gel, gel_m, "cinf_z"), 1.0)
     with pytest.raises(InputError):
-        touch_point_error_mm(obj, hand, obj, hand, hand_T_gel, gel_m, "c3_z")
+        touch_point_error_mm(obj, hand, obj, hand, hand_T_gel, gel_m, "c1_z")
 
 
 def test_fk_near_interpolates_and_holds_the_end_states_within_the_gap():
@@ -395,3 +395,21 @@ def test_look_alikes_count_failed_fits_in_a_row_and_borrow_recent_depth_only():
     assert checks.depth_check(K, None, 10**9 + DEPTH_BORROW_NS + 1, world_T_wide) is None
     assert LookAlikes(PipelineSettings(edge_depth_check=False), 0.0).depth_check(
         K, np.full((480, 640), 0.5), 1, world_T_depth) is None
+
+
+def test_the_edge_model_samples_the_objects_edge_mesh_where_it_has_one():
+    import dataclasses
+
+    import trimesh
+
+    from vtloc.frontends.objects.library import load_object
+    from vtloc.fusion.estimator.config import load_estimator_config
+    from vtloc.fusion.pipeline.pipeline import Pipeline
+    from vtloc.fusion.pipeline.settings import PipelineSettings
+
+    obj = load_object("box_cutter")
+    settings = PipelineSettings(poe=False)
+    assert Pipeline(load_rig(), obj, load_estimator_config(), settings=settings).edge_model.mesh is obj.visual_mesh
+    coarse = trimesh.creation.box(extents=obj.visual_mesh.extents)      # a simplified scan stands in
+    with_edges = dataclasses.replace(obj, edge_mesh=coarse)
+    assert Pipeline(load_rig(), with_edges, load_estimator_config(), settings=settings).edge_model.mesh is coarse
