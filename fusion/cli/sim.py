@@ -12,9 +12,9 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--object", default="box_cutter",
+    parser.add_argument("--object", default=None,
                         help="object name (configs/objects), ycb:<id>, an object YAML or a mesh file "
-                             "(default: box_cutter)")
+                             "(default: the scenario's object, box_cutter in the approach scenarios)")
     parser.add_argument("--scenario", default="paper",
                         help="scenario name (configs/scenarios) or YAML path (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="run seed: goal error, play and noise (default: 0)")

@@ -38,11 +38,12 @@ class SimRunSummary:
     oracle_replan_at: int | None = None
 
 
-def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: str = "paper", seed: int = 0,
+def record_sim_run(out: str | Path, object_name: str | None = None, scenario: str = "paper", seed: int = 0,
                    rig: str = "ur5e_collocated", placement_index: int = 0, color_encoding: str = "jpeg",
                    progress: bool = False, on_record: Callable[[Record], None] | None = None,
                    scenario_overrides: dict | None = None, oracle_replan_at: int | None = None) -> SimRunSummary:
-    """Simulate one open-loop approach and write it to ``out``; ``on_record`` sees every record too.
+    """Simulate one open-loop approach (or the scenario's calibration session) and write it to ``out``;
+    ``on_record`` sees every record too. ``object_name`` None: the scenario's object.
 
     ``oracle_replan_at = k`` replans at waypoint k toward the true contact point, from ground truth: a
     stand-in for a perfect servo (the demo uses it so that the touch lands on the object). Everything
@@ -61,21 +62,18 @@ def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: s
         raise ConfigError(f"oracle_replan_at: {oracle_replan_at} is not a waypoint of the approach "
                           f"(1..{scen.waypoints})")
     rig_cfg = load_rig(rig)
-    with SimWorld(scen, rig_cfg, object_name, seed=seed, placement_index=placement_index) as world:
+    with SimWorld(scen, rig_cfg, object_name or scen.object, seed=seed, placement_index=placement_index) as world:
         model = world.object
         metadata = {"object": object_metadata(model.config.name, getattr(model, "source_path", None)),
                     **world.metadata()}
         counts: dict[str, int] = {}
         first = last = None
-        steps = scen.waypoints + 1
+        steps = scen.waypoints + 1 if world.calibration is None else world.motion.segment_count
         bar = _progress(steps, f"sim {model.config.name}/{scen.name}", progress)
         # No wall-clock flushes: chunk boundaries must depend on the records only (determinism).
         with LogWriter(out, rig=world.rig, metadata=metadata, color_encoding=color_encoding,
                        flush_interval_s=math.inf, background_flush=False) as writer:
-            for k in range(1, steps + 1):
-                records = world.advance(k) if k <= scen.waypoints else world.touch()
-                if k == oracle_replan_at:
-                    world.replan(world.contact_world, from_waypoint=k)
+            for records in _chunks(world, steps, oracle_replan_at):
                 for record in records:
                     writer.write(record)
                     name = type(record).__name__
@@ -96,6 +94,18 @@ def record_sim_run(out: str | Path, object_name: str = "box_cutter", scenario: s
     summary.wall_s = time.perf_counter() - t0
     log.info("wrote %s: %s in %.1f s", out, counts, summary.wall_s)
     return summary
+
+
+def _chunks(world, steps: int, oracle_replan_at: int | None):
+    """The run's records in chunks: waypoint by waypoint then the touch, or the calibration session."""
+    if world.calibration is not None:
+        yield from world.calibration_chunks()
+        return
+    for k in range(1, steps + 1):
+        records = world.advance(k) if k < steps else world.touch()
+        if k == oracle_replan_at:
+            world.replan(world.contact_world, from_waypoint=k)
+        yield records
 
 
 def _progress(total: int, desc: str, enabled: bool):

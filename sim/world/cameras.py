@@ -87,9 +87,10 @@ class CameraSynth:
 
     def __init__(self, cam: CameraConfig, index: int, noise: CameraNoiseConfig, seed: int,
                  visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray, table: TableConfig,
-                 texture: np.ndarray, clutter=(), cell_errors=None):
+                 texture: np.ndarray, clutter=(), cell_errors=None, planes=()):
         """``cam`` is the true camera (a real cell's differs from the rig's); ``clutter`` other meshes on
-        the table as (mesh, world_T_mesh); ``cell_errors`` the cell's lighting and depth effects, if any."""
+        the table as (mesh, world_T_mesh); ``cell_errors`` the cell's lighting and depth effects, if any;
+        ``planes`` printed sheets (``scene.TexturedPlane``, a calibration board)."""
         self.cam = cam
         self.index = index
         self.noise = noise
@@ -111,7 +112,7 @@ class CameraSynth:
             self.render_K = cam.K
             self.render_size = (cam.width, cam.height)
         self.view = CameraView(cam.name, visual_mesh, world_T_obj, table, texture, self.render_K, *self.render_size,
-                               clutter=clutter)
+                               clutter=clutter, planes=planes)
         self.imaging = None
         if cell_errors is not None:
             cfg = cell_errors.config

@@ -17,6 +17,7 @@ import numpy as np
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.calibration_uncertainty import CalibrationUncertainty
 from vtloc.frontends.core.errors import ConfigError
+from vtloc.sim.world.calibration import CalibrationConfig
 from vtloc.sim.world.cell import CellConfig
 
 MAX_GOAL_ERROR_M = 0.10  # the paper's setting: the initial goal estimate is off by up to ±10 cm in x and y
@@ -174,6 +175,9 @@ class ScenarioConfig:
     # What the recorded rig claims about its own calibration (its calibration_uncertainty block): what the
     # user of such a cell would write; none: the perfect lab's, calibrated to a hair.
     rig_uncertainty: CalibrationUncertainty | None = None
+    # A calibration session instead of an approach: a ChArUco board on the table, the board views and
+    # touches of a calibration block (``calibration.py``); none: the approach
+    calibration: CalibrationConfig | None = None
     description: str = ""
 
     def __post_init__(self):

@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import logging
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -100,6 +101,34 @@ def _table_mesh(pr, table: TableConfig, texture: np.ndarray):
     return pr.Mesh(primitives=[prim])
 
 
+@dataclass(frozen=True, eq=False)
+class TexturedPlane:
+    """A printed sheet lying in the scene (a calibration board): an RGB texture over a ``size_m`` rectangle
+    of the plane frame's x-y plane, the texture's first pixel at the frame's origin, its columns along x and
+    its rows along y. It faces the plane's -z side (a board's z points into the table)."""
+
+    texture: np.ndarray          # H×W×3 uint8
+    world_T_plane: np.ndarray
+    size_m: tuple[float, float]
+
+
+def _plane_mesh(pr, plane: TexturedPlane):
+    w, h = plane.size_m
+    local = np.array([[0.0, 0.0, 0.0], [w, 0.0, 0.0], [w, h, 0.0], [0.0, h, 0.0]])
+    T = np.asarray(plane.world_T_plane, dtype=np.float64)
+    positions = (local @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+    uv = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]], np.float32)   # pyrender: v = 0 is the last row
+    normals = np.tile((-T[:3, 2]).astype(np.float32), (4, 1))
+    faces = np.array([[0, 2, 1], [0, 3, 2]], np.uint32)     # counter-clockwise seen from the -z side
+    sampler = pr.Sampler(magFilter=pr.constants.GLTF.LINEAR, minFilter=pr.constants.GLTF.LINEAR_MIPMAP_LINEAR,
+                         wrapS=pr.constants.GLTF.CLAMP_TO_EDGE, wrapT=pr.constants.GLTF.CLAMP_TO_EDGE)
+    material = pr.MetallicRoughnessMaterial(
+        baseColorTexture=pr.Texture(source=plane.texture, source_channels="RGB", sampler=sampler),
+        metallicFactor=0.0, roughnessFactor=1.0, doubleSided=True)
+    return pr.Mesh(primitives=[pr.Primitive(positions=positions, normals=normals, texcoord_0=uv, indices=faces,
+                                            material=material)])
+
+
 def face_shades(world_normals: np.ndarray) -> np.ndarray:
     """Lambertian shade in [0, 1] of faces with these unit world normals under the fixed lights."""
     shade = np.full(len(world_normals), AMBIENT)
@@ -123,7 +152,7 @@ class CameraView:
 
     def __init__(self, slot: str, visual_mesh: trimesh.Trimesh, world_T_obj: np.ndarray, table: TableConfig,
                  texture: np.ndarray, K: np.ndarray, width: int, height: int,
-                 znear: float = 0.005, zfar: float = 5.0, clutter=()):
+                 znear: float = 0.005, zfar: float = 5.0, clutter=(), planes=()):
         pr = render.pyrender()
         self.width, self.height = int(width), int(height)
         self._flags = pr.RenderFlags.FLAT
@@ -133,6 +162,8 @@ class CameraView:
                                           pose=np.asarray(world_T_obj))
         for mesh, world_T_mesh in clutter:   # other objects on the table, painted like the target
             self.scene.add(_object_mesh(pr, mesh, world_T_mesh), pose=np.asarray(world_T_mesh))
+        for plane in planes:   # printed sheets (a calibration board), TexturedPlane
+            self.scene.add(_plane_mesh(pr, plane))
         self.camera_node = self.scene.add(render.intrinsics_camera(K, znear, zfar), pose=np.eye(4))
         self.renderer = pooled_renderer(slot, self.width, self.height)
 

@@ -29,9 +29,10 @@ import trimesh
 
 from vtloc.frontends.core.errors import ConfigError
 from vtloc.frontends.core.poses import inverse, make_pose
-from vtloc.frontends.core.records import CameraFrame, GroundTruth, Record, RobotState
+from vtloc.frontends.core.records import CameraFrame, GelSightTruth, GroundTruth, Record, RobotState
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.frontends.core.typed_config import to_dict
+from vtloc.sim.world.calibration import CALIBRATION_BLOCK
 from vtloc.sim.world.cameras import CameraSynth
 from vtloc.sim.world.cell import displaced_part, draw_cell_errors, recorded_rig
 from vtloc.sim.world.motion import ApproachMotion, Tick
@@ -45,6 +46,10 @@ TABLE_SLAB_M = 0.02        # thickness of the table slab the GelSight can press 
 
 def resolve_object(obj):
     """An object model from a name or path (via the object library), or the given model as it is."""
+    if obj == CALIBRATION_BLOCK:
+        from vtloc.sim.world.calibration import calibration_block_model
+
+        return calibration_block_model()
     if isinstance(obj, str):
         from vtloc.frontends.objects.library import load_object
 
@@ -127,6 +132,10 @@ class SimWorld:
         self.clutter = clutter_meshes(scenario.cell.clutter, self.world_T_obj, self.object.mesh, table.z_m, self.seed)
         self.hand_T_cam = {c.name: c.hand_T_cam.matrix() for c in self.true_rig.cameras}
         self.hand_T_gel = self.true_rig.hand_T_gel_matrix()
+        self.calibration = scenario.calibration
+        self.planes: list = []
+        if self.calibration is not None:
+            self._calibration_session(rig, play_rng)
         self.in_contact = False
         self.contact_fk_z: float | None = None
         self._cameras: dict[str, CameraSynth] = {}
@@ -136,7 +145,8 @@ class SimWorld:
             for i, cam in enumerate(self.true_rig.cameras):
                 self._cameras[cam.name] = CameraSynth(cam, i, scenario.camera_noise, self.seed,
                                                       self.part_visual_mesh, self.world_T_obj, table, texture,
-                                                      clutter=self.clutter, cell_errors=self.cell if cell_on else None)
+                                                      clutter=self.clutter, cell_errors=self.cell if cell_on else None,
+                                                      planes=self.planes)
         self._gelsight = gelsight
         self._touch_mesh = None
         # frames stamped on arrival wait here until the sim clock passes their stamp: (stamp, order, record)
@@ -144,6 +154,35 @@ class SimWorld:
         self._arrival_count = 0
         self._last_arrival: dict[str, int] = {}   # a host receives each stream's frames in order
         self._exposures: dict[tuple[str, int], int] = {}   # (stream, arrival stamp) -> exposure stamp
+
+    def _calibration_session(self, rig: RigConfig, rng: np.random.Generator) -> None:
+        """The board (rendered as a printed sheet) and the calibration motion instead of the approach: views
+        planned with the nominal rig, as a user would, then touches of the block."""
+        from vtloc.frontends.core.calibration_poses import plan_board_views
+        from vtloc.sim.world.calibration_motion import CalibrationMotion, touch_poses
+        from vtloc.sim.world.scene import TexturedPlane
+
+        cal = self.calibration
+        spec = cal.spec()
+        self.world_T_board = cal.world_T_board(self.scenario.table.z_m)
+        self.planes = [TexturedPlane(cal.texture(), self.world_T_board, spec.size_m)]
+        views = plan_board_views(self.world_T_board, spec.size_m, spec.corners_m(), rig, cal.views.plan(),
+                                 seed=self.seed) if cal.views.count else []
+        touches = touch_poses(cal.touches, self.world_T_obj, self.seed)
+        if not views and not touches:
+            raise ConfigError(f"scenario {self.scenario.name}: a calibration session needs views or touches")
+        self.motion = CalibrationMotion(self.scenario, rig, views, touches, rng, self._gap_along_tool)
+        self.motion.in_flight_s = (max(self.cell.latency_ns.values()) + 4 * self.cell.jitter_ns) / 1e9
+
+    def _gap_along_tool(self, world_T_hand_true: np.ndarray) -> float | None:
+        """How far the gel is from the nearest surface along its axis (m), for a true hand pose."""
+        from vtloc.frontends.gelsight.view import render_gel_geometry
+
+        gel = self.true_rig.gelsight
+        geom = render_gel_geometry(self.touch_mesh(), self.gel_T_obj(self.cell.true_hand(world_T_hand_true)), gel)
+        if not geom.hit.any():
+            return None
+        return (float(np.nanmin(geom.z_mm)) - gel.gel_distance_mm) / 1000.0
 
     def _check_on_table(self) -> None:
         table = self.scenario.table
@@ -222,10 +261,24 @@ class SimWorld:
         return self._records(ticks, flush=True)
 
     def records(self) -> Iterator[Record]:
-        """The whole open-loop run: the approach, waypoint by waypoint, then the touch."""
+        """The whole open-loop run: the approach, waypoint by waypoint, then the touch (or the calibration
+        session, one move or hold at a time)."""
+        if self.calibration is not None:
+            for chunk in self.calibration_chunks():
+                yield from chunk
+            return
         for k in range(self.motion.waypoint + 1, self.scenario.waypoints + 1):
             yield from self.advance(k)
         yield from self.touch()
+
+    def calibration_chunks(self) -> Iterator[list[Record]]:
+        """The calibration session's records, one move or hold at a time (the last one flushes)."""
+        it = self.motion.segments()
+        seg = next(it, None)
+        while seg is not None:
+            nxt = next(it, None)
+            yield self._records(seg, flush=nxt is None)
+            seg = nxt
 
     # --- touch geometry ------------------------------------------------------------------------------
     def touch_mesh(self) -> trimesh.Trimesh:
@@ -274,6 +327,13 @@ class SimWorld:
             self._release(tick.stamp_ns, out)
             in_contact = self.contact_fk_z is not None and tick.world_T_hand_fk[2, 3] < self.contact_fk_z - 1e-9
             true_hand = self.cell.true_hand(tick.world_T_hand_true)
+            gel_records = []
+            if tick.gelsight:
+                if self.calibration is not None:   # touches anywhere, at any tilt: the rendered contact decides
+                    gel_records = self._gelsight_records(tick, true_hand, True)
+                    in_contact = any(isinstance(r, GelSightTruth) and r.mask.any() for r in gel_records)
+                else:
+                    gel_records = self._gelsight_records(tick, true_hand, in_contact)
             if tick.robot:
                 out.append(RobotState(tick.stamp_ns, tick.world_T_hand_fk))
             if tick.cameras or tick.gelsight:
@@ -281,9 +341,8 @@ class SimWorld:
             for name in tick.cameras:
                 if name in self._cameras:
                     self._arrive(self._camera_frame(name, tick, true_hand), tick.stamp_ns, out)
-            if tick.gelsight:
-                for rec in self._gelsight_records(tick, true_hand, in_contact):
-                    self._arrive(rec, tick.stamp_ns, out)
+            for rec in gel_records:
+                self._arrive(rec, tick.stamp_ns, out)
         if flush:
             self._release(None, out)
         return out
@@ -346,8 +405,15 @@ class SimWorld:
                 "initial_goal_world_m": json.dumps(self.initial_goal.tolist()),
                 "contact_point_world_m": json.dumps(self.contact_world.tolist()),
                 **({"cell_truth": json.dumps(self.cell.truth(self.rig))} if self.scenario.cell.active() else {}),
+                **(self._calibration_metadata() if self.calibration is not None else {}),
             }
         }
+
+    def _calibration_metadata(self) -> dict[str, str]:
+        """The board and the block where they truly are (the calibration commands' defaults and their truth)."""
+        return {"calibration_board": str(self.calibration.spec()),
+                "world_T_board": json.dumps(self.world_T_board.tolist()),
+                "board_T_obj": json.dumps((inverse(self.world_T_board) @ self.world_T_obj).tolist())}
 
     def close(self) -> None:
         for cam in self._cameras.values():
