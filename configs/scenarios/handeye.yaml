@@ -24,8 +24,8 @@ calibration:
   print_dn: [25.0, 200.0]
   views: { count: 20, distance_m: [0.26, 0.32], max_tilt_deg: 20.0, min_tilt_deg: 6.0, max_yaw_deg: 60.0,
            pivot_m: 0.1, min_visible: 0.6, hold_s: 0.8, speed_mps: 0.1, turn_dps: 30.0 }
-  touches: { count: 6, max_tilt_deg: 5.0, max_yaw_deg: 90.0, spread_mm: 1.5, standoff_mm: 3.0, press_mm: 1.0,
-             speed_mps: 0.005, hold_s: 0.6 }
+  touches: { count: 8, max_tilt_deg: 6.0, spread_mm: 4.5, standoff_mm: 3.0, press_mm: 1.0, speed_mps: 0.005,
+             hold_s: 1.0 }
 cell:
   latency: { camera_ms: 50.0, per_camera_ms: { rgbd: 66.0, wide: 40.0 }, jitter_ms: 2.0, gelsight_ms: 40.0 }
   hand_eye: { translation_mm: 1.5, rotation_deg: 0.45 }

@@ -33,6 +33,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start this far above the goal (m)")
     parser.add_argument("--speed", type=float, default=0.1, metavar="M/S", help="approach speed (m/s)")
     parser.add_argument("--dry-run", action="store_true", help="read and estimate, never command the arm")
+    parser.add_argument("--calibration-poses", type=int, default=None, metavar="N",
+                        help="instead of the approach, record a hand-eye calibration session: N poses viewing the "
+                             "calibration board, each checked against the workspace box, held --hold seconds")
+    parser.add_argument("--board", default=None, metavar="SPEC",
+                        help="with --calibration-poses: the board, charuco:COLSxROWS,SQUARE_MM,MARKER_MM,DICT "
+                             "(default with --cameras sim: the scenario's)")
+    parser.add_argument("--board-center", default=None, metavar="X,Y,Z[,YAW]",
+                        help="with --calibration-poses: where the board lies face up (its centre, world m; its yaw, "
+                             "degrees); default with --cameras sim: the scenario's")
+    parser.add_argument("--hold", type=float, default=1.0, metavar="S",
+                        help="with --calibration-poses: seconds held at each pose (default 1)")
     parser.add_argument("--out", required=True, metavar="LOG.mcap", help="the log to record")
     parser.add_argument("--json", metavar="PATH", help="write the final estimate as JSON ('-' for stdout)")
 
@@ -43,6 +54,8 @@ def _status(line: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.calibration_poses is not None:
+        return _calibration(args)
     import numpy as np
 
     from vtloc.frontends.core.errors import ConfigError
@@ -95,4 +108,77 @@ def run(args: argparse.Namespace) -> int:
               f"{summary['error']['rot_deg']:.2f} deg")
     if args.json:
         write_json(args.json, summary)
+    return 0
+
+
+def _board_pose(text: str, spec):
+    """``X,Y,Z[,YAW]``: ``world_T_board`` of the board lying face up (its z into the table), centred there."""
+    import math
+
+    import numpy as np
+
+    from vtloc.frontends.core.errors import ConfigError
+    from vtloc.frontends.core.poses import make_pose
+
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in (3, 4):
+        raise ConfigError(f"--board-center {text!r}: expected X,Y,Z or X,Y,Z,YAW")
+    yaw = math.radians(v[3]) if len(v) == 4 else 0.0
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
+    return make_pose(R, np.array(v[:3]) - R @ spec.center_m)
+
+
+def _calibration(args: argparse.Namespace) -> int:
+    from vtloc.frontends.core.charuco import BoardSpec
+    from vtloc.frontends.core.errors import ConfigError
+    from vtloc.frontends.core.rig import load_rig
+    from vtloc.fusion.session.calibration_run import CalibrationRunSettings, run_calibration_session
+
+    if args.calibration_poses < 1:
+        raise ConfigError(f"--calibration-poses {args.calibration_poses}: need at least one pose")
+    rig = load_rig(args.rig)
+    world = sensors = None
+    settings = CalibrationRunSettings(poses=args.calibration_poses, hold_s=args.hold, seed=args.seed,
+                                      exit_deadline_s=2.0)
+    try:
+        if args.cameras == "sim":
+            from vtloc.sim.world.online_sensors import OnlineSensors
+            from vtloc.sim.world.scenario import load_scenario
+            from vtloc.sim.world.world import SimWorld
+
+            scenario = load_scenario(args.scenario if args.scenario != "paper" else "handeye")
+            if scenario.calibration is None:
+                raise ConfigError(f"--scenario {scenario.name}: no calibration board in it (try --scenario handeye)")
+            world = SimWorld(scenario, rig, scenario.object, seed=args.seed)
+            rig, sensors = world.rig, OnlineSensors(world)
+            spec = BoardSpec.parse(args.board) if args.board else scenario.calibration.spec()
+            world_T_board = world.world_T_board
+            metadata = world.metadata()
+        else:
+            if not (args.board and args.board_center):
+                raise ConfigError("--calibration-poses with real cameras needs --board and --board-center")
+            spec = BoardSpec.parse(args.board)
+            world_T_board = _board_pose(args.board_center, spec)
+            metadata = None
+        if args.board_center and args.cameras == "sim":   # plan for another place than the board's (a test)
+            world_T_board = _board_pose(args.board_center, spec)
+        try:
+            result = run_calibration_session(args.robot, args.out, rig, world_T_board, spec, settings,
+                                             cameras=args.cameras, dry_run=args.dry_run, sensors=sensors, world=world,
+                                             metadata=metadata, status=_status)
+        finally:
+            sys.stderr.write("\n")
+    finally:
+        if world is not None:
+            world.close()
+    what = "read (dry run, nothing sent)" if result.dry_run else "recorded"
+    print(f"calibration session {what}: {result.poses_done} of {len(result.poses)} poses, log {args.out}")
+    if args.json:
+        from vtloc.fusion.eval.report import write_json
+
+        write_json(args.json, result)
     return 0

@@ -45,8 +45,11 @@ def run(args: argparse.Namespace) -> int:
     if args.json != "-":
         print(f"wrote {summary.path}: {summary.object} / {summary.scenario} / seed {summary.seed}, "
               f"{summary.duration_s:.2f} s of sim time in {summary.wall_s:.1f} s ({counts})")
-        ex, ey = summary.goal_error_xy_m
-        print(f"planned goal off the contact point by ({ex * 1000:+.1f}, {ey * 1000:+.1f}) mm")
+        if summary.object_mesh:
+            print(f"a calibration session: the touched object's mesh is {summary.object_mesh}")
+        else:
+            ex, ey = summary.goal_error_xy_m
+            print(f"planned goal off the contact point by ({ex * 1000:+.1f}, {ey * 1000:+.1f}) mm")
     if args.json:
         write_json(args.json, asdict(summary))
     sys.stdout.flush()

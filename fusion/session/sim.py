@@ -36,6 +36,7 @@ class SimRunSummary:
     initial_goal_world_m: list[float] = field(default_factory=list)
     contact_point_world_m: list[float] = field(default_factory=list)
     oracle_replan_at: int | None = None
+    object_mesh: str | None = None     # a calibration session: the touched object's mesh, beside the log
 
 
 def record_sim_run(out: str | Path, object_name: str | None = None, scenario: str = "paper", seed: int = 0,
@@ -43,7 +44,8 @@ def record_sim_run(out: str | Path, object_name: str | None = None, scenario: st
                    progress: bool = False, on_record: Callable[[Record], None] | None = None,
                    scenario_overrides: dict | None = None, oracle_replan_at: int | None = None) -> SimRunSummary:
     """Simulate one open-loop approach (or the scenario's calibration session) and write it to ``out``;
-    ``on_record`` sees every record too. ``object_name`` None: the scenario's object.
+    ``on_record`` sees every record too. ``object_name`` None: the scenario's object. A calibration session
+    also writes the touched object's mesh beside the log (``<out>.object.stl``).
 
     ``oracle_replan_at = k`` replans at waypoint k toward the true contact point, from ground truth: a
     stand-in for a perfect servo (the demo uses it so that the touch lands on the object). Everything
@@ -91,6 +93,10 @@ def record_sim_run(out: str | Path, object_name: str | None = None, scenario: st
             goal_error_xy_m=world.goal_error_xy.tolist(), initial_goal_world_m=world.initial_goal.tolist(),
             contact_point_world_m=world.contact_world.tolist(), oracle_replan_at=oracle_replan_at,
         )
+        if world.calibration is not None:   # what calibrate-gel-mount needs to know of the block
+            mesh_path = Path(out).with_suffix(".object.stl")
+            model.mesh.export(mesh_path)
+            summary.object_mesh = str(mesh_path)
     summary.wall_s = time.perf_counter() - t0
     log.info("wrote %s: %s in %.1f s", out, counts, summary.wall_s)
     return summary

@@ -66,23 +66,23 @@ class ViewsConfig:
 
 @dataclass(frozen=True)
 class TouchesConfig:
-    """Touches of the calibration block's domes, each with the hand tilted up to ``max_tilt_deg``, turned
-    up to ``max_yaw_deg`` about its axis and shifted up to ``spread_mm`` on the gel."""
+    """Touches of the calibration block's domes: in each, one dome touches first (the hand tilted by up to
+    ``max_tilt_deg`` away from the others), landing on a ring of radius ``spread_mm`` on the gel, at a new
+    place each time."""
 
-    count: int = 6
-    max_tilt_deg: float = 5.0
-    max_yaw_deg: float = 90.0
-    spread_mm: float = 1.5
+    count: int = 8
+    max_tilt_deg: float = 6.0
+    spread_mm: float = 4.5
     standoff_mm: float = 3.0
     press_mm: float = 1.0
     speed_mps: float = 0.005
-    hold_s: float = 0.6
+    hold_s: float = 1.0
 
     def __post_init__(self):
         if not 0 <= self.count <= 50:
             raise ConfigError(f"touches.count: must be in [0, 50], got {self.count}")
-        if not (0 <= self.max_tilt_deg <= 8 and 0 <= self.spread_mm <= 3 and 0.3 <= self.press_mm <= 1.5):
-            raise ConfigError("touches: max_tilt_deg in [0, 8], spread_mm in [0, 3], press_mm in [0.3, 1.5]")
+        if not (0 <= self.max_tilt_deg <= 8 and 0 <= self.spread_mm <= 6 and 0.3 <= self.press_mm <= 1.5):
+            raise ConfigError("touches: max_tilt_deg in [0, 8], spread_mm in [0, 6], press_mm in [0.3, 1.5]")
         if not (self.standoff_mm > 0 and self.speed_mps > 0 and self.hold_s > 0):
             raise ConfigError("touches: standoff_mm, speed_mps and hold_s must be positive")
 

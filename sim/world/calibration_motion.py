@@ -15,26 +15,37 @@ import numpy as np
 
 from vtloc.frontends.core.poses import make_pose, matrix_to_rotvec, rotvec_to_matrix
 from vtloc.frontends.core.rig import RigConfig
-from vtloc.sim.world.calibration import BLOCK_SIZE_M, DOME_RADIUS_M, TouchesConfig
+from vtloc.sim.world.calibration import DOME_RADIUS_M, TouchesConfig, dome_centers_obj
 from vtloc.sim.world.motion import NS, SIM_EPOCH_NS, Tick, WristPlay
 
 MIN_MOVE_S = 0.3
 
 
-def touch_poses(cfg: TouchesConfig, world_T_obj: np.ndarray, seed: int) -> list[np.ndarray]:
-    """FK hand poses ``standoff_mm`` above the domes, tool axis down, each tilted, turned and shifted."""
+def touch_poses(cfg: TouchesConfig, world_T_obj: np.ndarray, hand_T_gel: np.ndarray, gel_distance_m: float,
+                seed: int, gel_aspect: float = 4 / 3) -> list[np.ndarray]:
+    """FK hand poses ``standoff_mm`` above the block, one dome touched first in each (the hand tilted away
+    from the others, so that it is the lowest), landing on the gel on a ring of half-height ``spread_mm``
+    (stretched by the gel's aspect) at a new place each touch, the others toward the gel's centre. Planned
+    with the nominal mount ``hand_T_gel``, as a user would."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x70C4]))
-    top = world_T_obj @ np.array([0.0, 0.0, BLOCK_SIZE_M[2] + DOME_RADIUS_M, 1.0])
+    tops = (world_T_obj @ np.c_[dome_centers_obj() + np.array([0.0, 0.0, DOME_RADIUS_M]), np.ones(3)].T).T[:, :3]
+    down = np.diag([1.0, -1.0, -1.0])
     out = []
-    for _ in range(cfg.count):
-        yaw = math.radians(cfg.max_yaw_deg) * rng.uniform(-1, 1)
-        tilt = math.radians(cfg.max_tilt_deg) * math.sqrt(rng.uniform(0.1, 1.0))
-        az = rng.uniform(0, 2 * math.pi)
-        R = rotvec_to_matrix(tilt * np.array([math.cos(az), math.sin(az), 0.0])) @ \
-            np.diag([1.0, -1.0, -1.0]) @ rotvec_to_matrix(yaw * np.array([0.0, 0.0, 1.0]))
-        shift = 1e-3 * cfg.spread_mm * rng.uniform(-1, 1, 2)
-        p = top[:3] + R @ np.array([shift[0], shift[1], -1e-3 * cfg.standoff_mm])
-        out.append(make_pose(R, p))
+    phase = rng.uniform(0, 2 * math.pi)
+    for i in range(cfg.count):
+        j = i % len(tops)
+        others = np.delete(tops, j, axis=0).mean(axis=0) - tops[j]
+        d = np.array([others[0], others[1], 0.0]) / math.hypot(others[0], others[1])
+        angle = phase + 2 * math.pi * i / cfg.count + rng.uniform(-0.3, 0.3)
+        on_gel = 1e-3 * cfg.spread_mm * np.array([gel_aspect * math.cos(angle), math.sin(angle)])
+        # turn the hand about its axis so that the others lie toward the gel's centre, then tilt it
+        toward = down.T @ d
+        yaw = math.atan2(toward[1], toward[0]) - math.atan2(-on_gel[1], -on_gel[0])
+        R0 = down @ rotvec_to_matrix(yaw * np.array([0.0, 0.0, 1.0]))
+        tilt = math.radians(cfg.max_tilt_deg) * rng.uniform(0.7, 1.0)
+        R = rotvec_to_matrix(tilt * np.cross([0.0, 0.0, -1.0], d)) @ R0
+        gel_point = (hand_T_gel @ np.array([on_gel[0], on_gel[1], gel_distance_m, 1.0]))[:3]   # on the gel surface
+        out.append(make_pose(R, tops[j] - 1e-3 * cfg.standoff_mm * R[:, 2] - R @ gel_point))
     return out
 
 

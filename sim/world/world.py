@@ -168,7 +168,9 @@ class SimWorld:
         self.planes = [TexturedPlane(cal.texture(), self.world_T_board, spec.size_m)]
         views = plan_board_views(self.world_T_board, spec.size_m, spec.corners_m(), rig, cal.views.plan(),
                                  seed=self.seed) if cal.views.count else []
-        touches = touch_poses(cal.touches, self.world_T_obj, self.seed)
+        gel = rig.gelsight
+        touches = touch_poses(cal.touches, self.world_T_obj, rig.hand_T_gel_matrix(), gel.gel_distance_m, self.seed,
+                              gel.width / gel.height)
         if not views and not touches:
             raise ConfigError(f"scenario {self.scenario.name}: a calibration session needs views or touches")
         self.motion = CalibrationMotion(self.scenario, rig, views, touches, rng, self._gap_along_tool)
