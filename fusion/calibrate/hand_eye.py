@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vtloc.frontends.core.charuco import BoardSpec
-from vtloc.frontends.core.errors import InputError
+from vtloc.frontends.core.errors import ConfigError, InputError
 from vtloc.frontends.core.poses import matrix_to_rotvec
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.fusion.calibrate.board import BoardDetector, BoardView, solve_view
@@ -109,13 +109,20 @@ def rotation_spread_deg(poses: list[np.ndarray]) -> np.ndarray:
     return np.degrees(np.linalg.svd(r, compute_uv=False) / math.sqrt(len(poses)))
 
 
+def check_cameras(rig: RigConfig, cameras: list[str]) -> None:
+    """A ConfigError naming a camera the rig does not have (and those it has)."""
+    names = [c.name for c in rig.cameras]
+    for name in cameras:
+        if name not in names:
+            raise ConfigError(f"camera {name}: rig {rig.name!r} has no such camera (has {', '.join(names)})")
+
+
 def calibrate_hand_eye(log_path, spec: BoardSpec, rig: RigConfig, cameras: list[str],
                        settings: HandEyeSettings = HandEyeSettings(),
                        progress: Callable[[int], None] | None = None) -> HandEyeResult:
     """Calibrate ``cameras`` (rig names) from the board views in ``log_path``; raises InputError naming the
     cause when the session cannot calibrate them."""
-    for name in cameras:
-        rig.camera(name)   # a KeyError naming the rig's cameras, before the log is read
+    check_cameras(rig, cameras)   # before the log is read
     detector = BoardDetector(spec)
     session = read_board_session(log_path, detector, cameras, progress)
     return calibrate_from_session(session, detector, rig, cameras, settings)
@@ -176,9 +183,11 @@ def _camera_views(session: BoardSession, detector: BoardDetector, rig: RigConfig
                               f"(need {settings.min_frames_per_view})")
             del solved[report.hold]
     if len(solved) < settings.min_views:
+        reasons = sorted({v.dropped.split(" (")[0] for v in views if v.dropped})
         raise InputError(f"camera {name}: only {len(solved)} usable views of the board (need {settings.min_views}); "
                          f"{len(detections)} of its {session.frames.get(name, 0)} frames saw the board, "
-                         f"{len(holds)} holds of the hand were found; record more views")
+                         f"{len(holds)} holds of the hand were found"
+                         + (f", views dropped: {'; '.join(reasons)}" if reasons else "") + "; record more views")
     fk = [holds[h].world_T_hand for h in solved]
     spread = rotation_spread_deg(fk)
     if spread[1] < MIN_SPREAD_DEG:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from vtloc.frontends.core.errors import ConfigError
 from vtloc.frontends.core.rig import RigConfig, load_rig
+from vtloc.fusion.calibrate.hand_eye import check_cameras
 from vtloc.fusion.log.reader import LogReader
 
 
@@ -28,9 +29,7 @@ def resolve_cameras(rig: RigConfig, spec: str) -> list[str]:
     if spec == "all":
         return names
     wanted = [s.strip() for s in spec.split(",") if s.strip()]
-    for name in wanted:
-        if name not in names:
-            raise ConfigError(f"--camera {name}: rig {rig.name!r} has no such camera (has {', '.join(names)})")
+    check_cameras(rig, wanted)
     if not wanted:
         raise ConfigError("--camera: name a camera of the rig, or all")
     return wanted

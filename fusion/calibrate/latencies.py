@@ -19,7 +19,7 @@ from vtloc.frontends.core.charuco import BoardSpec
 from vtloc.frontends.core.errors import InputError
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.fusion.calibrate.board import BoardDetector, solve_view
-from vtloc.fusion.calibrate.hand_eye import HandEyeResult, HandEyeSettings, calibrate_from_session
+from vtloc.fusion.calibrate.hand_eye import HandEyeResult, HandEyeSettings, calibrate_from_session, check_cameras
 from vtloc.fusion.calibrate.latency import LatencyEstimate, camera_latency, gelsight_latency, press_signals
 from vtloc.fusion.calibrate.session import BoardSession, read_board_session
 
@@ -37,8 +37,7 @@ def calibrate_latencies(log_path, spec: BoardSpec, rig: RigConfig, cameras: list
                         settings: HandEyeSettings | None = None,
                         progress: Callable[[int], None] | None = None) -> LatencyResult:
     """The latencies of ``cameras`` (and the GelSight's) in the session at ``log_path``."""
-    for name in cameras:
-        rig.camera(name)
+    check_cameras(rig, cameras)
     detector = BoardDetector(spec)
     session = read_board_session(log_path, detector, cameras, progress)
     return latencies_from_session(session, detector, rig, cameras, gelsight, settings)

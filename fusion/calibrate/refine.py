@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 ROUNDS = 3
 FIXED_INTRINSICS_SIGMA = 1e-6          # px: "fixed" intrinsics are a prior this tight
 FLOOR_RAD, FLOOR_M, FLOOR_PX = 1e-5, 1e-6, 0.02   # noise estimates never go below these
-OFF_SIGMAS = 4.0                       # a hold this far off its kinematics (robust σ) is dropped
+OFF_SIGMAS = 5.5                       # a hold this far off its kinematics (robust σ of the norm) is dropped
 HUBER_K = 1.5
 
 

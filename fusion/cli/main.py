@@ -48,6 +48,8 @@ BENCHES: dict[str, tuple[str, str]] = {
     "servo": ("vtloc.fusion.bench.servo", "final contact error of the closed-loop approach from ±10 cm goal errors"),
     "accuracy": ("vtloc.fusion.bench.accuracy",
                  "vision, sequential and fused against the truth, world and contact frames"),
+    "calibration": ("vtloc.fusion.bench.calibration",
+                    "hand-eye, latencies and gel mount against the truth over seeded sim calibration sessions"),
     "speed": ("vtloc.fusion.bench.speed",
               "per-stage time (POE, edges, iSAM2), paper vs improved, and the replay real-time factor"),
 }
