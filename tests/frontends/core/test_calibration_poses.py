@@ -41,5 +41,5 @@ def test_views_see_the_board_turn_about_two_axes_and_stay_compact(rig):
 def test_a_plan_that_cannot_see_the_board_is_refused(rig):
     with pytest.raises(ConfigError, match="no pose 1 found in which every camera"):
         plan_board_views(_board(), SPEC.size_m, SPEC.corners_m(), rig, ViewPlan(count=3, distance_m=(0.05, 0.06)))
-    with pytest.raises(ConfigError, match="views.distance_m"):
+    with pytest.raises(ConfigError, match=r"views\.distance_m"):
         ViewPlan(distance_m=(0.4, 0.2))

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from vtloc.factors.board import project
 from vtloc.frontends.core import typed_config
 from vtloc.frontends.core.calibration_poses import ViewPlan, plan_board_views
 from vtloc.frontends.core.charuco import BoardSpec
 from vtloc.frontends.core.poses import inverse, make_pose
 from vtloc.frontends.core.rig import RigConfig, load_rig
-from vtloc.factors.board import project
 from vtloc.fusion.calibrate.board import Detection
 from vtloc.fusion.calibrate.session import BoardSession
 
@@ -75,7 +75,7 @@ def make_synthetic(seed: int = 0, views: int = 14, frames: int = 10, play_deg: f
                 fk.append(M)
         offset = _perturb(np.eye(4), hold_mm, 0.0, rng) if off_hold != h else _perturb(np.eye(4), 1.0, 0.5, rng)
         hold_start = t + 10_000_000
-        for k in range(100):   # a one-second hold at 100 Hz
+        for _ in range(100):   # a one-second hold at 100 Hz
             t += 10_000_000
             stamps.append(t)
             fk.append(T)

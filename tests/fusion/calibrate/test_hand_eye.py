@@ -80,11 +80,11 @@ def test_too_few_views_a_board_never_seen_and_one_pose_are_refused(synthetic):
         _calibrate(synthetic(seed=0, views=8, frames=4), cameras=("rgbd",))
     syn = synthetic(seed=0, **QUICK)
     blind = dataclasses.replace(syn.session, detections={"rgbd": [], "wide": []})
-    with pytest.raises(InputError, match="camera rgbd: the board .* was never detected"):
+    with pytest.raises(InputError, match=r"camera rgbd: the board .* was never detected"):
         calibrate_from_session(blind, BoardDetector(syn.spec), syn.rig, ["rgbd"])
     one_pose = synthetic(seed=0, views=8, frames=6, plan=ViewPlan(count=8, min_tilt_deg=0.0, max_tilt_deg=0.0,
                                                                     max_yaw_deg=0.0))
-    with pytest.raises(InputError, match="nearly one pose .* degenerate rotation"):
+    with pytest.raises(InputError, match=r"nearly one pose .* degenerate rotation"):
         _calibrate(one_pose, cameras=("rgbd",))
     one_axis = synthetic(seed=0, views=8, frames=6, plan=ViewPlan(count=8, min_tilt_deg=0.0, max_tilt_deg=0.0))
     with pytest.raises(InputError, match="turns about one axis only"):
