@@ -2,12 +2,12 @@
 
 The object's touched features must be spherical (a calibration ball, a block with domes): a sphere's
 contact circle gives the sphere centre's place on the gel (x, y, by symmetry, whatever the tilt), and the
-press depth of the sphere that touched first is found from the press itself: its visible contact grows as
-r² ∝ depth while the gel goes down and shrinks the same way while it comes up, so the depth at the hold is
-where the line through both branches meets r = 0 (the two branches also fix the GelSight's latency, which
-would otherwise shift them apart). That gives per touch the first sphere's centre in the gel frame
-(x, y, gel distance + R − depth) and the others' (x, y); the spheres themselves come from the mesh, fitted
-to its vertices under each circle.
+press depth of the sphere that touched first is found from the press itself: the sphere's section under its
+visible rim, R − √(R² − r²), grows in proportion to the depth while the gel goes down and shrinks the same
+way while it comes up, so the depth at the hold is where the line through both branches meets zero (the two
+branches also fix the GelSight's latency, which would otherwise shift them apart). That gives per touch
+the first sphere's centre in the gel frame (x, y, gel distance + R − depth) and the others' (x, y); the
+spheres themselves come from the mesh, fitted to its vertices under each circle.
 
 The hand's pose at each touch is measured, not assumed: with ``reference="vision"`` the cameras see the
 calibration board while the gel presses (the object's pose is then given on the board), so neither the
@@ -42,7 +42,7 @@ log = logging.getLogger(__name__)
 
 MATCH_PX = 10.0              # a circle within this of a hold circle is the same sphere
 BORDER_PX = 6.0              # circles reaching this close to the image's edge are cut: not used
-MAX_FIT_RMS_PX = 2.5
+MAX_FIT_RMS_PX = 4.0
 MIN_SPHERE_FIT = 1e-5        # m: the mesh under a circle must be a sphere to this RMS
 AMBIGUOUS_RADIUS = 0.85      # a second circle this large (of the first's radius) leaves the first contact unclear
 
@@ -84,7 +84,9 @@ class _Touch:
     frames: list[tuple[int, list[ContactCircle]]]   # (stamp, circles) of the press's GelSight frames
     hold_circles: list[np.ndarray] = field(default_factory=list)   # (u, v, r) medians at the hold
     first: int = -1                       # hold_circles index of the sphere that touched first (-2: unclear)
+    spheres: list = field(default_factory=list)   # the mesh's sphere under each held circle, or None
     hand: np.ndarray | None = None        # ref_T_hand: board (vision) or world (fk)
+    depth_sigma_mm: float | None = None   # the first depth's σ, from the press's line fit
 
 
 def _px_to_gel_mm(u: float, v: float, gel) -> tuple[float, float]:
@@ -114,9 +116,10 @@ def calibrate_gel_mount(log_path, mesh, object_pose: np.ndarray, rig: RigConfig,
     else:
         for t in touches:
             t.hand = t.hold.world_T_hand
-    tau_ms = _first_depths(touches, track)
     G0 = rig.hand_T_gel_matrix()
-    obs = _observations(touches, mesh, object_pose, gel, G0)
+    _spheres(touches, mesh, object_pose, gel, G0)
+    tau_ms = _first_depths(touches, track, gel)
+    obs = _observations(touches, object_pose, gel)
     used = {k for k, *_ in obs}
     for t in touches:
         if t.report.index not in used and t.report.dropped is None:
@@ -124,7 +127,9 @@ def calibrate_gel_mount(log_path, mesh, object_pose: np.ndarray, rig: RigConfig,
     if len(used) < settings.min_touches:
         raise InputError(f"gel mount: only {len(used)} touches gave usable contact circles (need "
                          f"{settings.min_touches}); the touched features must be spheres on the mesh")
-    G, cov, s_xy, s_z, residuals = _fit(obs, G0)
+    depth_sigmas = [t.depth_sigma_mm for t in touches if t.report.first_depth_mm is not None]
+    G, cov, s_xy, s_z, residuals = _fit(obs, G0, 1e-3 * math.sqrt(np.mean(np.square(depth_sigmas))) if depth_sigmas
+                                        else 0.0)
     if settings.reference == "vision":
         cov = cov + _hand_eye_cov(obs, G, rig, s_xy, s_z)
     for t in touches:
@@ -239,9 +244,12 @@ def _vision_hands(log_path, touches: list[_Touch], rig: RigConfig, spec: BoardSp
 
 
 # ------------------------------------------------------------------------------------------ geometry
-def _first_depths(touches: list[_Touch], track: FkTrack) -> float | None:
-    """Each touch's first sphere and its press depth at the hold (mm), from r² against the travel along
-    the tool axis on the way down and up, with the GelSight latency that makes both branches one line."""
+def _first_depths(touches: list[_Touch], track: FkTrack, gel) -> float | None:
+    """Each touch's first sphere and its press depth at the hold (mm). The visible rim is the sphere's
+    section at some depth h = R − √(R² − r²), which grows in proportion to the press depth (a level set of
+    the gel's deformation); so h against the travel along the tool axis, on the way down and up, is one
+    line per touch through h = 0 at first contact, with one slope for all touches, at the GelSight latency
+    that makes both branches agree."""
     series = []
     for t in touches:
         if t.hand is None:
@@ -250,16 +258,23 @@ def _first_depths(touches: list[_Touch], track: FkTrack) -> float | None:
         early = next(c for s, c in t.frames if s == first_stamp)
         big = max(early, key=lambda c: c.radius_px)
         d = [np.linalg.norm(h[:2] - big.center_px) for h in t.hold_circles]
-        if min(d) > 3 * MATCH_PX:
-            t.report.dropped = "the first contact is not among the held circles"
+        if not d or min(d) > 3 * MATCH_PX:
+            # the first sphere's circle did not hold (cut by the image's edge, or a poor fit): its depth is
+            # unknown, but the held circles still place their spheres in the gel plane
+            log.info("gel mount: touch %d: the first contact is not among the held circles; its depth is not used",
+                     t.report.index)
+            t.first = -2
             continue
         t.first = int(np.argmin(d))
+        if t.spheres[t.first] is None:
+            t.first = -2              # no sphere of the mesh under it (or cut by the border): the others count
+            continue
         centre = t.hold_circles[t.first][:2]
         if any(i != t.first and h[2] > AMBIGUOUS_RADIUS * t.hold_circles[t.first][2]
                for i, h in enumerate(t.hold_circles)):
-            t.report.dropped = None   # its circles still count, in the gel plane
             t.first = -2              # two spheres pressed about as deep: which touched first is unclear
             continue
+        R = 1e3 * t.spheres[t.first][1]
         pts = [(s, min(c, key=lambda c: np.linalg.norm(c.center_px - centre)).radius_px) for s, c in t.frames
                if c and min(np.linalg.norm(x.center_px - centre) for x in c) < MATCH_PX]
         if len(pts) < 4:
@@ -267,34 +282,39 @@ def _first_depths(touches: list[_Touch], track: FkTrack) -> float | None:
             t.first = -1
             continue
         stamps = np.array([p[0] for p in pts], dtype=np.float64)
-        r2 = np.array([p[1] ** 2 for p in pts])
-        series.append((t, stamps, r2, t.hold.world_T_hand[:3, 3], t.hold.world_T_hand[:3, 2]))
+        r = np.minimum(np.array([p[1] for p in pts]) * gel.pixmm, 0.999 * R)
+        section = R - np.sqrt(R * R - r * r)
+        series.append((t, stamps, section, t.hold.world_T_hand[:3, 3], t.hold.world_T_hand[:3, 2]))
     if not series:
         return None
 
     def solve(tau_ms: float, want: bool = False):
         rows, rhs, cols = [], [], len(series) + 1
-        for k, (_t, stamps, r2, p_hold, axis) in enumerate(series):
+        for k, (_t, stamps, section, p_hold, axis) in enumerate(series):
             travel = np.array([1e3 * float((p_hold - track.at(s - 1e6 * tau_ms)[0][:3, 3]) @ axis) for s in stamps])
             A = np.zeros((len(stamps), cols))
-            A[:, k] = 1.0           # γ·depth_hold
-            A[:, -1] = -travel      # γ
+            A[:, k] = 1.0           # slope × depth at the hold
+            A[:, -1] = -travel      # the slope
             rows.append(A)
-            rhs.append(r2)
+            rhs.append(section)
         A, b = np.vstack(rows), np.concatenate(rhs)
         x, *_ = np.linalg.lstsq(A, b, rcond=None)
-        if want:
-            return x
-        return float(np.sum((A @ x - b) ** 2)) / max(float(np.mean(b)), 1.0)
+        if not want:
+            return float(np.sum((A @ x - b) ** 2))
+        dof = max(len(b) - cols, 1)
+        return x, float(np.sum((A @ x - b) ** 2)) / dof * np.linalg.pinv(A.T @ A)
 
     tau = _scan(solve, 0.0, 300.0, 4.0)
-    x = solve(tau, want=True)
-    gamma = x[-1]
-    if not gamma > 0:
+    x, cov = solve(tau, want=True)
+    slope = x[-1]
+    if not slope > 0:
         raise InputError("gel mount: the presses' contact does not grow with the depth; touch spheres, at a "
                          "steady speed")
     for k, (t, *_rest) in enumerate(series):
-        t.report.first_depth_mm = float(x[k] / gamma)
+        t.report.first_depth_mm = float(x[k] / slope)
+        grad = np.zeros(len(x))           # depth = x_k / slope, to first order
+        grad[k], grad[-1] = 1.0 / slope, -x[k] / slope**2
+        t.depth_sigma_mm = float(np.sqrt(max(grad @ cov @ grad, 0.0)))
     return tau
 
 
@@ -325,24 +345,36 @@ def sphere_under(vertices: np.ndarray, origin: np.ndarray, direction: np.ndarray
     return (centre, radius) if rms < MIN_SPHERE_FIT else None
 
 
-def _observations(touches, mesh, object_pose, gel, G0):
-    """Per touch and circle: (touch, q in the hand frame, measured gel-frame centre, which axes count)."""
+def _spheres(touches, mesh, object_pose, gel, G0) -> None:
+    """The mesh's sphere (centre in the obj frame, radius; m) under each held circle, or None (no sphere
+    there, or the circle cut by the image's border)."""
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    obs = []
     for t in touches:
-        if t.hand is None or t.first == -1:
+        t.spheres = [None] * len(t.hold_circles)
+        if t.hand is None:
             continue
         obj_T_gel = inverse(object_pose) @ t.hand @ G0
-        hand_T_obj = inverse(t.hand) @ object_pose
         for i, (u, v, r) in enumerate(t.hold_circles):
             if min(u - r, v - r, gel.width - 1 - u - r, gel.height - 1 - v - r) < BORDER_PX:
                 continue
             x, y = _px_to_gel_mm(u, v, gel)
             origin = (obj_T_gel @ np.array([1e-3 * x, 1e-3 * y, 0.0, 1.0]))[:3]
-            sphere = sphere_under(vertices, origin, obj_T_gel[:3, 2])
-            if sphere is None:
+            t.spheres[i] = sphere_under(vertices, origin, obj_T_gel[:3, 2])
+
+
+def _observations(touches, object_pose, gel):
+    """Per touch and circle: (touch, sphere centre in the hand frame, measured gel-frame centre, whether its
+    depth counts: the first sphere's)."""
+    obs = []
+    for t in touches:
+        if t.hand is None or t.first == -1:
+            continue
+        hand_T_obj = inverse(t.hand) @ object_pose
+        for i, (u, v, _r) in enumerate(t.hold_circles):
+            if t.spheres[i] is None:
                 continue
-            centre, radius = sphere
+            centre, radius = t.spheres[i]
+            x, y = _px_to_gel_mm(u, v, gel)
             q = (hand_T_obj @ np.r_[centre, 1.0])[:3]
             if i == t.first and t.report.first_depth_mm is not None:
                 z = gel.gel_distance_mm + 1e3 * radius - t.report.first_depth_mm
@@ -364,8 +396,10 @@ def _residuals(params: np.ndarray, obs, G0: np.ndarray, s_xy: float, s_z: float)
     return np.asarray(out)
 
 
-def _fit(obs, G0: np.ndarray):
-    """The mount, its covariance (gel-frame tangent, residual-scaled) and the residual σ (in-plane, axial)."""
+def _fit(obs, G0: np.ndarray, depth_sigma_m: float = 0.0):
+    """The mount, its covariance (gel-frame tangent, residual-scaled) and the residual σ (in-plane, axial).
+    The axial σ is at least the depths' own (``depth_sigma_m``, from the presses' line fits): with few touches
+    the fit can meet every depth almost exactly, and its residuals alone would make it overconfident."""
     s_xy, s_z = 2e-5, 5e-5
     x = np.zeros(6)
     for _ in range(3):
@@ -376,7 +410,7 @@ def _fit(obs, G0: np.ndarray):
         shrink = max(len(r) - 6, 1) / len(r)     # the fit's six parameters take their share of each group
         s_xy = max(float(np.sqrt(np.mean(r[~axial] ** 2) / shrink)), 1e-6)
         if axial.any():
-            s_z = max(float(np.sqrt(np.mean(r[axial] ** 2) / shrink)), 1e-6)
+            s_z = max(float(np.sqrt(np.mean(r[axial] ** 2) / shrink)), depth_sigma_m, 1e-6)
     J = least_squares(_residuals, x, args=(obs, G0, s_xy, s_z), method="lm").jac
     cov = np.linalg.inv(J.T @ J)
     G = G0 @ make_pose(rotvec_to_matrix(x[:3]), x[3:])
