@@ -1,5 +1,8 @@
 """``vtloc replay LOG.mcap --out OUT.mcap``: the fused pipeline on a recorded log (``session.replay``).
 
+A ROS 2 bag replays the same way, read through a topic map (``--map``, default ``configs/ros2/default``);
+``--ros2-out DIR`` also writes the estimates as a ROS 2 bag.
+
 The inputs are copied into OUT.mcap unchanged and the estimates (object pose and covariance per update,
 POE overlays, the mesh at the final estimate) are written alongside, for Foxglove. ``--batch`` solves the
 final estimate with Levenberg-Marquardt. ``--json`` writes the final fused estimate (``world_T_obj``, its
@@ -8,19 +11,37 @@ out-of-order records) and, when the log holds ground truth, the errors (``trans_
 
 The estimator and pipeline settings come from the log's ``vtloc_session`` metadata when a fused session
 wrote it (so a replay reproduces the live run), else from ``configs/session/replay.yaml``.
+
+``--out`` and ``--json`` must not be the input (whatever the path's spelling) nor each other; an existing
+one is replaced only with ``--force``. Ctrl-C or SIGTERM leaves OUT.mcap marked partial (exit 130 or 143).
+Several logs, or a folder of them, with ``--out-dir DIR`` are replayed one by one or on Ray, with a summary
+over them (``replay_many``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
+from vtloc.fusion.cli.options import add_force, positive_int
 from vtloc.fusion.session.replay import COMPRESSIONS, DEFAULT_COMPRESSION
+from vtloc.fusion.sweep.options import add_sweep_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="the recorded MCAP log")
-    parser.add_argument("--out", type=Path, required=True, help="output MCAP: the inputs plus the estimates")
+    parser.add_argument("log", type=Path, help="the recorded MCAP log, or a ROS 2 bag (folder, .mcap or .db3); "
+                                               "with --out-dir: or a folder of logs")
+    parser.add_argument("more_logs", nargs="*", type=Path, metavar="LOG",
+                        help="more logs or folders: all replayed into --out-dir, with a summary over them")
+    parser.add_argument("--map", metavar="MAP", default=None,
+                        help="topic map of a ROS 2 bag: a name in configs/ros2/ or a YAML path (default: default)")
+    parser.add_argument("--ros2-out", metavar="DIR", type=Path, default=None,
+                        help="also write the estimates as a ROS 2 bag into the new folder DIR (pose with "
+                             "covariance, tf, mesh and contact markers)")
+    parser.add_argument("--out", type=Path, default=None, help="output MCAP: the inputs plus the estimates")
+    parser.add_argument("--out-dir", type=Path, default=None, metavar="DIR",
+                        help="many logs: each replayed into DIR/<name>.replay.mcap (and .json)")
     parser.add_argument("--batch", action="store_true", help="final estimate by batch Levenberg-Marquardt")
     parser.add_argument("--object", default=None, help="object name or YAML (default: from the log's metadata)")
     parser.add_argument("--rig", default=None, metavar="RIG.yaml",
@@ -32,22 +53,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma list of estimator modes to run, fused among them (default: "
                              "vision,sequential,fused); without sequential the paper's edge pose and tactile "
                              "aligner are skipped")
-    parser.add_argument("--heading-workers", type=_positive_int, default=None, metavar="N",
+    parser.add_argument("--heading-workers", type=positive_int, default=None, metavar="N",
                         help="threads computing the POE headings ahead (default: one per CPU core, at most 4); "
                              "the estimate does not depend on it")
     parser.add_argument("--compression", choices=COMPRESSIONS, default=DEFAULT_COMPRESSION,
                         help="chunk compression of OUT (default lz4: about 3x less CPU than zstd when copying "
                              "the inputs, for files about 25%% larger)")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+    add_force(parser)
+    add_sweep_arguments(parser, "logs")
 
 
 def parse_modes(text: str) -> tuple[str, ...]:
@@ -61,16 +74,28 @@ def parse_modes(text: str) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from vtloc.fusion.log.source import is_bag_folder
+
+    if args.out_dir is not None or args.more_logs or (args.log.is_dir() and not is_bag_folder(args.log)):
+        from vtloc.fusion.cli.replay_many import run_many
+
+        return run_many(args)
+    if args.out is None:
+        print("vtloc replay: --out OUT.mcap is required (or --out-dir DIR to replay many logs)", file=sys.stderr)
+        return 2
     import numpy as np
 
+    from vtloc.frontends.core.outputs import check_outputs
     from vtloc.frontends.core.rig import load_rig
     from vtloc.fusion.eval.report import write_json
     from vtloc.fusion.session.replay import replay_log
 
+    inputs = (args.log, args.object, args.rig)
+    check_outputs((args.out, args.json, args.calibration_out), inputs, force=args.force)   # before the replay
     rig = load_rig(args.rig) if args.rig else None
     result = replay_log(args.log, args.out, batch=args.batch, object_name=args.object, progress=args.json != "-",
                         modes=args.modes, heading_workers=args.heading_workers, compression=args.compression,
-                        rig=rig)
+                        topic_map=args.map, ros2_out=args.ros2_out, rig=rig, overwrite=args.force)
     summary = result.to_json()
     if args.json != "-":
         T = np.asarray(summary["world_T_obj"])
@@ -82,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
         if "trans_mm" in summary:
             for m, s in summary["scores"]["modes"].items():
                 print(f"  {m:10s} error {s['world']['trans_mm']:.2f} mm, {s['world']['rot_deg']:.2f} deg (world)")
+        if args.ros2_out:
+            print(f"estimates also as a ROS 2 bag: {args.ros2_out}")
         for line in summary["diagnostics"]["missing"]:
             print(f"  diagnostic: {line}")
         for name, c in (summary.get("calibration") or {}).get("cameras", {}).items():
@@ -89,9 +116,9 @@ def run(args: argparse.Namespace) -> int:
                   f"hand_T_cam corrected by {np.round(c['correction_mm'], 2).tolist()} mm, "
                   f"{c['correction_deg']:.2f} deg (1σ {np.round(c['sigma_mm'], 2).tolist()} mm)")
     if args.calibration_out and result.calibration:
-        from pathlib import Path as _Path
+        from vtloc.frontends.core.outputs import write_bytes
 
-        _Path(args.calibration_out).write_text(result.rig_snippet())
+        write_bytes(args.calibration_out, result.rig_snippet().encode(), inputs=inputs, overwrite=args.force)
     if args.json:
-        write_json(args.json, summary)
+        write_json(args.json, summary, inputs=(args.log, args.out), overwrite=args.force)
     return 0

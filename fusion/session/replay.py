@@ -6,29 +6,32 @@ scheduled on that thread and computed ahead on workers (``pipeline.headings``). 
 pose and covariance per update, POE overlays, the mesh at the final estimate) are written beside the
 inputs, for Foxglove. The estimator and pipeline settings come from the log's ``vtloc_session``
 metadata when a fused session wrote it (so a replay reproduces the live run), else from the ``replay``
-session profile (``configs/session/replay.yaml``).
+session profile (``configs/session/replay.yaml``); a damaged entry is reported and the profile's used.
+
+The output never replaces the input (``LogWriter``'s ``inputs``) and appears at ``out`` only when finished.
+A replay stopped by SIGINT or SIGTERM (``errors.Interrupted``) finishes what it copied, marks it partial
+(``vtloc_partial``: the reason and how much of the input it holds) and raises ``Interrupted`` again.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from vtloc.frontends.core.errors import Interrupted
 from vtloc.frontends.core.rig import RigConfig, load_rig
 from vtloc.frontends.objects.library import load_object
 from vtloc.fusion.estimator.estimator import MODES, Estimate
 from vtloc.fusion.eval.metrics import score_estimates
 from vtloc.fusion.log.prefetch import Prefetch
-from vtloc.fusion.log.reader import LogReader
+from vtloc.fusion.log.source import open_log
 from vtloc.fusion.log.writer import LogWriter
 from vtloc.fusion.pipeline.headings import HeadingsAhead
 from vtloc.fusion.pipeline.pipeline import Pipeline
 from vtloc.fusion.pipeline.settings import PipelineSettings
-from vtloc.fusion.session.profile import load_session_profile
+from vtloc.fusion.session.logged_settings import settings_from
 from vtloc.fusion.session.recording import RecordingSink, estimate_json
 
 log = logging.getLogger(__name__)
@@ -82,28 +85,6 @@ class ReplayResult:
         return out
 
 
-def settings_from(metadata: dict):
-    """(EstimatorConfig, PipelineSettings) of a log: those it records, else the ``replay`` profile's."""
-    session = metadata.get("vtloc_session", {})
-    profile = load_session_profile("replay")
-    base = profile.estimator_config()
-    if "estimator_config" in session:
-        est = dataclasses.replace(base, **_tuples(json.loads(session["estimator_config"])))
-    else:
-        est = base
-        scen = json.loads(metadata.get("sim", {}).get("scenario_config", "{}") or "{}")
-        if scen.get("play", {}).get("play_deg"):
-            est = dataclasses.replace(est, play_deg=float(scen["play"]["play_deg"]))
-    settings = (PipelineSettings(**_tuples(json.loads(session["pipeline_settings"])))
-                if "pipeline_settings" in session else profile.pipeline)
-    return est, settings
-
-
-def _tuples(d: dict) -> dict:
-    """JSON lists back to the tuples the frozen configs hold."""
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-
 def _object_name(metadata: dict, override: str | None) -> str:
     if override:
         return override
@@ -114,26 +95,39 @@ def _object_name(metadata: dict, override: str | None) -> str:
 def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, object_name: str | None = None,
                progress: bool = False, settings: PipelineSettings | None = None,
                modes: tuple[str, ...] | None = None, heading_workers: int | None = None,
-               compression: str = DEFAULT_COMPRESSION, rig: RigConfig | None = None) -> ReplayResult:
-    """Replay a log through the pipeline into ``out``.
+               compression: str = DEFAULT_COMPRESSION, topic_map=None,
+               ros2_out: str | Path | None = None, rig: RigConfig | None = None,
+               overwrite: bool = True) -> ReplayResult:
+    """Replay a log (or a ROS 2 bag, read through ``topic_map``) through the pipeline into ``out``.
 
     ``settings`` overrides the pipeline settings the log's metadata names; ``modes`` (default: all, and it
     must hold ``fused``) picks the estimators to run; ``heading_workers`` the POE threads
-    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks; ``rig`` replaces
-    the rig the log records (a recalibrated one, to re-run old logs).
+    (``headings.default_workers`` when None); ``compression`` that of ``out``'s chunks; ``ros2_out`` a new
+    folder for the estimates as a ROS 2 bag too (``log.ros2.export``); ``rig`` replaces the rig the log
+    records (a recalibrated one, to re-run old logs); ``overwrite=False`` refuses an existing ``out``.
     """
     t0 = time.perf_counter()
-    with LogReader(log_path) as reader:
+    if ros2_out is not None:
+        from vtloc.fusion.log.ros2.export import check_ros2_out, export_estimates
+
+        check_ros2_out(ros2_out)
+    log_problems: list[str] = []
+    with open_log(log_path, topic_map) as reader:
+        reader.require(())          # a bag without a required input is refused before OUT is made
         metadata = reader.metadata
         rig = rig or reader.rig or load_rig()
         model = load_object(_object_name(metadata, object_name))
-        est_cfg, logged = settings_from(metadata)
+        est_cfg, logged = settings_from(metadata, log_problems)
+        for problem in log_problems:
+            log.warning("%s: %s", log_path, problem)
         settings = settings or logged
         ahead = HeadingsAhead(rig, settings.heading_every_m, heading_workers) if settings.poe else None
         pipeline = Pipeline(rig, model, est_cfg, modes=modes or MODES, settings=settings, batch=batch,
                             headings_ahead=ahead)
         first = last = None
-        with LogWriter(out, rig=rig, compression=compression) as writer:
+        consumed = 0
+        inputs = (log_path, getattr(model, "source_path", None))
+        with LogWriter(out, rig=rig, compression=compression, inputs=inputs, overwrite=overwrite) as writer:
             # One pass over the input, on a background thread: each message is copied into the output as
             # it is read, and decoded into a record for the pipeline (see ``prefetch``).
             copy = writer.copier(reader)
@@ -149,6 +143,9 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                         first = record.stamp_ns if first is None else first
                         last = record.stamp_ns
                         sink(record)
+                        consumed += 1
+            except Interrupted as stop:
+                raise _stopped_partial(writer, reader, stop, first, last, consumed) from None
             finally:
                 if ahead is not None:
                     ahead.close()
@@ -160,11 +157,16 @@ def replay_log(log_path: str | Path, out: str | Path, *, batch: bool = False, ob
                 writer.write_estimate(stamp, fused.world_T_obj, fused.cov, {"final": True, "batch": batch})
                 writer.write_mesh(stamp, model.visual_mesh.vertices, model.visual_mesh.faces, fused.world_T_obj)
         skipped = dict(getattr(reader, "skipped", {}) or {})
+        problems = list(getattr(reader, "problems", []) or [])     # truncation, damaged chunks
+    if ros2_out is not None:
+        export_estimates(out, ros2_out, model.visual_mesh, final["fused"].predicted_contact_obj)
     wall = time.perf_counter() - t0
     scores = score_estimates(final, pipeline.estimators, sink.truth, rig.hand_T_gel_matrix(),
                              model.config.symmetry, gel_distance_m=rig.gelsight.gel_distance_m)
     diagnostics = pipeline.diagnostics()
     diagnostics["reader_skipped"] = skipped
+    diagnostics["log_problems"] = log_problems
+    diagnostics["reader_problems"] = problems
     diagnostics["missing"] = missing_inputs(diagnostics)
     ahead_info = None if ahead is None else {"computed": len(ahead.worker_ms), "missed": ahead.missed,
                                              "workers": ahead.workers,
@@ -221,6 +223,20 @@ def missing_inputs(diag: dict) -> list[str]:
     return out
 
 
+def _stopped_partial(writer: LogWriter, reader, stop: Interrupted, first: int | None,
+                     last: int | None, records: int) -> Interrupted:
+    """Finish an interrupted replay's output as partial; the ``Interrupted`` to raise, saying so."""
+    span = reader.time_range_ns
+    total_s = 0.0 if span is None else (span[1] - span[0]) / 1e9
+    covered_s = 0.0 if first is None else (last - first) / 1e9
+    reason = str(stop).split(";")[0]
+    writer.close(partial={"reason": reason, "input_covered_s": f"{covered_s:.3f}",
+                          "input_duration_s": f"{total_s:.3f}", "records": str(records),
+                          "final_estimate": "none"})
+    return Interrupted(stop.signum, f"partial output {writer.path} holds {covered_s:.1f} s of the input's "
+                                    f"{total_s:.1f} s, marked partial")
+
+
 class _EstimateOnly:
     """The sink's writer during replay: inputs are already copied, so only estimates and POEs go out."""
 
@@ -256,4 +272,5 @@ class _Waited:
 def _progress(it, enabled: bool):
     from tqdm import tqdm
 
-    return tqdm(it, desc="replay", unit="rec", disable=not enabled, leave=False)
+    # disable=None: a bar only on an interactive stderr, never in pipes or CI logs
+    return tqdm(it, desc="replay", unit="rec", disable=None if enabled else True, leave=False)
