@@ -16,8 +16,10 @@ import yaml
 from mcap.writer import Writer
 
 from vtloc.frontends.core.poses import inverse, matrix_to_rotvec, pose_distance_m_rad
+from vtloc.frontends.core.records import GelSightFrame
 from vtloc.frontends.core.rig import load_rig
 from vtloc.frontends.core.typed_config import to_dict
+from vtloc.fusion.calibrate.contacts import CONTACT_AREA_PX, contact_area_px
 from vtloc.fusion.log.reader import LogReader
 
 VTLOC = [sys.executable, "-m", "vtloc.fusion.cli.main"]
@@ -99,9 +101,24 @@ def test_latencies_and_the_gel_mount_follow(sim_calibration_log, hand_eye, truth
     assert rig.calibration_uncertainty.gelsight.hand_T_gel_sigma_mm == pytest.approx(max(report["sigma_mm"]))
 
 
+def _first_contact_ns(path) -> int:
+    """The stamp of the log's first GelSight frame in contact (the first touch)."""
+    background = None
+    with LogReader(path) as reader:
+        for record in reader.records():
+            if isinstance(record, GelSightFrame):
+                if background is None:
+                    background = record.image
+                elif contact_area_px(record.image, background) > CONTACT_AREA_PX:
+                    return record.stamp_ns
+    raise AssertionError("the session never touched")
+
+
 def _foreign_copy(src, dst):
-    """The log as another recorder writes it: colour (CompressedImage, each frame's own stamp) and
-    PoseInFrame hand poses only, no metadata, no rig, no /robot/state."""
+    """The log as another recorder writes a hand-eye session: colour (CompressedImage, each frame's own
+    stamp) and PoseInFrame hand poses only, no metadata, no rig, no /robot/state, no GelSight, and so
+    nothing from the first touch on (without the GelSight a loaded wrist's holds cannot be told from views)."""
+    end = _first_contact_ns(src) - int(1e9)
     reader = LogReader(src)
     keep = [t for t in reader.topics() if t.endswith("/color") or t == "/robot/world_T_hand"]
     with open(dst, "wb") as f:
@@ -109,6 +126,8 @@ def _foreign_copy(src, dst):
         writer.start()
         schemas, channels = {}, {}
         for raw in reader.raw_messages(keep):
+            if raw.log_time >= end:
+                break
             if raw.topic not in channels:
                 if raw.schema.name not in schemas:
                     schemas[raw.schema.name] = writer.register_schema(raw.schema.name, raw.schema.encoding,
@@ -135,9 +154,8 @@ def test_a_log_from_another_recorder_calibrates_the_same(sim_calibration_log, ha
     native, other = load_rig(out / "rig.yaml"), load_rig(tmp_path / "rig.yaml")
     for name in ("rgbd", "wide"):
         dt, da = pose_distance_m_rad(native.hand_T_cam_matrix(name), other.hand_T_cam_matrix(name))
-        # the same frames and poses; the GelSight is not in the copy, so the touches' holds are not excluded
-        # by contact there, only by their kinematics: allow a little
-        assert 1e3 * dt < 0.2 and np.degrees(da) < 0.05, (name, 1e3 * dt, np.degrees(da))
+        # the same frames and poses of the same views: the same calibration
+        assert 1e3 * dt < 0.01 and np.degrees(da) < 0.002, (name, 1e3 * dt, np.degrees(da))
 
 
 @pytest.mark.parametrize("args, message", [
