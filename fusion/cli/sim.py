@@ -14,9 +14,9 @@ from vtloc.fusion.cli.options import add_force, nonnegative_int, positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--object", default="box_cutter",
+    parser.add_argument("--object", default=None,
                         help="object name (configs/objects), ycb:<id>, an object YAML or a mesh file "
-                             "(default: box_cutter)")
+                             "(default: the scenario's object, box_cutter in the approach scenarios)")
     parser.add_argument("--scenario", default="paper",
                         help="scenario name (configs/scenarios) or YAML path (default: paper)")
     parser.add_argument("--seed", type=nonnegative_int, default=0,
@@ -51,8 +51,11 @@ def run(args: argparse.Namespace) -> int:
     if args.json != "-":
         print(f"wrote {summary.path}: {summary.object} / {summary.scenario} / seed {summary.seed}, "
               f"{summary.duration_s:.2f} s of sim time in {summary.wall_s:.1f} s ({counts})")
-        ex, ey = summary.goal_error_xy_m
-        print(f"planned goal off the contact point by ({ex * 1000:+.1f}, {ey * 1000:+.1f}) mm")
+        if summary.object_mesh:
+            print(f"a calibration session: the touched object's mesh is {summary.object_mesh}")
+        else:
+            ex, ey = summary.goal_error_xy_m
+            print(f"planned goal off the contact point by ({ex * 1000:+.1f}, {ey * 1000:+.1f}) mm")
     if args.json:
         write_json(args.json, asdict(summary), inputs=(args.out,), overwrite=args.force)
     sys.stdout.flush()
