@@ -10,8 +10,9 @@ Heights, not depths, are compared, because an edge fit's range along the optical
 direction (centimetres at a metre): ``DepthCheck.disagreement_m`` is the median, over the fitted object's
 surface points that face the camera, of the height above the table that the depth sees at the point's
 pixel minus the point's height above the fit's own lowest point. A range error moves the whole fit and
-cancels; a look-alike does not. The median keeps a partial occlusion (a finger, a cable) or a concave
-part hiding some of the points from deciding. A real depth camera's scale is off by a percent or two, so
+cancels; a look-alike does not. Only a surface seen higher than the fit's is a verdict (``disagrees``).
+The median keeps a partial occlusion (a finger, a cable) or a concave part hiding some of the points from
+deciding. A real depth camera's scale is off by a percent or two, so
 the depth is first rescaled to the table it sees (``table_depth_scale``: the median ratio of measured to
 predicted table depth over the image, where the object and clutter are a minority).
 
@@ -127,14 +128,17 @@ class DepthCheck:
         return float(np.median(seen_height - fitted_height[ok])), float(np.median(z[ok]))
 
     def disagrees(self, mesh: trimesh.Trimesh, cam_T_obj: np.ndarray) -> str:
-        """Why the depth says ``cam_T_obj`` is not where the object is ('' if it agrees or cannot tell)."""
+        """Why the depth says ``cam_T_obj`` is not where the object is ('' if it agrees or cannot tell).
+
+        Only a surface seen higher than the fit's counts: something stands where the object's surface would
+        be, as a look-alike does. A surface seen lower is what a real stereo camera shows of a thin or narrow
+        part too (its matching window blends the part into the table), so it tells nothing."""
         found = self.disagreement_m(mesh, cam_T_obj)
         if found is None:
             return ""
         gap, range_m = found
         tolerance = self.tolerance_m + self.tolerance_rel * range_m
-        if abs(gap) <= tolerance:
+        if gap <= tolerance:
             return ""
-        where = "higher" if gap > 0 else "lower"
-        return (f"the depth sees a surface {1e3 * abs(gap):.0f} mm {where} than the fit's "
+        return (f"the depth sees a surface {1e3 * gap:.0f} mm higher than the fit's "
                 f"(tolerance {1e3 * tolerance:.0f} mm)")

@@ -140,3 +140,11 @@ def test_the_depth_scale_comes_from_the_table_despite_clutter():
     assert table_depth_scale(K, np.full_like(depth, np.nan), table) is None
     with pytest.raises(InputError, match="scale"):
         DepthCheck(K, depth, table, scale=float("nan"))
+
+
+def test_a_surface_seen_lower_than_the_fit_is_no_verdict(edge_scene):
+    """A stereo camera blends a thin or narrow part into the table: seen lower, it is still the object."""
+    blended = _depth(edge_scene, edge_scene.depth_m + 0.03)
+    gap_m, _ = blended.disagreement_m(edge_scene.mesh, edge_scene.cam_T_obj)
+    assert gap_m < -0.02
+    assert blended.disagrees(edge_scene.mesh, edge_scene.cam_T_obj) == ""
