@@ -35,17 +35,17 @@ class PipelineSettings:
     edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
     edge_gate_deg: float = 15.0
     # The object rests on the table (rig safety's table_z_m): an edge fit whose lowest point lies farther
-    # from the table than this tolerance, plus this much per metre of range (a real cell's hand-eye, focal,
-    # depth-scale and latency errors grow with range), is a look-alike beside the object, not the object.
-    # After this many such fits in a row from a trusted estimate, vision starts over from the coarse step.
+    # from the table than this tolerance, plus this much per metre of range (an edge fit's range is its
+    # weakest direction, and a real cell's errors grow with range), is a look-alike beside the object.
     edge_rests_on_table: bool = True
     edge_table_tolerance_m: float = 0.01
     edge_table_tolerance_per_m: float = 0.04
     edge_reacquire_after: int = 3
-    # With a depth image (rescaled to the table it sees), an edge fit where the measured depth of the
-    # object's camera-facing surface is off by more than this, plus this fraction of the range, is a
-    # look-alike too, even one the object lies flat over; it counts toward starting over like a fit off the
-    # table. A colour-only camera's fits are checked against the latest depth frame.
+    # With a depth image (rescaled to the table it sees; for a colour-only camera the latest depth frame),
+    # an edge fit where the depth sees the object's camera-facing surface higher above the table than the
+    # fit puts it, by more than this plus this fraction of the range, is a look-alike too, even one the
+    # object lies flat over. After edge_reacquire_after such fits in a row from a trusted estimate, vision
+    # starts over from the coarse step and that location is refuted.
     edge_depth_check: bool = True
     edge_depth_tolerance_m: float = 0.004
     edge_depth_tolerance_rel: float = 0.015
