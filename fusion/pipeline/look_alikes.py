@@ -3,11 +3,12 @@
 A cell's table holds more than the object: a box whose outline matches a circuit board's fits the board's
 edges as well as the board does, and once two such fits agree, vision is trusted there and the servo
 heads for the box. Two facts separate them (``frontends.edges.table`` and ``depth_check``):
-- the object rests on the table: a fit to a look-alike's top floats above it;
-- with depth (the frame's own, or the latest depth frame when the camera has none), the fitted object's
-  surface must be where the depth sees a surface; a fit laid flat over a look-alike's footprint is not.
+- with depth (the frame's own, or the latest depth frame when the camera has none), the depth must not see
+  the fitted object's surface higher above the table than the fit puts it: a fit to a look-alike's top,
+  or one laid flat over a look-alike's footprint, fails;
+- without depth, the object must rest on the table: a fit to a look-alike's top floats above it.
 
-``LookAlikes`` builds both checks for a frame, and counts the fits from a trusted estimate that fail the
+``LookAlikes`` builds a frame's check, and counts the fits from a trusted estimate that fail the
 depth check: after ``edge_reacquire_after`` in a row, vision was trusted on a look-alike, and the pipeline
 starts vision over (refuting that location in the screen).
 """
@@ -41,6 +42,14 @@ class LookAlikes:
     def remember_depth(self, stamp_ns: int, world_T_cam: np.ndarray, K: np.ndarray, depth_m) -> None:
         if depth_m is not None:
             self._last_depth = (int(stamp_ns), world_T_cam, K, depth_m)
+
+    def checks(self, K: np.ndarray, depth_m, stamp_ns: int, world_T_cam: np.ndarray, range_m: float):
+        """(table, depth check) for a frame's edge fits: the depth check where there is depth, else the
+        table check. The depth catches a look-alike's top too (seen far above the fit's own base), while
+        the table check also rejects a small part's right fit whose range, its weakest direction, is off
+        by more than the tolerance; so the table judges only where the depth cannot."""
+        depth_check = self.depth_check(K, depth_m, stamp_ns, world_T_cam)
+        return (None if depth_check is not None else self.table(world_T_cam, range_m)), depth_check
 
     def table(self, world_T_cam: np.ndarray, range_m: float) -> TablePlane | None:
         """The table as seen from ``world_T_cam``, its tolerance grown with range (``edge_rests_on_table``)."""

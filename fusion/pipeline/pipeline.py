@@ -421,10 +421,9 @@ class Pipeline:
 
     def _solve_from(self, edges, cam, depth, up_cam, range_m, frame, world_T_cam):
         """The edge solve on this frame's edges, as a function of the prior ``cam_T_obj`` (None: the coarse
-        step): the frame's own solve and its turned retries share it. Each fit must leave the object on the
-        table (``edge_rests_on_table``) and agree with the measured depth (``edge_depth_check``)."""
-        table = self.look_alikes.table(world_T_cam, range_m)
-        depth_check = self.look_alikes.depth_check(cam.K, depth, frame.stamp_ns, world_T_cam)
+        step): the frame's own solve and its turned retries share it. Each fit must agree with the measured
+        depth (``edge_depth_check``), or without depth leave the object on the table (``edge_rests_on_table``)."""
+        table, depth_check = self.look_alikes.checks(cam.K, depth, frame.stamp_ns, world_T_cam, range_m)
 
         def solve_from(prior):
             result = solve(edges, cam.K, self.edge_model, prior=prior, depth_m=depth, up_cam=up_cam,

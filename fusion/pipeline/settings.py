@@ -34,9 +34,9 @@ class PipelineSettings:
     edge_agree_deg: float = 8.0         # ... and orientations this close
     edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
     edge_gate_deg: float = 15.0
-    # The object rests on the table (rig safety's table_z_m): an edge fit whose lowest point lies farther
-    # from the table than this tolerance, plus this much per metre of range (an edge fit's range is its
-    # weakest direction, and a real cell's errors grow with range), is a look-alike beside the object.
+    # Without depth, the object rests on the table (rig safety's table_z_m): an edge fit whose lowest point
+    # lies farther from the table than this tolerance, plus this much per metre of range (an edge fit's
+    # range is its weakest direction, and a real cell's errors grow with range), is a look-alike.
     edge_rests_on_table: bool = True
     edge_table_tolerance_m: float = 0.01
     edge_table_tolerance_per_m: float = 0.04
