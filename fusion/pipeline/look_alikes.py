@@ -15,6 +15,8 @@ starts vision over (refuting that location in the screen).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from vtloc.frontends.core.measurements import CamPose
@@ -36,12 +38,14 @@ class LookAlikes:
     def __init__(self, settings: PipelineSettings, table_z_m: float):
         self.settings = settings
         self.table_z_m = float(table_z_m)
-        self._last_depth: tuple | None = None    # (stamp_ns, world_T_cam, K, depth_m) of the latest depth frame
+        # (stamp_ns, world_T_cam, its DepthCheck) of the latest depth frame: its table and scale are found once,
+        # for its own fits and for the colour-only cameras' that borrow it
+        self._last_depth: tuple[int, np.ndarray, DepthCheck] | None = None
         self._failed_in_row = 0
 
     def remember_depth(self, stamp_ns: int, world_T_cam: np.ndarray, K: np.ndarray, depth_m) -> None:
-        if depth_m is not None:
-            self._last_depth = (int(stamp_ns), world_T_cam, K, depth_m)
+        if depth_m is not None and self.settings.edge_depth_check:
+            self._last_depth = (int(stamp_ns), world_T_cam, self._own_check(K, depth_m, world_T_cam))
 
     def checks(self, K: np.ndarray, depth_m, stamp_ns: int, world_T_cam: np.ndarray, range_m: float):
         """(table, depth check) for a frame's edge fits: the depth check where there is depth, else the
@@ -62,21 +66,25 @@ class LookAlikes:
     def depth_check(self, K: np.ndarray, depth_m, stamp_ns: int, world_T_cam: np.ndarray) -> DepthCheck | None:
         """The frame's own depth, else the latest depth frame if it is recent enough; rescaled to the table
         it sees (``table_depth_scale``). None without depth or with ``edge_depth_check`` off."""
-        st = self.settings
-        if not st.edge_depth_check:
+        if not self.settings.edge_depth_check:
             return None
+        last = self._last_depth
         if depth_m is not None:
-            world_T_depth, depth_cam_T_cam = world_T_cam, None
-        elif self._last_depth is not None and abs(int(stamp_ns) - self._last_depth[0]) <= DEPTH_BORROW_NS:
-            _, world_T_depth, K, depth_m = self._last_depth
-            depth_cam_T_cam = inverse(world_T_depth) @ world_T_cam
-        else:
+            if last is not None and last[0] == int(stamp_ns) and last[2].depth_m is depth_m:
+                return last[2]                     # remembered just before: table and scale found already
+            return self._own_check(K, depth_m, world_T_cam)
+        if last is None or abs(int(stamp_ns) - last[0]) > DEPTH_BORROW_NS:
             return None
-        table = TablePlane.from_world(world_T_depth, self.table_z_m, st.edge_table_tolerance_m)
+        _, world_T_depth, check = last
+        return dataclasses.replace(check, depth_cam_T_cam=inverse(world_T_depth) @ world_T_cam)
+
+    def _own_check(self, K: np.ndarray, depth_m, world_T_cam: np.ndarray) -> DepthCheck:
+        st = self.settings
+        table = TablePlane.from_world(world_T_cam, self.table_z_m, st.edge_table_tolerance_m)
         scale = table_depth_scale(K, depth_m, table)
         usable = scale is not None and SCALE_RANGE[0] < scale < SCALE_RANGE[1]
         return DepthCheck(K, depth_m, table, st.edge_depth_tolerance_m, st.edge_depth_tolerance_rel,
-                          depth_cam_T_cam=depth_cam_T_cam, scale=scale if usable else 1.0)
+                          scale=scale if usable else 1.0)
 
     def failed_again(self, pose: CamPose, prior: np.ndarray | None) -> bool:
         """Whether fits from the trusted estimate (``prior``) failed the depth check once too often in a row.
