@@ -252,15 +252,15 @@ def _sync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def write_bytes(path: PathLike, data: bytes, *, inputs: Iterable[PathLike | None] = (),
-                overwrite: bool = True) -> None:
-    """``data`` into ``path`` through an ``AtomicFile``."""
-    out = AtomicFile(path, inputs=inputs, overwrite=overwrite)
+def write_bytes(path: PathLike, data: bytes | str, *, inputs: Iterable[PathLike | None] = (),
+                overwrite: bool = True, what: str = "the output") -> None:
+    """``data`` (bytes, or text) into ``path`` through an ``AtomicFile``; a failure names ``what``."""
+    out = AtomicFile(path, inputs=inputs, overwrite=overwrite, text=isinstance(data, str))
     try:
         out.stream.write(data)
     except OSError as exc:
         out.abort()
-        raise OutputError(f"{path}: could not write the output: {os_error_text(exc)}") from exc
+        raise OutputError(f"{path}: could not write {what}: {os_error_text(exc)}") from exc
     except BaseException:
         out.abort()
         raise

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from vtloc.frontends.core.errors import OutputError
-from vtloc.frontends.core.outputs import AtomicFile, os_error_text
+from vtloc.frontends.core.outputs import os_error_text, write_bytes
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -68,16 +68,7 @@ def write_json(path_or_dash: str | Path, obj: Any, *, inputs: Sequence = (), ove
             text = os_error_text(exc) if isinstance(exc, OSError) else str(exc)
             raise OutputError(f"stdout: could not write the JSON: {text}") from exc
         return
-    out = AtomicFile(Path(path_or_dash), inputs=inputs, overwrite=overwrite, text=True)
-    try:
-        out.stream.write(text)
-    except OSError as exc:
-        out.abort()
-        raise OutputError(f"{path_or_dash}: could not write the JSON: {os_error_text(exc)}") from exc
-    except BaseException:
-        out.abort()
-        raise
-    out.commit()
+    write_bytes(Path(path_or_dash), text, inputs=inputs, overwrite=overwrite, what="the JSON")
 
 
 def _cell(v: Any) -> str:
