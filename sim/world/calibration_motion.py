@@ -16,7 +16,7 @@ import numpy as np
 from vtloc.frontends.core.poses import make_pose, matrix_to_rotvec, rotvec_to_matrix
 from vtloc.frontends.core.rig import RigConfig
 from vtloc.sim.world.calibration import DOME_RADIUS_M, TouchesConfig, dome_centers_obj
-from vtloc.sim.world.motion import NS, SIM_EPOCH_NS, Tick, WristPlay
+from vtloc.sim.world.motion import NS, SIM_EPOCH_NS, Tick, WristPlay, clock_ticks
 
 MIN_MOVE_S = 0.3
 
@@ -136,14 +136,7 @@ class CalibrationMotion:
     def _run(self, duration_ns: int, pose_at: Callable[[float], np.ndarray], gel: bool = False) -> list[Tick]:
         """Ticks on every clock's grid in (t0, t0 + duration]; the GelSight only when ``gel``."""
         t0, t1 = self._t_ns, self._t_ns + duration_ns
-        events: dict[int, set[str]] = {}
-        for name, period in self._periods.items():
-            t = self._next[name]
-            while t <= t1:
-                if (t > t0 or t == 0) and (name != "gel" or gel):
-                    events.setdefault(t, set()).add(name)
-                t += period
-            self._next[name] = t
+        events = clock_ticks(self._next, self._periods, t0, t1, silent=() if gel else ("gel",))
         ticks = []
         for t in sorted(events):
             names = events[t]

@@ -73,6 +73,22 @@ class WristPlay:
         return world_T_hand_fk @ self._wrist @ play @ self._hand_from_wrist
 
 
+def clock_ticks(next_ns: dict[str, int], clocks: dict[str, int], t0_ns: int, t1_ns: int,
+                silent: tuple[str, ...] = ()) -> dict[int, set[str]]:
+    """The ticks in (t0, t1] (t = 0 too at the very start) of each clock on its own grid, by time: which
+    clocks tick then. ``next_ns`` (each clock's next tick) advances past t1; ``silent`` clocks advance
+    without ticking."""
+    events: dict[int, set[str]] = {}
+    for name, period in clocks.items():
+        t = next_ns[name]
+        while t <= t1_ns:
+            if (t > t0_ns or (t == 0 and t0_ns == 0)) and name not in silent:
+                events.setdefault(t, set()).add(name)
+            t += period
+        next_ns[name] = t
+    return events
+
+
 class ApproachMotion:
     """The planned approach toward a goal, executed waypoint by waypoint, with replanning.
 
@@ -176,14 +192,7 @@ class ApproachMotion:
             clocks["gel"] = self._gel_period
         else:   # the GelSight clock resumes on its own grid when it is next used
             self._next["gel"] = -(-t1 // self._gel_period) * self._gel_period
-        events: dict[int, set[str]] = {}
-        for name, period in clocks.items():
-            t = self._next[name]
-            while t <= t1:
-                if t > t0 or (t == 0 and t0 == 0):
-                    events.setdefault(t, set()).add(name)
-                t += period
-            self._next[name] = t
+        events = clock_ticks(self._next, clocks, t0, t1)
         ticks = []
         for t in sorted(events):
             names = events[t]
