@@ -116,7 +116,7 @@ def run_bench(objects=OBJECTS, trials_per_object: int = 5, seed: int = 0, method
     rows = []
     jobs = [(name, k) for name in objects for k in range(trials_per_object)]
     models = {}
-    for name, k in tqdm(jobs, desc="bench edges", disable=not progress, file=sys.stderr):
+    for name, k in tqdm(jobs, desc="bench edges", disable=None if progress else True, file=sys.stderr):
         if name not in models:
             obj = load_object(name, relief=False)
             models[name] = (EdgeModel(obj.edge_model_mesh), obj.symmetry, obj.visual_mesh)

@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     trials = 8 if args.full else args.trials
     per_descent = [run_descent(args, args.seed + i, scenario, rig, methods, WINDOWS_CM)
-                   for i in tqdm(range(trials), desc="descents", file=sys.stderr)]
+                   for i in tqdm(range(trials), desc="descents", file=sys.stderr, disable=None)]
     rows = summarize(per_descent, WINDOWS_CM, methods)
     table = [[r["window_cm"], r["method"], r["std_px"], r["error_std_px"], r["valid_fraction"], r["windows"],
               r["paper_std_px"]] for r in rows]

@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         presses = presses.subset(np.arange(min(args.limit, len(presses))))
     methods = ("mlp", "lut") if args.method == "both" else (args.method,)
     results = {}
-    with tqdm(total=args.folds * len(methods), desc="tactile-real folds") as bar:
+    with tqdm(total=args.folds * len(methods), desc="tactile-real folds", disable=None) as bar:
         for m in methods:
             results[m] = cross_validate(presses, m, args.folds, args.seed, args.max_iter, progress=bar)
     rows = [[m, r["median_normal_deg"], r["depth_shape_mae_mm"], r["center_minus_rim_mm"],

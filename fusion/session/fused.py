@@ -337,6 +337,6 @@ def _write_final(writer, pipeline: Pipeline, final: dict, model) -> None:
 def _progress(enabled: bool, total: int):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc="fused approach", unit="wp", disable=not enabled, leave=False)
+    return tqdm(total=total, desc="fused approach", unit="wp", disable=None if enabled else True, leave=False)
 
 

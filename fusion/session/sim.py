@@ -117,4 +117,4 @@ def _chunks(world, steps: int, oracle_replan_at: int | None):
 def _progress(total: int, desc: str, enabled: bool):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="wp", disable=not enabled, leave=False)
+    return tqdm(total=total, desc=desc, unit="wp", disable=None if enabled else True, leave=False)
