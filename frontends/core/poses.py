@@ -12,20 +12,31 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 _ORTHO_TOL = 1e-6
+_I3 = np.eye(3)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW_TOL = 1e-9
+_SMALL_ANGLE = 1e-4           # rad: below it, the Rodrigues and log-map series are exact to 1e-17
+_SMALL_ANGLE2 = _SMALL_ANGLE ** 2
+_NEAR_PI = 1e-2               # rad from π: the skew part is too small to give the axis there
 
 
 def check_matrix4(T, name: str = "pose") -> np.ndarray:
-    """Return T as a float64 4×4 rigid transform, or raise ValueError naming what is wrong."""
+    """Return T as a float64 4×4 rigid transform, or raise ValueError naming what is wrong.
+
+    Called for every robot state (125 Hz per estimator), so the checks avoid NumPy's per-call overheads
+    (``allclose``, ``det``, a fresh identity)."""
     arr = np.asarray(T, dtype=np.float64)
     if arr.shape != (4, 4):
         raise ValueError(f"{name}: expected a 4x4 matrix, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name}: contains non-finite values: {arr.tolist()}")
-    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+    if np.abs(arr[3] - _LAST_ROW).max() > _LAST_ROW_TOL:
         raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {arr[3].tolist()}")
     R = arr[:3, :3]
-    err = np.abs(R.T @ R - np.eye(3)).max()
-    if err > _ORTHO_TOL or np.linalg.det(R) < 0:
+    err = float(np.abs(R.T @ R - _I3).max())
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if err > _ORTHO_TOL or det < 0:
         raise ValueError(f"{name}: rotation block is not a rotation (orthogonality error {err:.3g})")
     return arr
 
@@ -60,11 +71,32 @@ def inverse(T) -> np.ndarray:
 
 
 def rotvec_to_matrix(rotvec) -> np.ndarray:
-    return Rotation.from_rotvec(_check_vector(rotvec, 3, "rotation vector")).as_matrix()
+    """Rotation vector (rad) → 3×3 matrix, by Rodrigues' formula (a series at small angles): SciPy's
+    result without its per-call overhead, which the per-state FK interpolation pays thousands of times."""
+    v = _check_vector(rotvec, 3, "rotation vector")
+    x, y, z = v.tolist()
+    theta2 = x * x + y * y + z * z
+    if theta2 < _SMALL_ANGLE2:
+        a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
+    else:
+        theta = np.sqrt(theta2)
+        a, b = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return _I3 + a * K + b * (K @ K)
 
 
 def matrix_to_rotvec(R) -> np.ndarray:
-    return Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_rotvec()
+    """3×3 rotation → rotation vector (rad, angle in [0, π]), from the skew part of R; SciPy's
+    quaternion route only near π, where the skew part vanishes."""
+    R = np.asarray(R, dtype=np.float64)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])   # 2 sin(θ) · axis
+    sin_theta = 0.5 * float(np.sqrt(w @ w))
+    theta = float(np.arctan2(sin_theta, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    if theta < _SMALL_ANGLE:
+        return 0.5 * (1.0 + theta * theta / 6.0) * w           # θ / sin θ to second order
+    if np.pi - theta < _NEAR_PI:
+        return Rotation.from_matrix(R).as_rotvec()
+    return (0.5 * theta / sin_theta) * w
 
 
 def rotation_angle(R) -> float:

@@ -108,4 +108,34 @@ def test_rotation_angle_matches_scipy_over_the_whole_range(angle):
     rng = np.random.default_rng(3)
     axis = rng.normal(size=3)
     R = poses.rotvec_to_matrix(angle * axis / np.linalg.norm(axis))
-    assert poses.rotation_angle(R) == pytest.approx(np.linalg.norm(poses.matrix_to_rotvec(R)), abs=1e-12)
+    assert poses.rotation_angle(R) == pytest.approx(Rotation.from_matrix(R).magnitude(), abs=1e-12)
+
+
+# across both series thresholds (1e-4 rad, and 1e-2 rad short of pi) and the whole range
+ANGLES = [0.0, 1e-12, 1e-6, 0.99e-4, 1.01e-4, 0.3, 1.0, 2.0, 3.0, np.pi - 1.01e-2, np.pi - 0.99e-2,
+          np.pi - 1e-6, np.pi]
+
+
+@pytest.mark.parametrize("angle", ANGLES)
+def test_rotation_vector_conversions_match_scipy(angle):
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        v = angle * axis / np.linalg.norm(axis)
+        R = poses.rotvec_to_matrix(v)
+        assert np.abs(R - Rotation.from_rotvec(v).as_matrix()).max() < 1e-14
+        back, ref = poses.matrix_to_rotvec(R), Rotation.from_matrix(R).as_rotvec()
+        if angle > np.pi - 1e-6:          # near pi, v and -v are the same rotation
+            assert np.abs(poses.rotvec_to_matrix(back) - R).max() < 1e-12
+        else:
+            assert np.abs(back - ref).max() < 1e-12, (angle, back, ref)
+
+
+def test_check_matrix4_rejects_a_last_row_and_a_reflection_by_value():
+    T = np.eye(4)
+    T[3, 0] = 1e-6
+    with pytest.raises(ValueError, match="last row"):
+        poses.check_matrix4(T)
+    mirror = np.diag([1.0, -1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match="not a rotation"):
+        poses.check_matrix4(mirror)
