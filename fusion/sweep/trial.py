@@ -2,6 +2,9 @@
 
 Every result goes through JSON before anyone uses it (``to_json_tree``), in the worker as in this
 process, so a summary computed from a fresh run, a Ray run and a resumed document sees the same values.
+A trial runs its BLAS and OpenMP on one thread wherever it runs: a Ray worker gets one thread from Ray,
+while this process would use every core, and a threaded BLAS sums in another order, so the two would
+differ in the last digits.
 """
 
 from __future__ import annotations
@@ -55,9 +58,12 @@ def to_json_tree(obj: Any) -> Any:
 
 def call_trial(fn: Callable[..., Any], kwargs: dict, key: str, seed: int | None) -> dict:
     """Run one trial, catching its failure; the fields of an ``Outcome`` (this runs in a Ray worker too)."""
+    from threadpoolctl import threadpool_limits
+
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        out = {"ok": True, "result": to_json_tree(fn(**kwargs)), "cause": ""}
+        with threadpool_limits(limits=1):
+            out = {"ok": True, "result": to_json_tree(fn(**kwargs)), "cause": ""}
     except Exception as exc:   # one failed trial is reported, never fatal to the sweep
         logging.getLogger(__name__).debug("trial %s failed", key, exc_info=True)
         out = {"ok": False, "result": None, "cause": f"{type(exc).__name__}: {exc}"}

@@ -136,3 +136,19 @@ def test_on_ray_the_outcomes_match_the_serial_run_and_a_lost_worker_is_a_failure
                      progress=False)
     assert [o.ok for o in lost.outcomes] == [True, False, True]
     assert lost.outcomes[1].seed == 1 and lost.outcomes[1].cause
+
+
+def blas_threads() -> dict:
+    from threadpoolctl import threadpool_info
+
+    return {"threads": sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})}
+
+
+def test_a_serial_trial_runs_its_blas_on_one_thread_as_a_ray_worker_does():
+    """A threaded BLAS sums in another order, so serial and Ray trials would differ in the last digits."""
+    from threadpoolctl import threadpool_info
+
+    if not any(p["user_api"] == "blas" for p in threadpool_info()):
+        pytest.skip("numpy's BLAS is not visible to threadpoolctl here")
+    (outcome,) = run_sweep([Trial("t", blas_threads, {}, seed=0)], plan_args={}, progress=False).outcomes
+    assert outcome.ok and outcome.result == {"threads": [1]}
