@@ -58,14 +58,27 @@ DEFAULT_SETTINGS = ImprovedSettings()
 
 
 @dataclass
+class _Finished:
+    """A full fit after the finish stage: the refined pose and, when it passed the inlier gates, its
+    covariance (else None, with why), the inlier fraction and the finish's iterations."""
+
+    cam_T_obj: np.ndarray
+    cov: np.ndarray | None
+    inlier_fraction: float
+    iterations: int
+    reason: str = ""
+
+
+@dataclass
 class _Screened:
     """A start after its screening run: the mean cost there, the run, and the fit's state to continue it
-    (the visibility index and the damping)."""
+    (the visibility index and the damping); ``finished`` once the table check has finished it early."""
 
     cost: float
     run: FitRun
     idx: object
     lam: float
+    finished: _Finished | None = None
 
 
 @dataclass
@@ -108,6 +121,28 @@ def _covariance(J: np.ndarray, r: np.ndarray, weights: np.ndarray, spacing_px: f
     cov_s = (cv * np.maximum(ce, 1.0)) @ cv.T
     cov = cov_s * np.outer(scale, scale)
     return 0.5 * (cov + cov.T)
+
+
+def _finish(fit: EdgeFit, run: FitRun, settings: ImprovedSettings, up_prior) -> _Finished:
+    """The finish stage from a converged full fit, the inlier gates, and the covariance."""
+    finish = fit.finish(run.cam_T_obj, run.points, run.directions)
+    T, r, J, found, P = finish.cam_T_obj, finish.residuals, finish.jacobian, finish.found, run.points
+    inliers = found & (np.abs(r) <= settings.inlier_px)
+    weights = fit.sample_weights(T) * inliers
+    inlier_fraction = float(inliers.mean()) if len(P) else 0.0
+    if inlier_fraction < settings.min_inlier_fraction:
+        return _Finished(T, None, inlier_fraction, finish.iterations,
+                         f"inlier fraction {inlier_fraction:.2f} below {settings.min_inlier_fraction}")
+    if inliers.sum() < settings.min_samples:
+        return _Finished(T, None, inlier_fraction, finish.iterations, f"only {int(inliers.sum())} inlier samples")
+    uv = project(P, T, fit.K)
+    spacing_px = float(np.median(np.linalg.norm(np.diff(uv, axis=0), axis=1))) if len(uv) > 1 else 1.0
+    prior_info = None
+    if up_prior is not None:
+        _, Jp = fit.prior_terms(T, 1.0)        # in rad/σ units: JᵀJ is the prior's information
+        prior_info = Jp.T @ Jp
+    cov = _covariance(J, r, weights, spacing_px, settings, prior_info)
+    return _Finished(T, cov, inlier_fraction, finish.iterations)
 
 
 def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarray | None = None,
@@ -154,11 +189,20 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
         up_prior = (up / np.linalg.norm(up), float(up_sigma_rad))
     fit = EdgeFit(tensor, model, K, w, h, settings, up_prior)
 
-    def implausible(T) -> str:
-        """'' if ``T`` may be the object; else which check it fails (the depth's verdict first)."""
+    def implausible(sc: _Screened) -> str:
+        """'' if the fit may be the object; else which check it fails (the depth's verdict first). Off the
+        table by more than the tolerance, a converged fit is finished early for its covariance: its own
+        range uncertainty may cover the gap (``TablePlane.sigmas``)."""
+        run, T = sc.run, sc.run.cam_T_obj
         if depth_check is not None and depth_check.disagrees(model.mesh, T):
             return DEPTH_DISAGREES
-        return OFF_TABLE if off_table(model.mesh, T, table) else ""
+        if not off_table(model.mesh, T, table):
+            return ""
+        if table.sigmas > 0 and run.converged:
+            done_fit = sc.finished = _finish(fit, run, settings, up_prior)
+            if done_fit.cov is not None and not off_table(model.mesh, done_fit.cam_T_obj, table, done_fit.cov):
+                return ""
+        return OFF_TABLE
 
     def mean_cost(T, P, D):
         r = tensor.lookup_distance(project(P, T, K), projected_line_angle(P, D, T, K))
@@ -202,7 +246,7 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
             if len(run.points) < settings.min_samples:
                 continue
             sc = _Screened(mean_cost(run.cam_T_obj, run.points, run.directions), run, fit.idx, fit.lam)
-        why = implausible(sc.run.cam_T_obj)
+        why = implausible(sc)
         if why:
             dropped.append(why)
             continue
@@ -217,35 +261,18 @@ def solve(edges: EdgeImage, K: np.ndarray, model: EdgeModel, *, prior: np.ndarra
             else "no start pose left enough visible model edges"
         return done(_invalid(stamp_ns, camera_id, why), iterations, fit.renders, costs)
     final_cost, fit.idx = best.cost, best.idx
-    T, P, D, ok, reason = (best.run.cam_T_obj, best.run.points, best.run.directions, best.run.converged,
-                           best.run.reason)
-    weights = np.zeros(len(P))
-    if ok:
-        finish = fit.finish(T, P, D)
-        T, r, J, found = finish.cam_T_obj, finish.residuals, finish.jacobian, finish.found
-        iterations += finish.iterations
-        inliers = found & (np.abs(r) <= settings.inlier_px)
-        weights = fit.sample_weights(T) * inliers
-    else:
-        inliers = np.zeros(len(P), bool)
-    inlier_fraction = float(inliers.mean()) if len(P) else 0.0
-    if ok and inlier_fraction < settings.min_inlier_fraction:
-        ok, reason = False, f"inlier fraction {inlier_fraction:.2f} below {settings.min_inlier_fraction}"
-    if ok and inliers.sum() < settings.min_samples:
-        ok, reason = False, f"only {int(inliers.sum())} inlier samples"
-    if not ok:
-        pose = _invalid(stamp_ns, camera_id, reason)
-        pose.inlier_fraction = inlier_fraction
+    run = best.run
+    if not run.converged:
+        return done(_invalid(stamp_ns, camera_id, run.reason), iterations, fit.renders, costs)
+    result = best.finished or _finish(fit, run, settings, up_prior)
+    iterations += result.iterations
+    if result.cov is None:
+        pose = _invalid(stamp_ns, camera_id, result.reason)
+        pose.inlier_fraction = result.inlier_fraction
         return done(pose, iterations, fit.renders, costs)
-    uv = project(P, T, K)
-    spacing_px = float(np.median(np.linalg.norm(np.diff(uv, axis=0), axis=1))) if len(uv) > 1 else 1.0
     try:
-        prior_info = None
-        if up_prior is not None:
-            _, Jp = fit.prior_terms(T, 1.0)        # in rad/σ units: JᵀJ is the prior's information
-            prior_info = Jp.T @ Jp
-        cov = _covariance(J, r, weights, spacing_px, settings, prior_info)
-        pose = CamPose(stamp_ns, camera_id, T, cov, final_cost, inlier_fraction, True, "improved")
+        pose = CamPose(stamp_ns, camera_id, result.cam_T_obj, result.cov, final_cost, result.inlier_fraction, True,
+                       "improved")
     except MeasurementError as exc:
         pose = _invalid(stamp_ns, camera_id, f"non-finite result: {exc}")
     return done(pose, iterations, fit.renders, costs)

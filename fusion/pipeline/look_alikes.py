@@ -6,7 +6,9 @@ heads for the box. Two facts separate them (``frontends.edges.table`` and ``dept
 - with depth (the frame's own, or the latest depth frame when the camera has none), the depth must not see
   the fitted object's surface higher above the table than the fit puts it: a fit to a look-alike's top,
   or one laid flat over a look-alike's footprint, fails;
-- without depth, the object must rest on the table: a fit to a look-alike's top floats above it.
+- the object must rest on the table: a fit to a look-alike's top floats above it. The tolerance includes
+  the fit's own σ of that gap, so a small part's right fit whose range (its weakest direction) is off by
+  centimetres at a distance is not taken for a look-alike.
 
 ``LookAlikes`` builds a frame's check, and counts the fits from a trusted estimate that fail the
 depth check: after ``edge_reacquire_after`` in a row, vision was trusted on a look-alike, and the pipeline
@@ -48,20 +50,18 @@ class LookAlikes:
             self._last_depth = (int(stamp_ns), world_T_cam, self._own_check(K, depth_m, world_T_cam))
 
     def checks(self, K: np.ndarray, depth_m, stamp_ns: int, world_T_cam: np.ndarray, range_m: float):
-        """(table, depth check) for a frame's edge fits: the depth check where there is depth, else the
-        table check. The depth catches a look-alike's top too (seen far above the fit's own base), while
-        the table check also rejects a small part's right fit whose range, its weakest direction, is off
-        by more than the tolerance; so the table judges only where the depth cannot."""
-        depth_check = self.depth_check(K, depth_m, stamp_ns, world_T_cam)
-        return (None if depth_check is not None else self.table(world_T_cam, range_m)), depth_check
+        """(table, depth check) for a frame's edge fits; the depth check is None without depth."""
+        return self.table(world_T_cam, range_m), self.depth_check(K, depth_m, stamp_ns, world_T_cam)
 
     def table(self, world_T_cam: np.ndarray, range_m: float) -> TablePlane | None:
-        """The table as seen from ``world_T_cam``, its tolerance grown with range (``edge_rests_on_table``)."""
+        """The table as seen from ``world_T_cam``, its tolerance grown with range and by the fit's own σ
+        (``edge_rests_on_table``, ``edge_table_sigmas``)."""
         st = self.settings
         if not st.edge_rests_on_table:
             return None
         return TablePlane.from_world(world_T_cam, self.table_z_m,
-                                     st.edge_table_tolerance_m + st.edge_table_tolerance_per_m * range_m)
+                                     st.edge_table_tolerance_m + st.edge_table_tolerance_per_m * range_m,
+                                     st.edge_table_sigmas)
 
     def depth_check(self, K: np.ndarray, depth_m, stamp_ns: int, world_T_cam: np.ndarray) -> DepthCheck | None:
         """The frame's own depth, else the latest depth frame if it is recent enough; rescaled to the table

@@ -422,7 +422,7 @@ class Pipeline:
     def _solve_from(self, edges, cam, depth, up_cam, range_m, frame, world_T_cam):
         """The edge solve on this frame's edges, as a function of the prior ``cam_T_obj`` (None: the coarse
         step): the frame's own solve and its turned retries share it. Each fit must agree with the measured
-        depth (``edge_depth_check``), or without depth leave the object on the table (``edge_rests_on_table``)."""
+        depth (``edge_depth_check``) and leave the object on the table (``edge_rests_on_table``)."""
         table, depth_check = self.look_alikes.checks(cam.K, depth, frame.stamp_ns, world_T_cam, range_m)
 
         def solve_from(prior):

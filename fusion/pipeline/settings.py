@@ -34,12 +34,14 @@ class PipelineSettings:
     edge_agree_deg: float = 8.0         # ... and orientations this close
     edge_gate_m: float = 0.03           # once trusted, a solve this far from the estimate is dropped
     edge_gate_deg: float = 15.0
-    # Without depth, the object rests on the table (rig safety's table_z_m): an edge fit whose lowest point
-    # lies farther from the table than this tolerance, plus this much per metre of range (an edge fit's
-    # range is its weakest direction, and a real cell's errors grow with range), is a look-alike.
+    # The object rests on the table (rig safety's table_z_m): an edge fit whose lowest point lies farther
+    # from the table than this tolerance, plus this much per metre of range (a real cell's errors grow with
+    # range), combined in quadrature with edge_table_sigmas of the fit's own σ of that gap (an edge fit's
+    # range is its weakest direction: a small part's is centimetres at half a metre), is a look-alike.
     edge_rests_on_table: bool = True
     edge_table_tolerance_m: float = 0.01
     edge_table_tolerance_per_m: float = 0.04
+    edge_table_sigmas: float = 3.0
     edge_reacquire_after: int = 3
     # With a depth image (rescaled to the table it sees; for a colour-only camera the latest depth frame),
     # an edge fit where the depth sees the object's camera-facing surface higher above the table than the
@@ -79,6 +81,7 @@ class PipelineSettings:
         check_numbers(self, ("edge_table_tolerance_per_m", "edge_depth_tolerance_rel"), 0, 1.0)
         check_numbers(self, ("edge_up_sigma_deg", "edge_agree_deg", "edge_gate_deg"), 0, 180.0, lo_open=True)
         check_number(self, "edge_cov_inflation", 0, 1e6, lo_open=True)
+        check_number(self, "edge_table_sigmas", 0, 100.0)
         check_number(self, "touch_departure_dn", 0, 255.0, lo_open=True)
         check_numbers(self, ("depth_median_px", "paper_iterations"), 0, 10_000)
         check_numbers(self, ("edge_min_consistent", "flip_votes", "update_every_keyframes", "edge_reacquire_after"),

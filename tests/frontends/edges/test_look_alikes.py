@@ -11,11 +11,12 @@ from vtloc.frontends.core.errors import InputError
 from vtloc.frontends.core.poses import inverse
 from vtloc.frontends.edges import improved as ei
 from vtloc.frontends.edges.depth_check import DepthCheck, table_depth_scale
-from vtloc.frontends.edges.table import TablePlane, off_table, rest_gap_m
+from vtloc.frontends.edges.projection import se3_exp
+from vtloc.frontends.edges.table import TablePlane, off_table, rest_gap_m, rest_gap_sigma_m
 
 
-def _table(scene, table_z_m=0.0, tolerance_m=0.005):
-    return TablePlane.from_world(inverse(scene.cam_T_obj), table_z_m, tolerance_m)
+def _table(scene, table_z_m=0.0, tolerance_m=0.005, sigmas=0.0):
+    return TablePlane.from_world(inverse(scene.cam_T_obj), table_z_m, tolerance_m, sigmas)
 
 
 def _depth(scene, depth_m, **kw):
@@ -38,6 +39,35 @@ def test_the_true_pose_rests_on_the_table_and_a_lifted_or_sunk_one_does_not(edge
     assert "8 mm below" in off_table(edge_scene.mesh, _lifted(edge_scene, -0.008), table)
     assert off_table(edge_scene.mesh, _lifted(edge_scene, 0.004), table) == ""     # within the tolerance
     assert off_table(edge_scene.mesh, _lifted(edge_scene, 0.03), None) == ""       # no table, no check
+
+
+def test_the_gap_sigma_matches_sampled_poses(edge_scene):
+    """``rest_gap_sigma_m`` against the spread of the gap over poses drawn from the covariance (right
+    perturbation, [ω, v]); the pose is tilted so that one corner is the lowest point."""
+    tilt = np.eye(4)
+    tilt[:3, :3] = se3_exp(np.array([0.3, -0.2, 0.1, 0, 0, 0]))[:3, :3]
+    T = edge_scene.cam_T_obj @ tilt
+    table = _table(edge_scene, table_z_m=-0.05)
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(6, 6))
+    cov = A @ A.T * np.array([1e-5] * 3 + [1e-6] * 3) ** 0.5 @ np.diag([1e-3] * 3 + [1e-3] * 3)
+    cov = 0.5 * (cov + cov.T) + np.diag([1e-6] * 3 + [1e-7] * 3)
+    xi = rng.multivariate_normal(np.zeros(6), cov, size=4000)
+    gaps = [rest_gap_m(edge_scene.mesh, T @ se3_exp(x), table) for x in xi]
+    sigma = rest_gap_sigma_m(edge_scene.mesh, T, cov, table)
+    assert sigma > 1e-4
+    assert np.std(gaps) == pytest.approx(sigma, rel=0.06)
+    with pytest.raises(InputError, match="cov"):
+        rest_gap_sigma_m(edge_scene.mesh, T, np.eye(3), table)
+
+
+def test_a_fit_whose_own_sigma_covers_the_gap_stays_on_the_table(edge_scene):
+    table = _table(edge_scene, table_z_m=-0.03, sigmas=3.0)
+    big = np.diag([1e-6] * 3 + [0.02 ** 2] * 3)        # 20 mm σ in every direction: 3σ covers 30 mm
+    small = np.diag([1e-6] * 3 + [0.001 ** 2] * 3)
+    assert off_table(edge_scene.mesh, edge_scene.cam_T_obj, table, big) == ""
+    assert "30 mm above" in off_table(edge_scene.mesh, edge_scene.cam_T_obj, table, small)
+    assert "30 mm above" in off_table(edge_scene.mesh, edge_scene.cam_T_obj, table)     # no covariance
 
 
 def test_the_depth_agrees_with_the_truth_and_sees_a_taller_look_alike(edge_scene):
@@ -94,6 +124,14 @@ def test_solve_keeps_the_object_on_the_table(edge_scene):
     # a table 30 mm lower than the prism's base: every fit of the prism now floats above it
     low = ei.solve(s.edges, s.K, s.model, table=_table(s, table_z_m=-0.03), **kwargs)
     assert not low.pose.converged and low.pose.reason == ei.OFF_TABLE
+    # the fit's own range σ is a few millimetres here: 3σ does not cover 30 mm, a huge multiple does, and
+    # the fit finished early for the check is the measurement itself
+    assert ei.solve(s.edges, s.K, s.model, table=_table(s, table_z_m=-0.03, sigmas=3.0),
+                    **kwargs).pose.reason == ei.OFF_TABLE
+    wide = ei.solve(s.edges, s.K, s.model, table=_table(s, table_z_m=-0.03, sigmas=1e4), **kwargs)
+    free = ei.solve(s.edges, s.K, s.model, **kwargs)
+    assert wide.pose.converged and np.allclose(wide.pose.cam_T_obj, free.pose.cam_T_obj, atol=1e-12)
+    assert np.allclose(wide.pose.cov, free.pose.cov, rtol=1e-9)
     # a depth that sees a surface 30 mm higher everywhere: no fit agrees with it
     near = ei.solve(s.edges, s.K, s.model, depth_check=_depth(s, s.depth_m - 0.03), **kwargs)
     assert not near.pose.converged and near.pose.reason == ei.DEPTH_DISAGREES
@@ -103,6 +141,7 @@ def test_solve_keeps_the_object_on_the_table(edge_scene):
     dict(up_cam=(0.0, 0.0, 0.0), height_m=0.3, tolerance_m=0.01),
     dict(up_cam=(0.0, 0.0, 1.0), height_m=float("nan"), tolerance_m=0.01),
     dict(up_cam=(0.0, 0.0, 1.0), height_m=0.3, tolerance_m=0.0),
+    dict(up_cam=(0.0, 0.0, 1.0), height_m=0.3, tolerance_m=0.01, sigmas=-1.0),
 ])
 def test_a_bad_table_is_refused_by_name(bad):
     with pytest.raises(InputError, match="TablePlane"):

@@ -395,11 +395,13 @@ def test_look_alikes_count_failed_fits_in_a_row_and_borrow_recent_depth_only():
     assert checks.depth_check(K, None, 10**9 + DEPTH_BORROW_NS + 1, world_T_wide) is None
     assert LookAlikes(PipelineSettings(edge_depth_check=False), 0.0).depth_check(
         K, np.full((480, 640), 0.5), 1, world_T_depth) is None
-    # the table judges only where there is no depth
+    # the table judges with or without depth, its tolerance grown with range and by the fit's own σ
     table, depth = checks.checks(K, np.full((480, 640), 0.5), 2 * 10**9, world_T_depth, 0.5)
-    assert table is None and depth is not None
+    assert table is not None and depth is not None and table.sigmas == pytest.approx(3.0)
     table, depth = checks.checks(K, None, 5 * 10**9, world_T_wide, 0.5)        # no recent depth frame
     assert depth is None and table is not None and table.tolerance_m == pytest.approx(0.01 + 0.04 * 0.5)
+    table, _ = LookAlikes(PipelineSettings(edge_rests_on_table=False), 0.0).checks(K, None, 1, world_T_wide, 0.5)
+    assert table is None
 
 
 def test_the_edge_model_samples_the_objects_edge_mesh_where_it_has_one():
