@@ -44,7 +44,7 @@ from vtloc.fusion.pipeline.screen import EdgeScreen, despeckle_depth, turn_cam_p
 from vtloc.fusion.pipeline.settings import PipelineSettings
 from vtloc.fusion.pipeline.streams import StreamCheck
 from vtloc.fusion.pipeline.touch import TouchFrontend, TouchResult, decision_dict, wrong_touches
-from vtloc.fusion.pipeline.turns import TurnCheck, screened
+from vtloc.fusion.pipeline.turns import TouchTurn, TurnCheck, screened
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +83,7 @@ class Pipeline:
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
         self.turns = TurnCheck(obj.mesh, FLIP_COST_RATIO, settings.flip_votes)
+        self.touch_turn = TouchTurn(obj.mesh, settings.touch_turn_ratio if self.choice.tactile != "paper" else 0.0)
         self.touch = TouchFrontend(rig, obj.mesh, settings, calibration)
         self._fk: np.ndarray | None = None
         self._headings = HeadingSchedule(settings.heading_spacing_m)
@@ -155,6 +156,7 @@ class Pipeline:
             else self.paper_vision.result.as_dict(),
             "paper_edges": None if self.paper_edges is None else self.paper_edges.solves,
             "flip_checks": self.turns.checks[-20:],
+            "touch_turn": self.touch_turn.record,
             "touches": [{"stamp_ns": t.stamp_ns,
                          "valid": bool(t.fused is not None and t.fused.valid),
                          "reason": getattr(t.fused, "reason", ""),
@@ -282,6 +284,8 @@ class Pipeline:
         if self.steps:
             self.update(self.steps[-1].stamp_ns)   # the touch aligns from the freshest visual estimate
         prior = self.object_estimate("fused")
+        if prior is not None and self._fk is not None and not self.touches:
+            prior = self._turn_by_touch(frame, prior)
         sequential = self._sequential_prior if "sequential" in self.estimators else None
         result, seq_prior_cov = self.touch.measure(frame, self._fk, prior, sequential, self.timings_ms)
         if self.settings.probe_wrong_touches and "fused" in self.estimators and result.fused is not None \
@@ -295,6 +299,20 @@ class Pipeline:
                 result.decisions[mode] = est.add_tactile(result.fused)
         self.touches.append(result)
         self._dirty = True
+
+    def _turn_by_touch(self, frame: GelSightFrame, prior: np.ndarray) -> np.ndarray:
+        """The first touch settles the turns the outline cannot tell (``turns.TouchTurn``: a square board's
+        quarter turns, which no edge cost separates); on a clearly better turn every estimator is re-seeded
+        turned. Returns the prior the touch then aligns from."""
+        turn = self.touch_turn.decide(lambda turns: self.touch.turn_costs(frame, self._fk, prior, turns,
+                                                                           self.timings_ms))
+        if turn is None:
+            return prior
+        self._replay(lambda pose: turn_cam_pose(pose, turn))
+        self.update(self.steps[-1].stamp_ns if self.steps else 0)
+        turned = self.object_estimate("fused")
+        self.screen.reference = prior @ turn if turned is None else turned
+        return self.screen.reference
 
     def _sequential_prior(self):
         """(``world_T_obj``, its covariance or None) the paper's aligner starts from: the paper's own last

@@ -62,6 +62,10 @@ class PipelineSettings:
     edges: bool = True
     touch: bool = True
     touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
+    # The first touch is also aligned from the estimate turned by each turn the outline cannot tell (a square
+    # board's quarter turns, a long part's half turn); a turn whose alignment cost is below this fraction of
+    # every other re-seeds the estimate turned (0: off). Improved tactile frontend only.
+    touch_turn_ratio: float = 0.5
     paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's tactile aligner: pyramid ...
     paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)
     # The sequential mode's touch aligns from the paper's last visual estimate ("paper": its edge method
@@ -83,6 +87,7 @@ class PipelineSettings:
         check_number(self, "edge_cov_inflation", 0, 1e6, lo_open=True)
         check_number(self, "edge_table_sigmas", 0, 100.0)
         check_number(self, "touch_departure_dn", 0, 255.0, lo_open=True)
+        check_number(self, "touch_turn_ratio", 0, 1.0)
         check_numbers(self, ("depth_median_px", "paper_iterations"), 0, 10_000)
         check_numbers(self, ("edge_min_consistent", "flip_votes", "update_every_keyframes", "edge_reacquire_after"),
                       1, 10_000)

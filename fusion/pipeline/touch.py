@@ -12,6 +12,9 @@ pipeline's ``finish``). ``measure`` reconstructs it and aligns it with the chose
   estimate, or vision's): the paper's alignment as published (its fixed, full-rank information: the
   sequence replaces the pose by the touch), or the improved one. When that prior is the fused one, the
   fused alignment is reused.
+
+``turn_costs`` aligns a touch from the estimate and from each of the turns its outline cannot tell
+(``turns.outline_turns``): the pipeline re-seeds the estimate on a turn that fits clearly better.
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ class TouchFrontend:
         self.background: GelSightFrame | None = None   # the first frame, before any contact
         self.pressed: GelSightFrame | None = None      # the deepest frame of the touch in progress
         self._departure = 0.0
+        self._reconstructed: tuple[int, object] | None = None   # (stamp_ns, reconstruction) of the last touch
 
     def prepare(self) -> None:
         """Import the touch's modules and load the GelSight calibration now, and start computing its
@@ -111,11 +115,10 @@ class TouchFrontend:
         """Reconstruct and align a touch at FK ``world_T_hand`` from ``prior_world_T_obj`` (None: no trusted
         visual prior). With ``sequential_prior`` (the sequential mode runs) the touch is aligned for it too,
         from the (``world_T_obj``, covariance or None) it gives. Returns the result and that covariance."""
-        from vtloc.frontends.gelsight.reconstruct import reconstruct
         from vtloc.frontends.tactile.align import no_contact
 
         t0 = time.perf_counter()
-        rec = reconstruct(frame.image, self.background.image, self.calibration(), self.gel.pixmm)
+        rec = self._reconstruct(frame)
         result = TouchResult(frame.stamp_ns, None, None)
         seq_prior_cov = None
         if not rec.in_contact:
@@ -134,6 +137,34 @@ class TouchFrontend:
                     result.sequential = self._align(maps, seq_prior, frame.stamp_ns, timings_ms, as_factor=False)
         timings_ms["tactile"].append(1e3 * (time.perf_counter() - t0))
         return result, seq_prior_cov
+
+    def turn_costs(self, frame: GelSightFrame, world_T_hand: np.ndarray, prior_world_T_obj: np.ndarray,
+                   turns: list[np.ndarray], timings_ms: dict[str, list[float]]) -> list[float]:
+        """The improved alignment's cost of the touch (its best candidate's, inf where it finds none) from
+        the prior and from the prior turned by each of ``turns`` (``obj_T_obj'``), in that order."""
+        from vtloc.frontends.tactile.align import align
+
+        rec = self._reconstruct(frame)
+        if not rec.in_contact:
+            return [float("inf")] * (1 + len(turns))
+        gel_T_world = inverse(world_T_hand @ self.hand_T_gel)
+        costs = []
+        for turn in [np.eye(4), *turns]:
+            t1 = time.perf_counter()
+            meas = align(rec.depth_mm, rec.normals, rec.mask, self.mesh, gel_T_world @ prior_world_T_obj @ turn,
+                         self.gel, stamp_ns=frame.stamp_ns)
+            timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
+            costs.append(float(meas.candidates[0].cost) if meas.valid and meas.candidates else float("inf"))
+        return costs
+
+    def _reconstruct(self, frame: GelSightFrame):
+        """The touch's reconstruction, once per frame (the turn check and the measurement share it)."""
+        from vtloc.frontends.gelsight.reconstruct import reconstruct
+
+        if self._reconstructed is None or self._reconstructed[0] != int(frame.stamp_ns):
+            rec = reconstruct(frame.image, self.background.image, self.calibration(), self.gel.pixmm)
+            self._reconstructed = (int(frame.stamp_ns), rec)
+        return self._reconstructed[1]
 
     def _align(self, maps, prior_gel_T_obj: np.ndarray, stamp_ns: int, timings_ms: dict[str, list[float]], *,
                as_factor: bool) -> Tactile:

@@ -7,8 +7,10 @@ stays on it, so the pipeline also solves from the turned pose on the same image:
 - closer in, where the outline's details show, the evidence is summed over views, and the estimate is
   re-seeded turned (``Pipeline._reseed``) once it passes the same ratio (``TurnCheck.vote``).
 
-Quarter turns of square outlines were tried and dropped: on the circuit board's views the edge costs
-preferred a wrong quarter turn as often as the right one.
+Quarter turns of square outlines were tried here and dropped: on the circuit board's views the edge
+costs preferred a wrong quarter turn as often as the right one. The touch tells them apart instead
+(``outline_turns`` lists the turns the outline cannot tell; ``clearly_best_turn`` picks one from the
+alignments of a touch from each, and the pipeline re-seeds the estimate on it).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import dataclasses
 import logging
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 
 from vtloc.frontends.core.measurements import CamPose
@@ -37,6 +40,87 @@ def vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
     F = np.diag([-1.0, -1.0, 1.0, 1.0])
     F[:3, 3] = c - F[:3, :3] @ c
     return F
+
+
+OUTLINE_PX = 256            # the top-down silhouette's raster for ``outline_turns``
+OUTLINE_MIN_IOU = 0.9       # a turn whose silhouette overlaps the unturned one this much is ambiguous
+
+
+def vertical_turn(centroid_obj: np.ndarray, quarters: int) -> np.ndarray:
+    """``obj_T_obj'``: ``quarters`` quarter turns about the vertical (obj z) axis through the centroid."""
+    c, s = (0.0, 1.0) if quarters % 4 == 1 else (-1.0, 0.0) if quarters % 4 == 2 else (0.0, -1.0) \
+        if quarters % 4 == 3 else (1.0, 0.0)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    p = np.array([centroid_obj[0], centroid_obj[1], 0.0])
+    T[:3, 3] = p - T[:3, :3] @ p
+    return T
+
+
+def outline_turns(mesh, min_iou: float = OUTLINE_MIN_IOU, px: int = OUTLINE_PX) -> list[np.ndarray]:
+    """The quarter, half and three-quarter turns about the vertical axis through the centroid that map the
+    object's silhouette seen from above onto itself (intersection over union at least ``min_iou``): the
+    turns an outline cannot tell, which a square part has three of and a long near-symmetric one one."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)[:, :2] - np.asarray(mesh.centroid)[:2]
+    radius = float(np.abs(v).max()) if len(v) else 0.0
+    if radius <= 0:
+        return []
+    uv = np.round((v / radius * 0.5 + 0.5) * (px - 1)).astype(np.int32)   # the centroid at the raster's centre
+    mask = np.zeros((px, px), np.uint8)
+    cv2.fillPoly(mask, list(uv[np.asarray(mesh.faces)]), 1)
+    area = float(mask.sum())
+    turns = []
+    for k in (1, 2, 3):
+        turned = np.rot90(mask, k)
+        iou = float(np.logical_and(mask, turned).sum()) / max(1.0, float(np.logical_or(mask, turned).sum()))
+        if area > 0 and iou >= min_iou:
+            turns.append(vertical_turn(mesh.centroid, k))
+    return turns
+
+
+def clearly_best_turn(costs: list[float], ratio: float) -> int | None:
+    """Given a touch's alignment costs from the estimate (first) and from each of its outline turns, the
+    index of the turn that fits best when it fits clearly better than the estimate (below ``ratio`` times
+    its cost), else None. Turns that tie with each other go to the lowest cost: the estimate is refuted
+    either way (a square board's two quarter turns can both fit a symmetric pad field nearly as well).
+    An estimate whose alignment failed refutes nothing: a turn's fit is then no evidence."""
+    c = np.array([x if x is not None and np.isfinite(x) else np.inf for x in costs], dtype=np.float64)
+    if len(c) < 2 or not np.isfinite(c[0]):
+        return None
+    best = int(np.argmin(c))
+    if best == 0 or not c[best] < ratio * c[0]:
+        return None
+    return best
+
+
+class TouchTurn:
+    """The first touch's say on the turns the outline cannot tell (found from the mesh when first asked)."""
+
+    def __init__(self, mesh, ratio: float):
+        self.mesh, self.ratio = mesh, float(ratio)
+        self._turns: list[np.ndarray] | None = None
+        self.record: dict | None = None          # the costs and the choice, for the diagnostics
+
+    def decide(self, turn_costs: Callable[[list[np.ndarray]], list[float]]) -> np.ndarray | None:
+        """The turn (``obj_T_obj'``) to re-seed the estimate on, or None. ``turn_costs(turns)`` gives the
+        touch's alignment costs from the estimate and from each turn (``TouchFrontend.turn_costs``)."""
+        if self.ratio <= 0:
+            return None
+        if self._turns is None:
+            self._turns = outline_turns(self.mesh)
+        if not self._turns:
+            return None
+        costs = turn_costs(self._turns)
+        best = clearly_best_turn(costs, self.ratio)
+        self.record = {"costs": costs, "turned": best is not None}
+        if best is None:
+            return None
+        turn = self._turns[best - 1]
+        self.record["turn_deg"] = float(np.degrees(np.arctan2(turn[1, 0], turn[0, 0])))
+        log.warning("the touch fits clearly better with the object turned %.0f deg about its vertical axis "
+                    "(cost %.4f against %.4f): re-seeding the estimate turned",
+                    self.record["turn_deg"], costs[best], costs[0])
+        return turn
 
 
 def _usable(pose: CamPose) -> bool:
