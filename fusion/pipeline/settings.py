@@ -62,9 +62,9 @@ class PipelineSettings:
     edges: bool = True
     touch: bool = True
     touch_departure_dn: float = 6.0     # GelSight contact: mean change of the most changed 5 % of pixels
-    # The first touch is also aligned from the estimate turned by each turn the outline cannot tell (a square
-    # board's quarter turns, a long part's half turn); a turn whose alignment cost is below this fraction of
-    # every other re-seeds the estimate turned (0: off). Improved tactile frontend only.
+    # Where the outline cannot tell a quarter turn (a square board), the first touch is also aligned from the
+    # estimate turned by each turn the outline cannot tell; the best turn, if its alignment cost is below this
+    # fraction of the estimate's, re-seeds the estimate turned (0: off). Improved tactile frontend only.
     touch_turn_ratio: float = 0.5
     paper_levels: tuple[int, ...] = (0, 1, 2, 3, 4)   # the paper's tactile aligner: pyramid ...
     paper_iterations: int = 40                        # ... and gradient steps (each 12 renders per level)

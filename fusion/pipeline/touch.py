@@ -68,6 +68,7 @@ class TouchFrontend:
         self.pressed: GelSightFrame | None = None      # the deepest frame of the touch in progress
         self._departure = 0.0
         self._reconstructed: tuple[int, object] | None = None   # (stamp_ns, reconstruction) of the last touch
+        self._aligned: tuple[int, np.ndarray, Tactile] | None = None   # (stamp_ns, prior, alignment) from turn_costs
 
     def prepare(self) -> None:
         """Import the touch's modules and load the GelSight calibration now, and start computing its
@@ -149,12 +150,14 @@ class TouchFrontend:
             return [float("inf")] * (1 + len(turns))
         gel_T_world = inverse(world_T_hand @ self.hand_T_gel)
         costs = []
-        for turn in [np.eye(4), *turns]:
+        for i, turn in enumerate([np.eye(4), *turns]):
             t1 = time.perf_counter()
-            meas = align(rec.depth_mm, rec.normals, rec.mask, self.mesh, gel_T_world @ prior_world_T_obj @ turn,
-                         self.gel, stamp_ns=frame.stamp_ns)
+            prior = gel_T_world @ prior_world_T_obj @ turn
+            meas = align(rec.depth_mm, rec.normals, rec.mask, self.mesh, prior, self.gel, stamp_ns=frame.stamp_ns)
             timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
             costs.append(float(meas.candidates[0].cost) if meas.valid and meas.candidates else float("inf"))
+            if i == 0:     # the measurement reuses it when the estimate is kept
+                self._aligned = (int(frame.stamp_ns), prior, meas)
         return costs
 
     def _reconstruct(self, frame: GelSightFrame):
@@ -175,6 +178,10 @@ class TouchFrontend:
         from vtloc.frontends.tactile.paper_information import honest_paper
 
         t1 = time.perf_counter()
+        done = self._aligned
+        if done is not None and done[0] == int(stamp_ns) and np.array_equal(done[1], prior_gel_T_obj) \
+                and self.settings.frontends.tactile != "paper":
+            return done[2]           # aligned from this prior already, by turn_costs
         if self.settings.frontends.tactile != "paper":
             meas = align(*maps, self.mesh, prior_gel_T_obj, self.gel, stamp_ns=stamp_ns)
             timings_ms["align"].append(1e3 * (time.perf_counter() - t1))

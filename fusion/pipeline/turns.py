@@ -94,7 +94,8 @@ def clearly_best_turn(costs: list[float], ratio: float) -> int | None:
 
 
 class TouchTurn:
-    """The first touch's say on the turns the outline cannot tell (found from the mesh when first asked)."""
+    """The first touch's say on the turns the outline cannot tell (found from the mesh when first asked),
+    for an outline with a quarter turn among them (a square part; all its turns are then tried)."""
 
     def __init__(self, mesh, ratio: float):
         self.mesh, self.ratio = mesh, float(ratio)
@@ -108,7 +109,9 @@ class TouchTurn:
             return None
         if self._turns is None:
             self._turns = outline_turns(self.mesh)
-        if not self._turns:
+        # a half turn alone is vision's to settle (``TurnCheck``, as the camera closes in): the touch's extra
+        # alignments are spent where no edge cost can tell, a quarter turn
+        if not any(abs(T[0, 0]) < 0.5 for T in self._turns):
             return None
         costs = turn_costs(self._turns)
         best = clearly_best_turn(costs, self.ratio)

@@ -59,7 +59,9 @@ def test_touch_turn_asks_for_costs_only_where_the_outline_is_ambiguous():
     ell = trimesh.util.concatenate([trimesh.creation.box([0.04, 0.01, 0.01]),
                                     trimesh.creation.box([0.01, 0.04, 0.01]).apply_translation([-0.015, 0.015, 0])])
     off, none = TouchTurn(square, 0.0), TouchTurn(ell, 0.5)
-    assert off.decide(costs) is None and none.decide(costs) is None and asked == [3]
+    long = TouchTurn(trimesh.creation.box([0.06, 0.02, 0.01]), 0.5)    # its half turn is vision's to settle
+    assert off.decide(costs) is None and none.decide(costs) is None and long.decide(costs) is None
+    assert asked == [3]
     assert off.record is None and none.record is None
     kept = TouchTurn(square, 0.5)
     assert kept.decide(lambda turns: [1.0e-4] * (1 + len(turns))) is None
