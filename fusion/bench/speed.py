@@ -6,6 +6,9 @@ One run measures, each on the same seeded inputs for both methods:
   of a seeded open-loop descent over the exact textured table plane (``bench poe --world planar``);
 - ``edges``: the per-solve time of the paper's edge method and of the improved one, on the seeded views of
   ``bench edges`` (the paper's method renders on every cost evaluation: keep ``--edge-trials`` small);
+- ``tactile``: the per-touch time of the paper's pyramid alignment (the pipeline's levels and iterations)
+  and of the improved one, on the same seeded touches of a textured patch, each from the same prior a
+  few millimetres and degrees off;
 - ``isam``: the iSAM2 update time per keyframe at 100 and 1,000 keyframes (``bench isam``'s synthetic
   descent), and ``flat_ratio`` = the last-100 median at the largest size over the median at the smallest;
 - ``replay``: a sim log (written once into a temp dir, or ``--log``) replayed through ``vtloc replay``'s
@@ -41,18 +44,20 @@ from types import SimpleNamespace
 
 import numpy as np
 
-SECTIONS = ("poe", "edges", "isam", "replay", "demo")
+SECTIONS = ("poe", "edges", "tactile", "isam", "replay", "demo")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", default=",".join(SECTIONS),
-                        help="comma list of poe,edges,isam,replay,demo (default: all)")
+                        help="comma list of poe,edges,tactile,isam,replay,demo (default: all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--poe-pairs", type=int, default=20, help="frame pairs timed per POE method (default 20)")
     parser.add_argument("--edge-trials", type=int, default=1,
                         help="seeded views per object, each solved by both methods (default 1; the paper's is slow)")
     parser.add_argument("--edge-objects", nargs="+", default=None,
                         help="objects for the edge views (default: bench edges' six)")
+    parser.add_argument("--touches", type=int, default=1,
+                        help="seeded touches, each aligned by both methods (default 1; the paper's takes ~40 s)")
     parser.add_argument("--keyframes", type=int, nargs="+", default=[100, 1000],
                         help="iSAM2 graph sizes (default: 100 1000)")
     parser.add_argument("--log", type=Path, default=None, help="replay this log instead of simulating one")
@@ -159,6 +164,40 @@ def bench_edges(trials_per_object: int, seed: int, objects=None) -> dict:
     out = _pair_stats(pap["solve_ms"], pap["solve_cpu_ms"], imp["solve_ms"], imp["solve_cpu_ms"])
     out.update(solves=len(imp["solve_ms"]), objects=list(objects), trials_per_object=trials_per_object,
                paper_success_rate=pap["success_rate"], improved_success_rate=imp["success_rate"])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- tactile
+def bench_tactile(n_touches: int, seed: int) -> dict:
+    from vtloc.frontends.core.rig import load_rig
+    from vtloc.frontends.tactile.align import align
+    from vtloc.frontends.tactile.paper import PaperSettings, align_paper
+    from vtloc.fusion.bench.tactile import random_prior
+    from vtloc.fusion.pipeline.settings import PipelineSettings
+    from vtloc.sim.standins.tactile_patches import make_patch, touch, touching_pose
+
+    gel = load_rig().gelsight
+    pipeline = PipelineSettings()
+    paper = PaperSettings(levels=tuple(pipeline.paper_levels), max_iterations=pipeline.paper_iterations)
+    mesh = make_patch("textured", seed=seed)
+    rng = np.random.default_rng(seed)
+    times = {m: ([], []) for m in ("paper", "improved")}
+    valid = {m: 0 for m in times}
+    for _ in range(max(1, n_touches)):
+        T_true = touching_pose(mesh, gel, press_mm=rng.uniform(0.4, 0.8), rotvec_deg=rng.uniform(-5, 5, 3),
+                               offset_mm=rng.uniform(-2, 2, 2))
+        maps = touch(mesh, T_true, gel, rng=rng)
+        prior = random_prior(T_true, rng, 3.0, 3.0)
+        args = (maps.depth_mm, maps.normals, maps.mask, mesh, prior, gel)
+        for method in ("paper", "improved"):
+            with Clock() as c:
+                meas = align_paper(*args, settings=paper) if method == "paper" else align(*args)
+            times[method][0].append(c.wall_ms)
+            times[method][1].append(c.cpu_ms)
+            valid[method] += bool(meas.valid)
+    out = _pair_stats(times["paper"][0], times["paper"][1], times["improved"][0], times["improved"][1])
+    out.update(touches=max(1, n_touches), patch="textured", paper_valid=valid["paper"],
+               improved_valid=valid["improved"])
     return out
 
 
@@ -276,7 +315,9 @@ def bench_demo(command: list[str] | None = None) -> dict:
 def headline(result: dict) -> dict:
     """The figures the speed goals are stated in, at the top of the JSON (None where a section did not run)."""
     poe, rep, fused, demo = (result.get(k) or {} for k in ("poe", "replay", "replay_fused", "demo"))
+    tactile = result.get("tactile") or {}
     return {"poe_ms": poe.get("improved_median_ms"), "poe_cpu_ms": poe.get("improved_median_cpu_ms"),
+            "tactile_ms": tactile.get("improved_median_ms"), "tactile_paper_ms": tactile.get("paper_median_ms"),
             "poe_paper_ms": poe.get("paper_median_ms"), "poe_paper_cpu_ms": poe.get("paper_median_cpu_ms"),
             "replay_modes": rep.get("modes"), "replay_rtf": rep.get("real_time_factor"),
             "replay_rtf_cpu": rep.get("real_time_factor_cpu"), "replay_cpu_s_per_log_s": rep.get("cpu_s_per_log_s"),
@@ -292,7 +333,7 @@ def _tables(result: dict) -> str:
 
     parts = []
     rows = []
-    for key, unit in (("poe", "per pair"), ("edges", "per solve")):
+    for key, unit in (("poe", "per pair"), ("edges", "per solve"), ("tactile", "per touch")):
         if key in result:
             r = result[key]
             rows.append([f"{key} ({unit})", r["paper_median_ms"], r["improved_median_ms"],
@@ -345,6 +386,8 @@ def run(args: argparse.Namespace) -> int:
         result["poe"] = bench_poe(args.poe_pairs, args.seed)
     if "edges" in only:
         result["edges"] = bench_edges(args.edge_trials, args.seed, args.edge_objects)
+    if "tactile" in only:
+        result["tactile"] = bench_tactile(args.touches, args.seed)
     if "isam" in only:
         result["isam"] = bench_isam(args.keyframes, args.seed)
     if "replay" in only:

@@ -57,7 +57,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "calibration": ("vtloc.fusion.bench.calibration",
                     "hand-eye, latencies and gel mount against the truth over seeded sim calibration sessions"),
     "speed": ("vtloc.fusion.bench.speed",
-              "per-stage time (POE, edges, iSAM2), paper vs improved, and the replay real-time factor"),
+              "per-stage time (POE, edges, tactile, iSAM2), paper vs improved, and the replay real-time factor"),
 }
 
 

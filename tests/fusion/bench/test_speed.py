@@ -101,3 +101,28 @@ def test_replay_modes_option_needs_fused():
     for bad in ("vision", "fused,paper", ""):
         with pytest.raises(ValueError, match="including fused"):
             parse_modes(bad)
+
+
+def test_tactile_section_times_both_aligners_on_the_same_touch(tmp_path, capsys, monkeypatch):
+    """The paper's aligner takes about 40 s a touch, so here it is stood in for by the improved one: the
+    section's plumbing, its JSON and its table row are what is checked."""
+    from vtloc.frontends.tactile import align as improved
+    from vtloc.frontends.tactile import paper
+
+    seen = []
+
+    def stand_in(*args, settings=None):
+        seen.append((args[4].copy(), settings.levels, settings.max_iterations))
+        return improved.align(*args)
+
+    monkeypatch.setattr(paper, "align_paper", stand_in)
+    out = tmp_path / "speed.json"
+    assert main(["bench", "speed", "--only", "tactile", "--touches", "2", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    t = data["tactile"]
+    assert t["touches"] == 2 and t["paper_valid"] == 2 and t["improved_valid"] == 2
+    for key in ("paper_median_ms", "improved_median_ms", "paper_median_cpu_ms", "improved_median_cpu_ms"):
+        assert _finite(t[key]) and t[key] > 0, key
+    assert data["tactile_ms"] == t["improved_median_ms"] and data["tactile_paper_ms"] == t["paper_median_ms"]
+    assert len(seen) == 2 and seen[0][1:] == ((0, 1, 2, 3, 4), 40)        # the pipeline's pyramid and steps
+    assert "| tactile (per touch) |" in capsys.readouterr().out
