@@ -97,8 +97,8 @@ class TouchTurn:
     """The first touch's say on the turns the outline cannot tell (found from the mesh when first asked),
     for an outline with a quarter turn among them (a square part; all its turns are then tried)."""
 
-    def __init__(self, mesh, ratio: float):
-        self.mesh, self.ratio = mesh, float(ratio)
+    def __init__(self, mesh, ratio: float, symmetry=None):
+        self.mesh, self.ratio, self.symmetry = mesh, float(ratio), symmetry
         self._turns: list[np.ndarray] | None = None
         self.record: dict | None = None          # the costs and the choice, for the diagnostics
 
@@ -108,7 +108,7 @@ class TouchTurn:
         if self.ratio <= 0:
             return None
         if self._turns is None:
-            self._turns = outline_turns(self.mesh)
+            self._turns = [T for T in outline_turns(self.mesh) if not self._symmetric(T)]
         # a half turn alone is vision's to settle (``TurnCheck``, as the camera closes in): the touch's extra
         # alignments are spent where no edge cost can tell, a quarter turn
         if not any(abs(T[0, 0]) < 0.5 for T in self._turns):
@@ -124,6 +124,16 @@ class TouchTurn:
                     "(cost %.4f against %.4f): re-seeding the estimate turned",
                     self.record["turn_deg"], costs[best], costs[0])
         return turn
+
+    def _symmetric(self, turn: np.ndarray) -> bool:
+        """Whether the object's symmetry group (``SymmetryGroup``) holds the turn: then the turned pose is
+        the same pose, and aligning from it tells nothing (a can's lid, a square block's top)."""
+        g = self.symmetry
+        if g is None:
+            return False
+        if g.continuous_axis == 2:
+            return True
+        return any(np.allclose(R, turn[:3, :3], atol=1e-6) for R in g.rotations)
 
 
 def _usable(pose: CamPose) -> bool:

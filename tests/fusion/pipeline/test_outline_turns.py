@@ -66,3 +66,22 @@ def test_touch_turn_asks_for_costs_only_where_the_outline_is_ambiguous():
     kept = TouchTurn(square, 0.5)
     assert kept.decide(lambda turns: [1.0e-4] * (1 + len(turns))) is None
     assert kept.record == {"costs": [1.0e-4] * 4, "turned": False}
+
+
+def test_touch_turn_skips_the_turns_the_object_is_symmetric_under():
+    from vtloc.frontends.objects.symmetry import SymmetryGroup
+    from vtloc.fusion.pipeline.turns import TouchTurn
+
+    asked = []
+
+    def costs(turns):
+        asked.append(len(turns))
+        return [1.0] + [0.1] * len(turns)
+
+    square = trimesh.creation.box([0.038, 0.038, 0.003])
+    can = trimesh.creation.cylinder(radius=0.03, height=0.1)
+    assert TouchTurn(square, 0.5, SymmetryGroup.from_name("c4_z")).decide(costs) is None
+    assert TouchTurn(can, 0.5, SymmetryGroup.from_name("cinf_z")).decide(costs) is None
+    assert asked == []
+    # a half turn that is a symmetry leaves the two quarter turns to try
+    assert TouchTurn(square, 0.5, SymmetryGroup.from_name("c2_z")).decide(costs) is not None and asked == [2]
