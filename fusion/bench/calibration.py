@@ -9,7 +9,8 @@ deg) and each closed form's; per stream the latency error (ms); the gel mount's 
 divided by their σ (z), whose spread (RMS over seeds and components) says whether the σ is honest.
 
 A session takes about 15 minutes to simulate on two cores; ``--keep DIR`` keeps the logs and reuses
-them on the next run.
+them on the next run. The seeds are a sweep (``--workers N`` on a local Ray, ``--ray ADDRESS``,
+``--resume``): each seed records and scores its own session, and the figures are the same whatever N.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vtloc.fusion.sweep.options import add_sweep_arguments
+
 log = logging.getLogger(__name__)
 
 
@@ -34,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--touches", type=int, default=None, help="touches per session (default: the scenario's)")
     parser.add_argument("--keep", type=Path, default=None, metavar="DIR", help="keep (and reuse) the logs here")
     parser.add_argument("--json", default=None, help="write the figures as JSON to PATH ('-' = stdout)")
+    add_sweep_arguments(parser, "seeds")
 
 
 def _error(truth: np.ndarray, est: np.ndarray) -> np.ndarray:
@@ -99,6 +103,21 @@ def run_session(log_path: Path) -> dict:
     return out
 
 
+def calibration_trial(scenario: str, seed: int, folder: str, overrides: dict | None) -> dict:
+    """One seed: its session recorded into ``folder`` (reused when it is there already) and scored."""
+    from vtloc.fusion.session.sim import record_sim_run
+
+    path = Path(folder) / f"{scenario}_{seed}.mcap"
+    if not (path.exists() and path.with_suffix(".object.stl").exists()):
+        t0 = time.perf_counter()
+        record_sim_run(path, scenario=scenario, seed=seed, scenario_overrides=overrides or None, progress=False)
+        log.info("seed %d: session recorded in %.0f s", seed, time.perf_counter() - t0)
+    s = run_session(path)
+    s["seed"] = seed
+    log.info("seed %d: %s", seed, {c: (round(v["mm"], 3), round(v["deg"], 4)) for c, v in s["cameras"].items()})
+    return s
+
+
 def _spread(z: list[float]) -> float:
     """RMS of z-scores: 1 for an honest σ."""
     return float(np.sqrt(np.mean(np.square(z)))) if z else float("nan")
@@ -133,8 +152,10 @@ def summarize(sessions: list[dict]) -> dict:
 def run(args: argparse.Namespace) -> int:
     import tempfile
 
-    from vtloc.fusion.eval.report import markdown_table, write_json
-    from vtloc.fusion.session.sim import record_sim_run
+    from vtloc.fusion.eval.report import markdown_table
+    from vtloc.fusion.sweep.document import write_document
+    from vtloc.fusion.sweep.engine import Trial, final_document
+    from vtloc.fusion.sweep.options import sweep_from_args
 
     folder = args.keep or Path(tempfile.mkdtemp(prefix="vtloc_bench_calibration_"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -143,17 +164,15 @@ def run(args: argparse.Namespace) -> int:
         overrides["calibration__views__count"] = args.views
     if args.touches is not None:
         overrides["calibration__touches__count"] = args.touches
-    sessions = []
-    for seed in range(args.first_seed, args.first_seed + args.seeds):
-        path = folder / f"{args.scenario}_{seed}.mcap"
-        if not (path.exists() and path.with_suffix(".object.stl").exists()):
-            t0 = time.perf_counter()
-            record_sim_run(path, scenario=args.scenario, seed=seed, scenario_overrides=overrides or None)
-            log.info("seed %d: session recorded in %.0f s", seed, time.perf_counter() - t0)
-        s = run_session(path)
-        s["seed"] = seed
-        sessions.append(s)
-        log.info("seed %d: %s", seed, {c: (round(v["mm"], 3), round(v["deg"], 4)) for c, v in s["cameras"].items()})
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    common = {"scenario": args.scenario, "folder": str(folder.resolve()), "overrides": overrides or None}
+    trials = [Trial(f"seed{seed}", calibration_trial, {**common, "seed": seed}, seed) for seed in seeds]
+    plan_args = {"bench": "calibration", "scenario": args.scenario, "seeds": list(seeds), "overrides": overrides}
+    result = sweep_from_args(args, trials, plan_args, desc="calibration sessions")
+    sessions = [o.result for o in result.outcomes if o.ok]
+    if not sessions:
+        print("\n".join([*result.failure_lines(), "vtloc bench calibration: no session could be scored"]))
+        return 1
     summary = summarize(sessions)
     if args.json != "-":
         rows = []
@@ -181,6 +200,8 @@ def run(args: argparse.Namespace) -> int:
         forms = [[c, m, f"{mm:.3f}", f"{deg:.4f}"] for c, v in summary["cameras"].items()
                  for m, (mm, deg) in v["closed_forms_worst"].items()]
         print(markdown_table(["camera", "closed form", "worst mm", "worst deg"], forms))
+        print("\n".join([*result.failure_lines(), result.describe()]))
     if args.json:
-        write_json(args.json, {"summary": summary, "sessions": sessions})
+        write_document(args.json, final_document(result, {"summary": summary, "sessions": sessions}, plan_args,
+                                                 len(trials)))
     return 0
