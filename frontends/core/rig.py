@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,13 @@ class PoseConfig:
         check_number(self, "rpy_deg", -360.0, 360.0)
 
     def matrix(self) -> np.ndarray:
+        """The 4×4 transform (a fresh copy: callers may change it)."""
+        return self._matrix.copy()
+
+    @cached_property
+    def _matrix(self) -> np.ndarray:
+        # once per config: the pipeline asks for a camera's mount at every frame (SciPy's Euler conversion
+        # is about 20 µs a call)
         R = Rotation.from_euler("xyz", self.rpy_deg, degrees=True).as_matrix()
         return make_pose(R, self.translation_m)
 
