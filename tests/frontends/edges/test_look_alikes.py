@@ -50,8 +50,8 @@ def test_the_gap_sigma_matches_sampled_poses(edge_scene):
     table = _table(edge_scene, table_z_m=-0.05)
     rng = np.random.default_rng(11)
     A = rng.normal(size=(6, 6))
-    cov = A @ A.T * np.array([1e-5] * 3 + [1e-6] * 3) ** 0.5 @ np.diag([1e-3] * 3 + [1e-3] * 3)
-    cov = 0.5 * (cov + cov.T) + np.diag([1e-6] * 3 + [1e-7] * 3)
+    S = np.diag([3e-3] * 3 + [1e-3] * 3)                 # about 0.2° and 1 mm, correlated
+    cov = S @ (A @ A.T / 6.0) @ S + np.diag([1e-6] * 3 + [1e-7] * 3)
     xi = rng.multivariate_normal(np.zeros(6), cov, size=4000)
     gaps = [rest_gap_m(edge_scene.mesh, T @ se3_exp(x), table) for x in xi]
     sigma = rest_gap_sigma_m(edge_scene.mesh, T, cov, table)
