@@ -78,6 +78,14 @@ def outline_turns(mesh, min_iou: float = OUTLINE_MIN_IOU, px: int = OUTLINE_PX) 
     return turns
 
 
+def _squarish(mesh, min_ratio: float = 0.8) -> bool:
+    """Whether a quarter turn can map the silhouette onto itself at all: it swaps the extents along x and
+    y about the centroid, so they must be alike (a cheap test before ``outline_turns``'s raster)."""
+    v = np.abs(np.asarray(mesh.vertices, dtype=np.float64)[:, :2] - np.asarray(mesh.centroid)[:2])
+    ext = v.max(axis=0) if len(v) else np.zeros(2)
+    return bool(ext.max() > 0 and ext.min() >= min_ratio * ext.max())
+
+
 def clearly_best_turn(costs: list[float], ratio: float) -> int | None:
     """Given a touch's alignment costs from the estimate (first) and from each of its outline turns, the
     index of the turn that fits best when it fits clearly better than the estimate (below ``ratio`` times
@@ -108,7 +116,8 @@ class TouchTurn:
         if self.ratio <= 0:
             return None
         if self._turns is None:
-            self._turns = [T for T in outline_turns(self.mesh) if not self._symmetric(T)]
+            self._turns = [T for T in outline_turns(self.mesh) if not self._symmetric(T)] \
+                if _squarish(self.mesh) else []
         # a half turn alone is vision's to settle (``TurnCheck``, as the camera closes in): the touch's extra
         # alignments are spent where no edge cost can tell, a quarter turn
         if not any(abs(T[0, 0]) < 0.5 for T in self._turns):
