@@ -90,12 +90,16 @@ class Estimator:
         mode: Mode = "fused",
         object_prior: tuple[np.ndarray, np.ndarray] | None = None,
         mesh=None,
+        warn_skips: bool = True,
     ):
         if mode not in MODES:
             raise EstimatorError(f"mode: {mode!r} is not one of {MODES}")
         self.rig = rig
         self.config = config or EstimatorConfig()
         self.mode = mode
+        # the first skip of each kind is a warning; estimators that see the same inputs beside another
+        # (the pipeline's other modes) log theirs at debug, so a user reads each skip once
+        self._warn_skips = bool(warn_skips)
         self.mesh = mesh
         self._hand_T_gel = rig.hand_T_gel_matrix()
         c = self.config
@@ -390,7 +394,7 @@ class Estimator:
 
     def _skip(self, kind: str, stamp_ns: int, reason: str) -> bool:
         # warn once per kind; every skip is in diagnostics["skipped"] with its reason
-        level = logging.DEBUG if self._counts[f"skipped_{kind}"] else logging.WARNING
+        level = logging.WARNING if self._warn_skips and not self._counts[f"skipped_{kind}"] else logging.DEBUG
         log.log(level, "skipped %s at %d: %s (later skips of this kind are logged at debug level)",
                 kind, stamp_ns, reason)
         self._skipped.append({"kind": kind, "stamp_ns": int(stamp_ns), "reason": reason})

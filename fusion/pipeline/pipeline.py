@@ -106,7 +106,9 @@ class Pipeline:
             self.touch.prepare()
 
     def _new_estimators(self) -> dict[str, Estimator]:
-        return {m: Estimator(self.rig, self._est_config, mode=m, mesh=self.obj.mesh) for m in self._modes}
+        # the modes see the same inputs: only the first warns of a skipped one
+        return {m: Estimator(self.rig, self._est_config, mode=m, mesh=self.obj.mesh, warn_skips=i == 0)
+                for i, m in enumerate(self._modes)}
 
     # ----------------------------------------------------------------------------------------- input
     @property

@@ -171,3 +171,21 @@ def test_measurement_between_robot_states_uses_interpolated_fk(scenario):
     np.testing.assert_allclose(track.fk_at(mid)[:3, 3], 0.5 * (t0 + t1), atol=1e-12)
     step = s1.stamp_ns - s0.stamp_ns
     np.testing.assert_allclose(track.fk_at(s1.stamp_ns + step // 2)[:3, 3], t1 + 0.5 * (t1 - t0), atol=1e-9)
+
+
+def test_a_skip_is_warned_once_and_only_by_the_estimator_asked_to(scenario, caplog):
+    """The pipeline's modes see the same inputs: only its first estimator warns, each kind once; every skip
+    is in the diagnostics of each."""
+    import logging
+
+    h = scenario.headings[1][0]
+    invalid = Heading.invalid(h.stamp0_ns, h.stamp1_ns, h.camera_id, "t", "flow failed")
+    loud, quiet = _started(scenario), Estimator(RIG, mode="vision", warn_skips=False)
+    for state in scenario.robot_states:
+        quiet.add_robot_state(state)
+    with caplog.at_level(logging.DEBUG, logger="vtloc.fusion.estimator.estimator"):
+        for est in (loud, quiet, loud):
+            est.add_heading(invalid)
+    warned = [r for r in caplog.records if r.levelno == logging.WARNING and "flow failed" in r.getMessage()]
+    assert len(warned) == 1
+    assert len(_reasons(loud, "heading")) == 2 and len(_reasons(quiet, "heading")) == 1
