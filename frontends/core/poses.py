@@ -74,14 +74,13 @@ def rotvec_to_matrix(rotvec) -> np.ndarray:
     """Rotation vector (rad) → 3×3 matrix, by Rodrigues' formula (a series at small angles): SciPy's
     result without its per-call overhead, which the per-state FK interpolation pays thousands of times."""
     v = _check_vector(rotvec, 3, "rotation vector")
-    x, y, z = v.tolist()
-    theta2 = x * x + y * y + z * z
+    theta2 = float(v @ v)
     if theta2 < _SMALL_ANGLE2:
         a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
     else:
         theta = np.sqrt(theta2)
         a, b = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    K = skew(v)
     return _I3 + a * K + b * (K @ K)
 
 
@@ -90,18 +89,17 @@ def matrix_to_rotvec(R) -> np.ndarray:
     quaternion route only near π, where the skew part vanishes."""
     R = np.asarray(R, dtype=np.float64)
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])   # 2 sin(θ) · axis
-    sin_theta = 0.5 * float(np.sqrt(w @ w))
-    theta = float(np.arctan2(sin_theta, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    theta = rotation_angle(R)
     if theta < _SMALL_ANGLE:
         return 0.5 * (1.0 + theta * theta / 6.0) * w           # θ / sin θ to second order
     if np.pi - theta < _NEAR_PI:
         return Rotation.from_matrix(R).as_rotvec()
-    return (0.5 * theta / sin_theta) * w
+    return (theta / np.sin(theta) / 2.0) * w
 
 
 def rotation_angle(R) -> float:
-    """The angle (rad, in [0, π]) of a rotation matrix: ``‖matrix_to_rotvec(R)‖`` without SciPy's
-    per-call overhead (about 30x faster), accurate at small angles (atan2, not arccos of the trace)."""
+    """The angle (rad, in [0, π]) of a rotation matrix, ``‖matrix_to_rotvec(R)‖``, accurate at small
+    angles (atan2 of the skew part's size and the trace, not arccos of the trace)."""
     sin2 = np.hypot(np.hypot(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0]), R[1, 0] - R[0, 1])
     return float(np.arctan2(0.5 * sin2, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
 
