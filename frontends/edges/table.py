@@ -90,12 +90,15 @@ def rest_gap_sigma_m(mesh: trimesh.Trimesh, cam_T_obj: np.ndarray, cov: np.ndarr
     """The standard deviation of ``rest_gap_m`` for a pose with covariance ``cov`` (6×6, right perturbation
     cam_T_obj·Exp(ξ), ξ = [ω, v]), to first order with the lowest point held: the gap of point p moves by
     n·(ω × p + v), n the table normal in the object frame, so its gradient is [p × n, n]."""
+    return _gap_sigma(_lowest(mesh, cam_T_obj, table)[0], cam_T_obj, cov, table)
+
+
+def _gap_sigma(lowest_obj: np.ndarray, cam_T_obj: np.ndarray, cov, table: TablePlane) -> float:
     cov = np.asarray(cov, dtype=np.float64)
     if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
         raise InputError(f"rest_gap_sigma_m: cov must be a finite 6x6 matrix, got shape {cov.shape}")
-    p, _ = _lowest(mesh, cam_T_obj, table)
     n = np.asarray(cam_T_obj, dtype=np.float64)[:3, :3].T @ table.up_cam
-    g = np.concatenate([np.cross(p, n), n])
+    g = np.concatenate([np.cross(lowest_obj, n), n])
     return float(np.sqrt(max(float(g @ cov @ g), 0.0)))
 
 
@@ -105,10 +108,10 @@ def off_table(mesh: trimesh.Trimesh, cam_T_obj: np.ndarray, table: TablePlane | 
     With the pose's ``cov``, the tolerance grows by ``table.sigmas`` of the gap's own σ, in quadrature."""
     if table is None:
         return ""
-    gap = rest_gap_m(mesh, cam_T_obj, table)
+    lowest, gap = _lowest(mesh, cam_T_obj, table)
     tolerance = table.tolerance_m
     if cov is not None and table.sigmas > 0:
-        tolerance = float(np.hypot(tolerance, table.sigmas * rest_gap_sigma_m(mesh, cam_T_obj, cov, table)))
+        tolerance = float(np.hypot(tolerance, table.sigmas * _gap_sigma(lowest, cam_T_obj, cov, table)))
     if abs(gap) <= tolerance:
         return ""
     where = "above" if gap > 0 else "below"
