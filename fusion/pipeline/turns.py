@@ -34,27 +34,26 @@ MAX_CHECK_EVIDENCE = 0.05   # one check counts as a fit at most 5 % better or wo
 SolveFrom = Callable[[np.ndarray], CamPose]   # an edge solve on one image from a prior cam_T_obj
 
 
-def vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
-    """``obj_T_obj'``: a half turn about the vertical (obj z) axis through the centroid."""
-    c = np.array([centroid_obj[0], centroid_obj[1], 0.0])
-    F = np.diag([-1.0, -1.0, 1.0, 1.0])
-    F[:3, 3] = c - F[:3, :3] @ c
-    return F
-
-
-OUTLINE_PX = 256            # the top-down silhouette's raster for ``outline_turns``
-OUTLINE_MIN_IOU = 0.9       # a turn whose silhouette overlaps the unturned one this much is ambiguous
+_QUARTER_COS_SIN = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))   # exact, for 0..3 quarter turns
 
 
 def vertical_turn(centroid_obj: np.ndarray, quarters: int) -> np.ndarray:
     """``obj_T_obj'``: ``quarters`` quarter turns about the vertical (obj z) axis through the centroid."""
-    c, s = (0.0, 1.0) if quarters % 4 == 1 else (-1.0, 0.0) if quarters % 4 == 2 else (0.0, -1.0) \
-        if quarters % 4 == 3 else (1.0, 0.0)
+    c, s = _QUARTER_COS_SIN[quarters % 4]
     T = np.eye(4)
     T[:2, :2] = [[c, -s], [s, c]]
     p = np.array([centroid_obj[0], centroid_obj[1], 0.0])
     T[:3, 3] = p - T[:3, :3] @ p
     return T
+
+
+def vertical_flip(centroid_obj: np.ndarray) -> np.ndarray:
+    """``obj_T_obj'``: a half turn about the vertical (obj z) axis through the centroid."""
+    return vertical_turn(centroid_obj, 2)
+
+
+OUTLINE_PX = 256            # the top-down silhouette's raster for ``outline_turns``
+OUTLINE_MIN_IOU = 0.9       # a turn whose silhouette overlaps the unturned one this much is ambiguous
 
 
 def outline_turns(mesh, min_iou: float = OUTLINE_MIN_IOU, px: int = OUTLINE_PX) -> list[np.ndarray]:
