@@ -68,7 +68,7 @@ class TouchFrontend:
         self.pressed: GelSightFrame | None = None      # the deepest frame of the touch in progress
         self._departure = 0.0
         self._reconstructed: tuple[int, object] | None = None   # (stamp_ns, reconstruction) of the last touch
-        self._aligned: tuple[int, np.ndarray, Tactile] | None = None   # (stamp_ns, prior, alignment) from turn_costs
+        self._aligned: list[tuple[int, np.ndarray, Tactile]] = []   # (stamp_ns, prior, improved alignment), this touch
 
     def prepare(self) -> None:
         """Import the touch's modules and load the GelSight calibration now, and start computing its
@@ -143,21 +143,15 @@ class TouchFrontend:
                    turns: list[np.ndarray], timings_ms: dict[str, list[float]]) -> list[float]:
         """The improved alignment's cost of the touch (its best candidate's, inf where it finds none) from
         the prior and from the prior turned by each of ``turns`` (``obj_T_obj'``), in that order."""
-        from vtloc.frontends.tactile.align import align
-
         rec = self._reconstruct(frame)
         if not rec.in_contact:
             return [float("inf")] * (1 + len(turns))
         gel_T_world = inverse(world_T_hand @ self.hand_T_gel)
+        maps = (rec.depth_mm, rec.normals, rec.mask)
         costs = []
-        for i, turn in enumerate([np.eye(4), *turns]):
-            t1 = time.perf_counter()
-            prior = gel_T_world @ prior_world_T_obj @ turn
-            meas = align(rec.depth_mm, rec.normals, rec.mask, self.mesh, prior, self.gel, stamp_ns=frame.stamp_ns)
-            timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
+        for turn in [np.eye(4), *turns]:
+            meas = self._align_improved(maps, gel_T_world @ prior_world_T_obj @ turn, frame.stamp_ns, timings_ms)
             costs.append(float(meas.candidates[0].cost) if meas.valid and meas.candidates else float("inf"))
-            if i == 0:     # the measurement reuses it when the estimate is kept
-                self._aligned = (int(frame.stamp_ns), prior, meas)
         return costs
 
     def _reconstruct(self, frame: GelSightFrame):
@@ -169,23 +163,33 @@ class TouchFrontend:
             self._reconstructed = (int(frame.stamp_ns), rec)
         return self._reconstructed[1]
 
+    def _align_improved(self, maps, prior_gel_T_obj: np.ndarray, stamp_ns: int,
+                        timings_ms: dict[str, list[float]]) -> Tactile:
+        """The improved alignment, once per touch and prior: the turn check's alignment from the estimate
+        is the measurement's when the estimate is kept."""
+        from vtloc.frontends.tactile.align import align
+
+        if self._aligned and self._aligned[0][0] != int(stamp_ns):
+            self._aligned = []                     # another touch
+        for _, prior, meas in self._aligned:
+            if np.array_equal(prior, prior_gel_T_obj):
+                return meas
+        t1 = time.perf_counter()
+        meas = align(*maps, self.mesh, prior_gel_T_obj, self.gel, stamp_ns=stamp_ns)
+        timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
+        self._aligned.append((int(stamp_ns), prior_gel_T_obj, meas))
+        return meas
+
     def _align(self, maps, prior_gel_T_obj: np.ndarray, stamp_ns: int, timings_ms: dict[str, list[float]], *,
                as_factor: bool) -> Tactile:
         """One alignment with the chosen tactile frontend. The paper's carries its published, fixed
         information in the sequence (``as_factor=False``) and honest information as a factor."""
-        from vtloc.frontends.tactile.align import align
         from vtloc.frontends.tactile.paper import PaperSettings, align_paper
         from vtloc.frontends.tactile.paper_information import honest_paper
 
-        t1 = time.perf_counter()
-        done = self._aligned
-        if done is not None and done[0] == int(stamp_ns) and np.array_equal(done[1], prior_gel_T_obj) \
-                and self.settings.frontends.tactile != "paper":
-            return done[2]           # aligned from this prior already, by turn_costs
         if self.settings.frontends.tactile != "paper":
-            meas = align(*maps, self.mesh, prior_gel_T_obj, self.gel, stamp_ns=stamp_ns)
-            timings_ms["align"].append(1e3 * (time.perf_counter() - t1))
-            return meas
+            return self._align_improved(maps, prior_gel_T_obj, stamp_ns, timings_ms)
+        t1 = time.perf_counter()
         meas = align_paper(*maps, self.mesh, prior_gel_T_obj, self.gel, stamp_ns=stamp_ns,
                            settings=PaperSettings(levels=self.settings.paper_levels,
                                                   max_iterations=self.settings.paper_iterations))
