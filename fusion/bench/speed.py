@@ -172,9 +172,9 @@ def bench_tactile(n_touches: int, seed: int) -> dict:
     from vtloc.frontends.core.rig import load_rig
     from vtloc.frontends.tactile.align import align
     from vtloc.frontends.tactile.paper import PaperSettings, align_paper
-    from vtloc.fusion.bench.tactile import random_prior
+    from vtloc.fusion.bench.tactile import random_prior, seeded_touch
     from vtloc.fusion.pipeline.settings import PipelineSettings
-    from vtloc.sim.standins.tactile_patches import make_patch, touch, touching_pose
+    from vtloc.sim.standins.tactile_patches import make_patch
 
     gel = load_rig().gelsight
     pipeline = PipelineSettings()
@@ -184,9 +184,7 @@ def bench_tactile(n_touches: int, seed: int) -> dict:
     times = {m: ([], []) for m in ("paper", "improved")}
     valid = {m: 0 for m in times}
     for _ in range(max(1, n_touches)):
-        T_true = touching_pose(mesh, gel, press_mm=rng.uniform(0.4, 0.8), rotvec_deg=rng.uniform(-5, 5, 3),
-                               offset_mm=rng.uniform(-2, 2, 2))
-        maps = touch(mesh, T_true, gel, rng=rng)
+        T_true, maps = seeded_touch(mesh, gel, rng)
         prior = random_prior(T_true, rng, 3.0, 3.0)
         args = (maps.depth_mm, maps.normals, maps.mask, mesh, prior, gel)
         for method in ("paper", "improved"):

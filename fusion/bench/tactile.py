@@ -89,17 +89,24 @@ def split_error(T_true: np.ndarray, T: np.ndarray) -> dict[str, float]:
     }
 
 
-def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args, chain=None) -> dict:
-    """One touch; ``chain`` = (GelSightSimulator, calibration) renders and reconstructs it (``--source gelsight``)."""
-    from vtloc.frontends.core.poses import pose_distance_m_rad
-    from vtloc.sim.standins.tactile_patches import TEETH_PERIOD_MM, gelsight_touch, touch, touching_pose
+def seeded_touch(mesh, gel_cfg, rng: np.random.Generator, chain=None):
+    """(true ``gel_T_obj``, reconstruction maps) of a touch drawn from ``rng``: pressed 0.4–0.8 mm, turned up
+    to 5° and shifted up to 3 mm; ``chain`` = (GelSightSimulator, calibration) renders and reconstructs it."""
+    from vtloc.sim.standins.tactile_patches import gelsight_touch, touch, touching_pose
 
     T_true = touching_pose(mesh, gel_cfg, press_mm=rng.uniform(0.4, 0.8), rotvec_deg=rng.uniform(-5, 5, 3),
                            offset_mm=rng.uniform(-3, 3, 2))
     if chain is None:
-        maps = touch(mesh, T_true, gel_cfg, rng=rng)
-    else:
-        maps = gelsight_touch(mesh, T_true, *chain, stamp_ns=int(rng.integers(1, 2**40)))
+        return T_true, touch(mesh, T_true, gel_cfg, rng=rng)
+    return T_true, gelsight_touch(mesh, T_true, *chain, stamp_ns=int(rng.integers(1, 2**40)))
+
+
+def run_trial(align_fn, kind: str, mesh, gel_cfg, rng: np.random.Generator, args, chain=None) -> dict:
+    """One touch; ``chain`` = (GelSightSimulator, calibration) renders and reconstructs it (``--source gelsight``)."""
+    from vtloc.frontends.core.poses import pose_distance_m_rad
+    from vtloc.sim.standins.tactile_patches import TEETH_PERIOD_MM
+
+    T_true, maps = seeded_touch(mesh, gel_cfg, rng, chain)
     max_mm = min(args.max_trans_mm, TEETH_PERIOD_MM) if kind == "teeth" else args.max_trans_mm
     prior = random_prior(T_true, rng, max_mm, args.max_rot_deg)
     t0, c0 = time.perf_counter(), time.process_time()
