@@ -83,7 +83,8 @@ class Pipeline:
                                  settings.edge_gate_m, settings.edge_gate_deg)
         self.streams = StreamCheck(rig)
         self.turns = TurnCheck(obj.mesh, FLIP_COST_RATIO, settings.flip_votes)
-        self.touch_turn = TouchTurn(obj.mesh, settings.touch_turn_ratio if self.choice.tactile != "paper" else 0.0,
+        turn_check = settings.touch and self.choice.tactile != "paper"
+        self.touch_turn = TouchTurn(obj.mesh, settings.touch_turn_ratio if turn_check else 0.0,
                                     getattr(obj, "symmetry", None))
         self.touch = TouchFrontend(rig, obj.mesh, settings, calibration)
         self._fk: np.ndarray | None = None

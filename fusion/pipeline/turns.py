@@ -101,22 +101,19 @@ def clearly_best_turn(costs: list[float], ratio: float) -> int | None:
 
 
 class TouchTurn:
-    """The first touch's say on the turns the outline cannot tell (found from the mesh when first asked),
-    for an outline with a quarter turn among them (a square part; all its turns are then tried)."""
+    """The first touch's say on the turns the outline cannot tell, for an outline with a quarter turn among
+    them (a square part; all its turns are then tried). The turns are found from the mesh here, at start-up,
+    not at the moment of contact; ``ratio`` 0 turns the check off."""
 
     def __init__(self, mesh, ratio: float, symmetry=None):
-        self.mesh, self.ratio, self.symmetry = mesh, float(ratio), symmetry
-        self._turns: list[np.ndarray] | None = None
+        self.ratio, self.symmetry = float(ratio), symmetry
+        self._turns = [T for T in outline_turns(mesh) if not self._symmetric(T)] \
+            if self.ratio > 0 and _squarish(mesh) else []
         self.record: dict | None = None          # the costs and the choice, for the diagnostics
 
     def decide(self, turn_costs: Callable[[list[np.ndarray]], list[float]]) -> np.ndarray | None:
         """The turn (``obj_T_obj'``) to re-seed the estimate on, or None. ``turn_costs(turns)`` gives the
         touch's alignment costs from the estimate and from each turn (``TouchFrontend.turn_costs``)."""
-        if self.ratio <= 0:
-            return None
-        if self._turns is None:
-            self._turns = [T for T in outline_turns(self.mesh) if not self._symmetric(T)] \
-                if _squarish(self.mesh) else []
         # a half turn alone is vision's to settle (``TurnCheck``, as the camera closes in): the touch's extra
         # alignments are spent where no edge cost can tell, a quarter turn
         if not any(abs(T[0, 0]) < 0.5 for T in self._turns):
