@@ -148,7 +148,8 @@ def test_a_serial_trial_runs_its_blas_on_one_thread_as_a_ray_worker_does():
     """A threaded BLAS sums in another order, so serial and Ray trials would differ in the last digits."""
     from threadpoolctl import threadpool_info
 
-    if not any(p["user_api"] == "blas" for p in threadpool_info()):
-        pytest.skip("numpy's BLAS is not visible to threadpoolctl here")
+    outside = [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+    if not outside or max(outside) <= 1:
+        pytest.skip("BLAS runs on one thread here anyway: the limit cannot be seen")
     (outcome,) = run_sweep([Trial("t", blas_threads, {}, seed=0)], plan_args={}, progress=False).outcomes
     assert outcome.ok and outcome.result == {"threads": [1]}
